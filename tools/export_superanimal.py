@@ -34,15 +34,8 @@ import sys
 import torch
 import torch.nn as nn
 
-KEYPOINTS = [
-    "nose", "upper_jaw", "lower_jaw", "mouth_end_right", "mouth_end_left", "right_eye",
-    "right_earbase", "right_earend", "right_antler_base", "right_antler_end", "left_eye",
-    "left_earbase", "left_earend", "left_antler_base", "left_antler_end", "neck_base", "neck_end",
-    "throat_base", "throat_end", "back_base", "back_end", "back_middle", "tail_base", "tail_end",
-    "front_left_thai", "front_left_knee", "front_left_paw", "front_right_thai", "front_right_knee",
-    "front_right_paw", "back_left_paw", "back_left_thai", "back_right_thai", "back_left_knee",
-    "back_right_knee", "back_right_paw", "belly_bottom", "body_middle_right", "body_middle_left",
-]
+from superanimal_contract import INPUT_SIZE, KEYPOINTS, LOCREF_STD, MEAN, STD
+
 BACKBONE_PREFIX = "backbone.model."
 HEATMAP_PREFIX = "heads.bodypart.heatmap_head.deconv_layers.0."
 LOCREF_PREFIX = "heads.bodypart.locref_head.deconv_layers.0."
@@ -128,11 +121,11 @@ def main():
         raise SystemExit(f"the snapshot does not fit the {args.arch} architecture: {e}")
     model.eval()
 
-    example = torch.zeros(1, 3, 256, 256)
+    example = torch.zeros(1, 3, INPUT_SIZE, INPUT_SIZE)
     with torch.no_grad():
         traced = torch.jit.freeze(torch.jit.trace(model, example))
         # Tracing is exact for HRNet/ResNet (no data-dependent control flow); check batching anyway.
-        batch = torch.randn(4, 3, 256, 256)
+        batch = torch.randn(4, 3, INPUT_SIZE, INPUT_SIZE)
         together = traced(batch)
         together = together if isinstance(together, tuple) else (together,)
         for i in range(4):
@@ -157,11 +150,11 @@ def main():
     manifest = {
         "format": "articulate3d-superanimal-torchscript",
         "architecture": args.arch,
-        "input_size": 256,
+        "input_size": INPUT_SIZE,
         "stride": 4 if args.arch == "hrnet_w32" else 8,
-        "locref_std": 7.2801,
-        "mean": [0.485, 0.456, 0.406],
-        "std": [0.229, 0.224, 0.225],
+        "locref_std": LOCREF_STD,
+        "mean": MEAN,
+        "std": STD,
         "keypoints": KEYPOINTS,
         "source_file": os.path.basename(args.snapshot),
         "source_sha256": sha256(args.snapshot),
