@@ -162,49 +162,55 @@ std::span<const uint8_t> buffer_view_bytes(const tinygltf::Model& model, int vie
   return {data.data() + bv.byteOffset, bv.byteLength};
 }
 
-AccessorData<float> read_float_accessor(const tinygltf::Model& model, int index,
-                                        std::initializer_list<int> allowed_types, const std::string& what,
-                                        size_t max_elements) {
+namespace {
+
+// Both readers: validate the layout and the byte range before allocating (so a hostile count
+// cannot make us allocate before failing), then decode every component with `decode`.
+template <typename T, typename Decode>
+AccessorData<T> read_accessor(const tinygltf::Model& model, int index, std::initializer_list<int> allowed_types,
+                              const std::string& what, size_t max_elements, Decode decode) {
   const Layout layout = check_accessor(model, index, allowed_types, what, max_elements);
   const auto& acc = model.accessors[index];
-  AccessorData<float> out;
+  AccessorData<T> out;
   out.count = acc.count;
   out.components = layout.components;
-  // Range checks first, so a hostile count cannot make us allocate before failing.
   locate(model, acc.bufferView, acc.byteOffset, acc.count, size_t(layout.components) * layout.component_bytes,
          true, what);
   out.values.resize(acc.count * layout.components);
   walk_accessor(model, index, layout, what, [&](size_t e, int c, const uint8_t* p) {
-    out.values[e * layout.components + c] =
-        static_cast<float>(decode_component(p, acc.componentType, acc.normalized));
+    out.values[e * layout.components + c] = decode(p, acc);
   });
+  return out;
+}
+
+}  // namespace
+
+AccessorData<float> read_float_accessor(const tinygltf::Model& model, int index,
+                                        std::initializer_list<int> allowed_types, const std::string& what,
+                                        size_t max_elements) {
+  AccessorData<float> out = read_accessor<float>(
+      model, index, allowed_types, what, max_elements, [](const uint8_t* p, const tinygltf::Accessor& acc) {
+        return static_cast<float>(decode_component(p, acc.componentType, acc.normalized));
+      });
   for (size_t i = 0; i < out.values.size(); ++i)
     if (!std::isfinite(out.values[i]))
-      invalid_argument("{}: element {} of accessor {} is NaN or infinite", what, i / layout.components, index);
+      invalid_argument("{}: element {} of accessor {} is NaN or infinite", what, i / out.components, index);
   return out;
 }
 
 AccessorData<uint32_t> read_uint_accessor(const tinygltf::Model& model, int index,
                                           std::initializer_list<int> allowed_types, const std::string& what,
                                           size_t max_elements) {
-  const Layout layout = check_accessor(model, index, allowed_types, what, max_elements);
-  const auto& acc = model.accessors[index];
-  if (acc.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE &&
-      acc.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT &&
-      acc.componentType != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
-    invalid_argument("{}: accessor {} must hold unsigned integers (component type {})", what, index,
-                     acc.componentType);
-  AccessorData<uint32_t> out;
-  out.count = acc.count;
-  out.components = layout.components;
-  // Range checks first, so a hostile count cannot make us allocate before failing.
-  locate(model, acc.bufferView, acc.byteOffset, acc.count, size_t(layout.components) * layout.component_bytes,
-         true, what);
-  out.values.resize(acc.count * layout.components);
-  walk_accessor(model, index, layout, what, [&](size_t e, int c, const uint8_t* p) {
-    out.values[e * layout.components + c] = static_cast<uint32_t>(decode_component(p, acc.componentType, false));
-  });
-  return out;
+  if (index >= 0 && size_t(index) < model.accessors.size()) {
+    const int type = model.accessors[index].componentType;
+    if (type != TINYGLTF_COMPONENT_TYPE_UNSIGNED_BYTE && type != TINYGLTF_COMPONENT_TYPE_UNSIGNED_SHORT &&
+        type != TINYGLTF_COMPONENT_TYPE_UNSIGNED_INT)
+      invalid_argument("{}: accessor {} must hold unsigned integers (component type {})", what, index, type);
+  }
+  return read_accessor<uint32_t>(model, index, allowed_types, what, max_elements,
+                                 [](const uint8_t* p, const tinygltf::Accessor& acc) {
+                                   return static_cast<uint32_t>(decode_component(p, acc.componentType, false));
+                                 });
 }
 
 }  // namespace a3d::asset
