@@ -17,6 +17,7 @@
 #include <zlib.h>
 
 #include "core/error.h"
+#include "core/utf8.h"
 #include "diffusion/safetensors.h"
 #include "diffusion/tokenizer.h"
 #include "support/test_support.h"
@@ -172,24 +173,7 @@ std::string utf8_of_hex(const std::string& hex_code_points) {
   std::string out;
   std::istringstream in(hex_code_points);
   std::string h;
-  while (in >> h) {
-    const auto cp = static_cast<uint32_t>(std::stoul(h, nullptr, 16));
-    if (cp < 0x80) {
-      out.push_back(static_cast<char>(cp));
-    } else if (cp < 0x800) {
-      out.push_back(static_cast<char>(0xC0 | (cp >> 6)));
-      out.push_back(static_cast<char>(0x80 | (cp & 0x3F)));
-    } else if (cp < 0x10000) {
-      out.push_back(static_cast<char>(0xE0 | (cp >> 12)));
-      out.push_back(static_cast<char>(0x80 | ((cp >> 6) & 0x3F)));
-      out.push_back(static_cast<char>(0x80 | (cp & 0x3F)));
-    } else {
-      out.push_back(static_cast<char>(0xF0 | (cp >> 18)));
-      out.push_back(static_cast<char>(0x80 | ((cp >> 12) & 0x3F)));
-      out.push_back(static_cast<char>(0x80 | ((cp >> 6) & 0x3F)));
-      out.push_back(static_cast<char>(0x80 | (cp & 0x3F)));
-    }
-  }
+  while (in >> h) append_utf8(out, static_cast<char32_t>(std::stoul(h, nullptr, 16)));
   return out;
 }
 
