@@ -10,79 +10,11 @@
 #include "keypoints/lifting.h"
 #include "core/error.h"
 #include "pipeline/contact_sheet.h"
+#include "pipeline/job.h"
 
 namespace a3d::pipeline {
+namespace detail {
 namespace {
-
-// Share of the whole job each stage takes in the target-image mode, for an honest overall ETA.
-struct StageWeight {
-  const char* stage;
-  double start, span;
-};
-constexpr StageWeight kRender{"render", 0.00, 0.05};
-constexpr StageWeight kKeypoints{"keypoints", 0.05, 0.25};
-constexpr StageWeight kSolve{"solve", 0.30, 0.60};
-constexpr StageWeight kSave{"save", 0.90, 0.10};
-
-class JobProgress {
- public:
-  JobProgress(const ProgressFn& fn) : fn_(fn), start_(std::chrono::steady_clock::now()) {}
-
-  void report(const StageWeight& w, double stage_fraction, std::string message,
-              ProgressEvent event = {}) const {
-    if (!fn_) return;
-    const double fraction = w.start + w.span * std::clamp(stage_fraction, 0.0, 1.0);
-    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    event.stage = w.stage;
-    event.message = std::move(message);
-    event.metrics["job_fraction"] = fraction;
-    event.metrics["job_elapsed_s"] = elapsed;
-    event.metrics["job_eta_s"] = fraction > 0 ? elapsed * (1.0 - fraction) / fraction : -1.0;
-    fn_(event);
-  }
-
- private:
-  const ProgressFn& fn_;
-  std::chrono::steady_clock::time_point start_;
-};
-
-class Timer {
- public:
-  Timer() : start_(std::chrono::steady_clock::now()) {}
-  double seconds() const {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-  }
-
- private:
-  std::chrono::steady_clock::time_point start_;
-};
-
-// Runs one stage, prefixing any error with the stage's name so a failed job says where.
-template <typename Fn>
-auto run_stage(const char* stage, std::vector<StageTiming>& timings, Fn&& fn) {
-  Timer timer;
-  try {
-    if constexpr (std::is_void_v<decltype(fn())>) {
-      fn();
-      timings.push_back({stage, timer.seconds()});
-    } else {
-      auto out = fn();
-      timings.push_back({stage, timer.seconds()});
-      return out;
-    }
-  } catch (const Error& e) {
-    rethrow_with_context(e, stage);
-  } catch (const std::exception& e) {
-    internal_error("{}: {}", stage, e.what());
-  }
-}
-
-std::vector<Eigen::Vector3f> framed(const std::vector<Eigen::Vector3f>& world, const render::Framing& f) {
-  std::vector<Eigen::Vector3f> out;
-  out.reserve(world.size());
-  for (const auto& p : world) out.push_back(f.apply(p));
-  return out;
-}
 
 // Matched correspondences start far from their targets (the rest pose is far from the target
 // pose) and include wrong matches. One solve with a tight robust scale would treat every right
@@ -120,17 +52,130 @@ solve::SolveResult solve_annealed(solve::SolveInput input, const ArticulateOptio
   return result;
 }
 
-void validate(const asset::Asset& asset, const ArticulateOptions& o, size_t targets) {
+}  // namespace
+
+JobPlan::JobPlan(const ProgressFn& fn) : fn_(fn), start_(std::chrono::steady_clock::now()) {}
+
+size_t JobPlan::add(std::string stage, double weight) {
+  entries_.push_back({std::move(stage), std::max(0.0, weight)});
+  starts_.clear();
+  return entries_.size() - 1;
+}
+
+void JobPlan::rebuild() const {
+  if (starts_.size() == entries_.size()) return;
+  starts_.clear();
+  total_ = 0;
+  for (const auto& e : entries_) {
+    starts_.push_back(total_);
+    total_ += e.weight;
+  }
+}
+
+double JobPlan::fraction(size_t index, double stage_fraction) const {
+  rebuild();
+  if (total_ <= 0 || index >= entries_.size()) return 0;
+  const double f = (starts_[index] + entries_[index].weight * std::clamp(stage_fraction, 0.0, 1.0)) / total_;
+  return std::min(1.0, f);
+}
+
+void JobPlan::report(size_t index, double stage_fraction, std::string message, ProgressEvent event) const {
+  if (!fn_) return;
+  const double fraction = this->fraction(index, stage_fraction);
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  event.stage = entries_.at(index).stage;
+  event.message = std::move(message);
+  event.metrics["job_fraction"] = fraction;
+  event.metrics["job_elapsed_s"] = elapsed;
+  event.metrics["job_eta_s"] = fraction > 0 ? elapsed * (1.0 - fraction) / fraction : -1.0;
+  fn_(event);
+}
+
+TailStages add_tail(JobPlan& plan, double weight) {
+  // Measured on the target-image mode: the solve dominates, the matcher next, saving is small.
+  TailStages t;
+  t.keypoints = plan.add("keypoints", 0.28 * weight);
+  t.solve = plan.add("solve", 0.62 * weight);
+  t.save = plan.add("save", 0.10 * weight);
+  return t;
+}
+
+keypoints::SourceGeometry framed_geometry(const asset::Asset& asset, const asset::Pose& pose,
+                                          const render::Framing& framing) {
+  keypoints::SourceGeometry g;
+  for (const auto& p : asset::posed_vertices(asset, pose)) g.vertices.push_back(framing.apply(p));
+  g.indices = asset.mesh.indices;
+  return g;
+}
+
+void validate_job(const asset::Asset& asset, const ArticulateOptions& o) {
   if (o.views < 1 || o.views > o.max_views)
     invalid_argument("views {} outside 1..{}", o.views, o.max_views);
   if (o.image_size < 64 || o.image_size > 1024)
     invalid_argument("image size {} outside 64..1024", o.image_size);
-  if (targets != static_cast<size_t>(o.views))
-    invalid_argument("{} target images given for {} views", targets, o.views);
   if (asset.mesh.triangle_count() == 0) invalid_argument("asset '{}' has no triangles", asset.name);
 }
 
-}  // namespace
+void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
+                     const std::vector<keypoints::SourceView>& sources,
+                     const keypoints::SourceGeometry& geometry,
+                     const std::vector<keypoints::TargetView>& targets,
+                     const ArticulateOptions& options, const keypoints::KeypointModels& models,
+                     const CancellationToken& cancel, const JobPlan& plan, const TailStages& stages,
+                     ArticulateResult& result) {
+  plan.report(stages.keypoints, 0, "finding correspondences");
+  result.correspondences = run_stage("keypoints", result.timings, [&] {
+    return keypoints::find_correspondences(sources, targets, geometry, options.keypoints, models);
+  });
+  result.targets.clear();
+  for (const auto& t : targets) result.targets.push_back(t.image);
+  cancel.throw_if_cancelled("articulate");
+
+  plan.report(stages.solve, 0, "solving the pose");
+  solve::SolveInput input;
+  input.asset = &asset;
+  input.framing = result.framing;
+  for (const auto& view : result.correspondences.views) {
+    solve::ViewObservations obs;
+    obs.camera = result.cameras.at(view.view);
+    for (const auto& pair : view.pairs) obs.correspondences.push_back({pair.surface, pair.target_px, pair.confidence});
+    input.views.push_back(std::move(obs));
+  }
+  result.solve = run_stage("solve", result.timings, [&] {
+    return solve_annealed(input, options, cancel, [&](double fraction, const ProgressEvent& e) {
+      plan.report(stages.solve, fraction, e.message, e);
+    });
+  });
+  // The annealed rounds drop pairs; report the final error over every correspondence found.
+  result.solve.after = solve::reprojection_stats(asset, result.framing, input.views, result.solve.pose);
+  result.pose = result.solve.pose;
+  result.joint_rotations.clear();
+  for (size_t j = 0; j < asset.skeleton.joints.size() && j < result.solve.joint_rotations.size(); ++j)
+    result.joint_rotations[asset.skeleton.joints[j].name] = result.solve.joint_rotations[j];
+  cancel.throw_if_cancelled("articulate");
+
+  plan.report(stages.save, 0, "saving the posed asset");
+  run_stage("save", result.timings, [&] {
+    result.glb = asset::save_posed_glb(asset, result.pose, options.save);
+    result.posed_renders = renderer.render(asset, result.pose, result.framing, result.cameras, options.render);
+    const keypoints::SourceGeometry posed = framed_geometry(asset, result.pose, result.framing);
+    std::vector<std::vector<Eigen::Vector2f>> reprojected;
+    for (const auto& view : result.correspondences.views) {
+      auto& row = reprojected.emplace_back();
+      for (const auto& pair : view.pairs)
+        row.push_back(result.cameras[view.view].project(keypoints::surface_position(posed, pair.surface)));
+    }
+    result.contact_sheet = make_contact_sheet(result.source_renders, result.targets, result.posed_renders,
+                                              result.correspondences.views, reprojected);
+  });
+  plan.report(stages.save, 1, fmt::format("done in {:.2f} s: reprojection error {:.2f} px → {:.2f} px",
+                                          result.total_seconds(), result.solve.before.mean_px,
+                                          result.solve.after.mean_px));
+}
+
+}  // namespace detail
+
+using namespace detail;
 
 double ArticulateResult::total_seconds() const {
   double s = 0;
@@ -190,68 +235,26 @@ ArticulateResult articulate_to_targets(render::Renderer& renderer, const asset::
                                        const ArticulateOptions& options,
                                        const keypoints::KeypointModels& models,
                                        const CancellationToken& cancel, const ProgressFn& progress) {
-  validate(asset, options, targets.size());
-  JobProgress job(progress);
+  validate_job(asset, options);
+  if (targets.size() != static_cast<size_t>(options.views))
+    invalid_argument("{} target images given for {} views", targets.size(), options.views);
+  // Shares of the target-image job, measured on the sample (render is cheap, the solve dominates).
+  JobPlan plan(progress);
+  const size_t render_stage = plan.add("render", 0.05);
+  const TailStages tail = add_tail(plan, 0.95);
   ArticulateResult result;
   result.cameras = job_cameras(options);
   result.framing = job_framing(asset);
   const asset::Pose rest = asset::rest_pose(asset.tree);
 
-  job.report(kRender, 0, fmt::format("rendering {} views of '{}'", options.views, asset.name));
+  plan.report(render_stage, 0, fmt::format("rendering {} views of '{}'", options.views, asset.name));
   result.source_renders = run_stage("render", result.timings, [&] {
     return renderer.render(asset, rest, result.framing, result.cameras, options.render);
   });
   cancel.throw_if_cancelled("articulate");
-
-  job.report(kKeypoints, 0, "finding correspondences");
-  keypoints::SourceGeometry geometry{framed(asset::posed_vertices(asset, rest), result.framing),
-                                     asset.mesh.indices};
-  result.correspondences = run_stage("keypoints", result.timings, [&] {
-    const auto sources = keypoints::source_views(result.source_renders, result.cameras);
-    return keypoints::find_correspondences(sources, targets, geometry, options.keypoints, models);
-  });
-  for (const auto& t : targets) result.targets.push_back(t.image);
-  cancel.throw_if_cancelled("articulate");
-
-  job.report(kSolve, 0, "solving the pose");
-  solve::SolveInput input;
-  input.asset = &asset;
-  input.framing = result.framing;
-  for (const auto& view : result.correspondences.views) {
-    solve::ViewObservations obs;
-    obs.camera = result.cameras.at(view.view);
-    for (const auto& pair : view.pairs) obs.correspondences.push_back({pair.surface, pair.target_px, pair.confidence});
-    input.views.push_back(std::move(obs));
-  }
-  result.solve = run_stage("solve", result.timings, [&] {
-    return solve_annealed(input, options, cancel, [&](double fraction, const ProgressEvent& e) {
-      job.report(kSolve, fraction, e.message, e);
-    });
-  });
-  // The annealed rounds drop pairs; report the final error over every correspondence found.
-  result.solve.after = solve::reprojection_stats(asset, result.framing, input.views, result.solve.pose);
-  result.pose = result.solve.pose;
-  for (size_t j = 0; j < asset.skeleton.joints.size() && j < result.solve.joint_rotations.size(); ++j)
-    result.joint_rotations[asset.skeleton.joints[j].name] = result.solve.joint_rotations[j];
-
-  job.report(kSave, 0, "saving the posed asset");
-  run_stage("save", result.timings, [&] {
-    result.glb = asset::save_posed_glb(asset, result.pose, options.save);
-    result.posed_renders = renderer.render(asset, result.pose, result.framing, result.cameras, options.render);
-    const keypoints::SourceGeometry posed{framed(asset::posed_vertices(asset, result.pose), result.framing),
-                                          asset.mesh.indices};
-    std::vector<std::vector<Eigen::Vector2f>> reprojected;
-    for (const auto& view : result.correspondences.views) {
-      auto& row = reprojected.emplace_back();
-      for (const auto& pair : view.pairs)
-        row.push_back(result.cameras[view.view].project(keypoints::surface_position(posed, pair.surface)));
-    }
-    result.contact_sheet = make_contact_sheet(result.source_renders, result.targets, result.posed_renders,
-                                              result.correspondences.views, reprojected);
-  });
-  job.report(kSave, 1, fmt::format("done in {:.2f} s: reprojection error {:.2f} px → {:.2f} px",
-                                   result.total_seconds(), result.solve.before.mean_px,
-                                   result.solve.after.mean_px));
+  const auto sources = keypoints::source_views(result.source_renders, result.cameras);
+  pose_to_targets(renderer, asset, sources, framed_geometry(asset, rest, result.framing), targets, options,
+                  models, cancel, plan, tail, result);
   return result;
 }
 
