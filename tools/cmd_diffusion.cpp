@@ -10,6 +10,7 @@
 #include "core/error.h"
 #include "diffusion/config.h"
 #include "diffusion/model.h"
+#include "diffusion/precision.h"
 #include "diffusion/run_module.h"
 #include "diffusion/torch_threads.h"
 
@@ -41,13 +42,14 @@ int cmd_init_weights(const std::vector<std::string>& argv) {
 
 int cmd_run_module(const std::vector<std::string>& argv) {
   Args args(argv);
-  args.allow_only({"model", "module", "inputs", "outputs", "steps", "guidance", "eta", "seed", "threads"});
+  args.allow_only({"model", "module", "inputs", "outputs", "steps", "guidance", "eta", "seed", "threads", "precision"});
   apply_threads(args);
   diffusion::RunModuleRequest r;
   r.model_dir = args.require("model");
   r.module = args.require("module");
   r.inputs = args.require("inputs");
   r.outputs = args.require("outputs");
+  r.precision = diffusion::parse_precision(args.get("precision", "f32"));
   if (args.has("steps")) r.steps = args.get_int("steps", 10);
   if (args.has("guidance")) r.guidance = args.get_double("guidance", 7.5);
   if (args.has("eta")) r.eta = args.get_double("eta", 0.0);

@@ -4,6 +4,8 @@
 //   bench_diffusion --case vae-encode|vae-decode --batch 8 [--size 256]
 //   bench_diffusion --case text --batch 2
 //   bench_diffusion --case sgemm
+//   bench_diffusion --case micro          (f32 vs bf16 conv / matmul kernels of the issue)
+//   any case: --precision f32|bf16|auto   (default f32)
 // Prints one line per measurement: seconds, GFLOP (counted analytically from the config), GFLOP/s,
 // % of sgemm peak, peak RSS.
 #include <sys/resource.h>
@@ -13,6 +15,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <functional>
 #include <map>
 #include <string>
 #include <vector>
@@ -218,6 +221,60 @@ double text_gflops(const TextConfig& c, int64_t b) {
   return f.total / 1e9;
 }
 
+// The issue's quoted microbenchmarks: what this CPU gives in f32 vs bf16 for the UNet's typical
+// conv and linear shapes (best of 5, GFLOP/s by wall time and by CPU time / threads).
+void micro_kernels() {
+  auto time_best = [](const char* name, double gflop, const std::function<void()>& op) {
+    op();
+    double best = 1e30, best_cpu = 1e30;
+    for (int i = 0; i < 5; ++i) {
+      const auto t0 = Clock::now();
+      const double c0 = cpu_seconds();
+      op();
+      best = std::min(best, seconds_since(t0));
+      best_cpu = std::min(best_cpu, (cpu_seconds() - c0) / at::get_num_threads());
+    }
+    std::printf("%-40s %8.1f GFLOP/s (wall)  %8.1f GFLOP/s (cpu/threads)\n", name, gflop / best, gflop / best_cpu);
+    std::fflush(stdout);
+  };
+  const double conv_gflop = 2.0 * 16 * 320 * 320 * 9 * 32 * 32 / 1e9;
+  for (const bool bf16 : {false, true}) {
+    for (const bool channels_last : {false, true}) {
+      if (bf16 && !channels_last) continue;
+      const auto dtype = bf16 ? at::kBFloat16 : at::kFloat;
+      const auto format = channels_last ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous;
+      const at::Tensor x = at::randn({16, 320, 32, 32}).to(dtype).contiguous(format);
+      const at::Tensor w = at::randn({320, 320, 3, 3}).mul(0.02).to(dtype).contiguous(format);
+      const at::Tensor b = at::zeros({320}).to(dtype);
+      const std::string name = std::string("conv3x3 320->320 32^2 b16 ") + (bf16 ? "bf16" : "f32") +
+                               (channels_last ? " NHWC" : " NCHW");
+      time_best(name.c_str(), conv_gflop, [&] { (void)at::conv2d(x, w, b, {1, 1}, {1, 1}); });
+    }
+  }
+  const double mm_gflop = 2.0 * 8192 * 320 * 1280 / 1e9;
+  for (const bool bf16 : {false, true}) {
+    const auto dtype = bf16 ? at::kBFloat16 : at::kFloat;
+    const at::Tensor a = at::randn({8192, 320}).to(dtype);
+    const at::Tensor w = at::randn({1280, 320}).to(dtype);
+    const at::Tensor bt = w.t().contiguous();
+    time_best(bf16 ? "matmul 8192x320.320x1280 bf16" : "matmul 8192x320.320x1280 f32", mm_gflop,
+              [&] { (void)at::matmul(a, bt); });
+    time_best(bf16 ? "linear 8192x320 -> 1280 bf16" : "linear 8192x320 -> 1280 f32", mm_gflop,
+              [&] { (void)at::linear(a, w); });
+    // The same product as a 1x1 convolution over a channels-last view: oneDNN instead of BLAS.
+    const at::Tensor x4 = a.view({1, 8192, 1, 320}).permute({0, 3, 1, 2});
+    const at::Tensor w4 = w.view({1280, 320, 1, 1});
+    time_best(bf16 ? "linear as 1x1 conv NHWC bf16" : "linear as 1x1 conv NHWC f32", mm_gflop,
+              [&] { (void)at::conv2d(x4, w4); });
+  }
+  const int64_t n = 2048;
+  for (const bool bf16 : {false, true}) {
+    const auto dtype = bf16 ? at::kBFloat16 : at::kFloat;
+    const at::Tensor a = at::randn({n, n}).to(dtype), b = at::randn({n, n}).to(dtype);
+    time_best(bf16 ? "gemm 2048^3 bf16" : "sgemm 2048^3 f32", 2.0 * n * n * n / 1e9, [&] { (void)at::mm(a, b); });
+  }
+}
+
 std::map<std::string, std::string> parse(int argc, char** argv) {
   std::map<std::string, std::string> o;
   for (int i = 1; i + 1 < argc; i += 2) {
@@ -251,6 +308,10 @@ int main(int argc, char** argv) {
   threads.intra_op = static_cast<int>(get(o, "threads", 2));
   apply_torch_threads(threads);
   const int64_t batch = get(o, "batch", 8), repeat = get(o, "repeat", 1);
+  if (which == "micro") {
+    micro_kernels();
+    return 0;
+  }
   const double peak = sgemm_peak_gflops();
   std::printf("threads %d, mkldnn %s, sgemm 2048^3 peak %.1f GFLOP/s\n", at::get_num_threads(),
               at::hasMKLDNN() ? "yes" : "no", peak);
@@ -263,9 +324,11 @@ int main(int argc, char** argv) {
   parts.vae_decoder = which == "vae-decode";
   parts.text = which == "text";
   parts.tokenizer = false;
+  parts.precision = o.count("precision") ? parse_precision(o.at("precision")) : Precision::kF32;
   const auto t_load = Clock::now();
   MvDreamModel model = MvDreamModel::random(config, 1234, parts);
-  std::printf("random %s weights in %.1f s, RSS %.2f GB\n", which.c_str(), seconds_since(t_load), peak_rss_gb());
+  std::printf("random %s weights (%s) in %.1f s, RSS %.2f GB\n", which.c_str(), to_string(model.precision()).c_str(),
+              seconds_since(t_load), peak_rss_gb());
   at::manual_seed(0);
   at::NoGradGuard no_grad;
 

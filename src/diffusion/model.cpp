@@ -60,7 +60,8 @@ MvDreamModel MvDreamModel::load(const std::string& dir, const ModelParts& parts)
   m.config_ = load_model_config((root / kConfigFile).string());
   m.schedule_ = NoiseSchedule::make(m.config_.schedule);
   const std::string weights_path = (root / kWeightsFile).string();
-  Weights w = Weights::from_file(weights_path, parts.dtype);
+  m.precision_ = resolve_precision(parts.requested_precision());
+  Weights w = Weights::from_file(weights_path, compute_dtype(m.precision_));
   if (parts.unet) m.unet_ = std::make_shared<MultiViewUNet>(m.config_.unet, w);
   if (parts.vae_encoder || parts.vae_decoder)
     m.vae_ = std::make_shared<AutoencoderKL>(m.config_.vae, w, parts.vae_encoder);
@@ -68,9 +69,9 @@ MvDreamModel MvDreamModel::load(const std::string& dir, const ModelParts& parts)
   w.check_unexpected({""}, [&](const std::string& key) { return known_unused(key, m.config_, parts); });
   cross_check_schedule(SafetensorsFile::open(weights_path), m.schedule_);
   if (parts.tokenizer) m.tokenizer_ = std::make_shared<Tokenizer>(Tokenizer::load((root / kVocabFile).string()));
-  spdlog::info("model {}: loaded ({}{}{}{})", dir, parts.unet ? "unet " : "",
+  spdlog::info("model {}: loaded ({}{}{}{}) in {}", dir, parts.unet ? "unet " : "",
                parts.vae_encoder || parts.vae_decoder ? "vae " : "", parts.text ? "text " : "",
-               parts.tokenizer ? "tokenizer" : "");
+               parts.tokenizer ? "tokenizer" : "", to_string(m.precision_));
   return m;
 }
 
@@ -78,7 +79,8 @@ MvDreamModel MvDreamModel::random(const ModelConfig& config, uint64_t seed, Mode
   MvDreamModel m;
   m.config_ = config;
   m.schedule_ = NoiseSchedule::make(config.schedule);
-  Weights w = Weights::random(seed, parts.dtype);
+  m.precision_ = resolve_precision(parts.requested_precision());
+  Weights w = Weights::random(seed, compute_dtype(m.precision_));
   if (parts.unet) m.unet_ = std::make_shared<MultiViewUNet>(config.unet, w);
   if (parts.vae_encoder || parts.vae_decoder) m.vae_ = std::make_shared<AutoencoderKL>(config.vae, w, parts.vae_encoder);
   if (parts.text) m.text_ = std::make_shared<TextEncoder>(config.text, w);

@@ -12,6 +12,7 @@
 
 #include "diffusion/config.h"
 #include "diffusion/ddim.h"
+#include "diffusion/precision.h"
 #include "diffusion/text_encoder.h"
 #include "diffusion/tokenizer.h"
 #include "diffusion/unet.h"
@@ -25,7 +26,11 @@ struct ModelParts {
   bool vae_decoder = true;
   bool text = true;
   bool tokenizer = true;  // needs bpe_simple_vocab_16e6.txt.gz in the directory
+  // Resolved once at load (auto per the CPU, see precision.h); weights are converted to it then.
+  Precision precision = Precision::kF32;
+  // Older spelling of the same choice: kBFloat16 here means Precision::kBF16. Prefer `precision`.
   at::ScalarType dtype = at::kFloat;
+  Precision requested_precision() const { return dtype == at::kBFloat16 ? Precision::kBF16 : precision; }
 };
 
 class MvDreamModel {
@@ -41,6 +46,8 @@ class MvDreamModel {
 
   const ModelConfig& config() const { return config_; }
   const NoiseSchedule& schedule() const { return schedule_; }
+  // The resolved compute precision (never kAuto). Every module returns f32 tensors whatever it is.
+  Precision precision() const { return precision_; }
   // Each throws kFailedPrecondition when the part was not loaded.
   const MultiViewUNet& unet() const;
   MultiViewUNet& unet();
@@ -58,6 +65,7 @@ class MvDreamModel {
  private:
   ModelConfig config_;
   NoiseSchedule schedule_;
+  Precision precision_ = Precision::kF32;
   std::shared_ptr<MultiViewUNet> unet_;
   std::shared_ptr<AutoencoderKL> vae_;
   std::shared_ptr<TextEncoder> text_;

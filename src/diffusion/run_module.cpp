@@ -77,8 +77,9 @@ std::vector<std::string> read_prompts(const std::string& path) {
   return prompts;
 }
 
-ModelParts only(bool unet, bool encoder, bool decoder, bool text, bool tokenizer) {
+ModelParts only(bool unet, bool encoder, bool decoder, bool text, bool tokenizer, Precision precision) {
   ModelParts p;
+  p.precision = precision;
   p.unet = unet;
   p.vae_encoder = encoder;
   p.vae_decoder = decoder;
@@ -131,7 +132,7 @@ void run_module(const RunModuleRequest& r) {
   StageClock clock("run-module");
 
   if (r.module == "tokenize") {
-    const MvDreamModel model = MvDreamModel::load(r.model_dir, only(false, false, false, false, true));
+    const MvDreamModel model = MvDreamModel::load(r.model_dir, only(false, false, false, false, true, r.precision));
     const auto prompts = read_prompts(r.inputs);
     const int64_t length = model.config().text.context_length;
     out.emplace_back("ids", ids_tensor(model.tokenizer().tokenize(prompts, static_cast<int>(length)), length));
@@ -139,23 +140,23 @@ void run_module(const RunModuleRequest& r) {
     const Inputs in(r.inputs);
     metadata["inputs"] = r.inputs;
     if (r.module == "unet") {
-      const MvDreamModel model = MvDreamModel::load(r.model_dir, only(true, false, false, false, false));
+      const MvDreamModel model = MvDreamModel::load(r.model_dir, only(true, false, false, false, false, r.precision));
       // Fetched in order so a missing tensor is reported deterministically.
       const at::Tensor x = in.get("x");
       const at::Tensor timesteps = in.get("timesteps");
       const at::Tensor context = in.get("context");
       out.emplace_back("eps", model.unet().forward(x, timesteps, context, in.optional("camera"), in.num_frames()));
     } else if (r.module == "vae-encode") {
-      const MvDreamModel model = MvDreamModel::load(r.model_dir, only(false, true, false, false, false));
+      const MvDreamModel model = MvDreamModel::load(r.model_dir, only(false, true, false, false, false, r.precision));
       const VaePosterior p = model.vae().encode(in.get("image"));
       out = {{"moments", p.moments}, {"mean", p.mean}, {"logvar", p.logvar}, {"std", p.std},
              {"latent_scaled", p.mean * model.config().schedule.scale_factor}};
     } else if (r.module == "vae-decode") {
-      const MvDreamModel model = MvDreamModel::load(r.model_dir, only(false, false, true, false, false));
+      const MvDreamModel model = MvDreamModel::load(r.model_dir, only(false, false, true, false, false, r.precision));
       const at::Tensor image = in.has("z") ? model.decode_latents(in.get("z")) : model.vae().decode(in.get("z_unscaled"));
       out = {{"image", image}, {"image_u8", to_uint8_nhwc(image)}};
     } else if (r.module == "text-encode") {
-      const MvDreamModel model = MvDreamModel::load(r.model_dir, only(false, false, false, true, false));
+      const MvDreamModel model = MvDreamModel::load(r.model_dir, only(false, false, false, true, false, r.precision));
       out.emplace_back("context", model.text().encode(in.get("tokens")));
     } else {
       const bool sample = r.module == "ddim-sample";
@@ -172,7 +173,7 @@ void run_module(const RunModuleRequest& r) {
       std::vector<std::string> branches{"cond"};
       if (cfg) branches.push_back("uncond");
       const MvDreamModel model =
-          MvDreamModel::load(r.model_dir, only(true, false, sample, needs_text(in, branches), false));
+          MvDreamModel::load(r.model_dir, only(true, false, sample, needs_text(in, branches), false, r.precision));
       const auto camera = in.optional("camera");
       const Conditioning cond{branch_context(in, model, "cond", n), camera, in.num_frames()};
       std::optional<Conditioning> uncond;

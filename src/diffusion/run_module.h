@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "diffusion/precision.h"
+
 namespace a3d::diffusion {
 
 struct RunModuleRequest {
@@ -19,6 +21,7 @@ struct RunModuleRequest {
   std::optional<double> guidance;    // ddim-sample: 7.5, ddim-invert: 1
   std::optional<double> eta;         // ddim-sample: 0
   uint64_t seed = 0;                 // ddim-sample noise when eta > 0
+  Precision precision = Precision::kF32;  // the goldens are f32; bf16/auto for speed
 };
 
 const std::vector<std::string>& run_module_names();

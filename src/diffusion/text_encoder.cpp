@@ -33,10 +33,12 @@ struct ResidualAttentionBlock {
       return qkv.narrow(-1, i * c, c).view({b, t, heads, d}).permute({0, 2, 1, 3}).reshape({b * heads, t, d});
     };
     // As nn.MultiheadAttention: q is scaled before the product, the mask is added to the scores.
-    const at::Tensor q = head_split(0).mul(1.0 / std::sqrt(static_cast<double>(d)));
-    const at::Tensor k = head_split(1), v = head_split(2);
+    // Scores and softmax in f32 whatever the compute dtype: 77 tokens make them cheap, and a bf16
+    // logit keeps only 8 bits.
+    const at::Tensor q = head_split(0).to(at::kFloat).mul_(1.0 / std::sqrt(static_cast<double>(d)));
+    const at::Tensor k = head_split(1).to(at::kFloat), v = head_split(2);
     const at::Tensor scores = at::baddbmm(causal_mask, q, k.transpose(1, 2));
-    const at::Tensor o = at::bmm(at::softmax(scores, -1), v).view({b, heads, t, d}).permute({0, 2, 1, 3}).reshape({b, t, c});
+    const at::Tensor o = at::bmm(at::softmax(scores, -1).to(v.scalar_type()), v).view({b, heads, t, d}).permute({0, 2, 1, 3}).reshape({b, t, c});
     at::Tensor h = x + out_proj(o);
     return c_proj(at::gelu(c_fc(ln_2(h)))).add_(h);
   }
@@ -61,7 +63,7 @@ TextEncoder::TextEncoder(const TextConfig& c, Weights& w, const std::string& p) 
   m.ln_final = LayerNorm::take(w, p + "ln_final.", c.width);
   // Rebuilt here: the reference keeps it as a non-persistent buffer, so checkpoints lack it.
   m.causal_mask = at::full({c.context_length, c.context_length}, -std::numeric_limits<float>::infinity(),
-                           m.token_embedding.options())
+                           m.token_embedding.options().dtype(at::kFloat))
                       .triu_(1);
 }
 
@@ -85,7 +87,7 @@ at::Tensor TextEncoder::encode(const at::Tensor& tokens) const {
                      m.config.vocab_size);
   at::Tensor x = at::embedding(m.token_embedding, ids) + m.positional_embedding;
   for (const auto& block : m.blocks) x = block(x, m.causal_mask, m.config.heads);
-  return m.ln_final(x);
+  return m.ln_final(x).to(at::kFloat);
 }
 
 }  // namespace a3d::diffusion

@@ -140,7 +140,8 @@ struct TransformerBlock3D {
     at::Tensor projected = ff_proj(norm3(x));
     at::Tensor value = projected.narrow(-1, 0, 4 * c);
     at::Tensor gate = projected.narrow(-1, 4 * c, 4 * c);
-    return ff_out(value * at::gelu(gate)).add_(x);
+    at::Tensor gated = at::gelu(gate);
+    return ff_out(gated.mul_(value)).add_(x);
   }
 };
 
@@ -163,7 +164,8 @@ struct SpatialTransformer3D {
     h = proj_in(h);
     for (const auto& block : blocks) h = block(h, context, state);
     h = proj_out(h);
-    return h.view({n, hgt, wid, c}).permute({0, 3, 1, 2}).add(x).contiguous();
+    // Activations are channels-last, so both permutes around the transformer are views.
+    return h.view({n, hgt, wid, c}).permute({0, 3, 1, 2}).add(x).contiguous(at::MemoryFormat::ChannelsLast);
   }
 };
 
@@ -314,8 +316,9 @@ const AttentionOptions& MultiViewUNet::attention_options() const { return impl_-
 
 at::Tensor MultiViewUNet::embedding(const at::Tensor& timesteps, const std::optional<at::Tensor>& camera) const {
   const Impl& m = *impl_;
-  at::Tensor emb = m.time_embed2(at::silu(m.time_embed0(timestep_embedding(timesteps, m.config.model_channels))
-                                              .to(m.time_embed0.weight.scalar_type())));
+  const at::ScalarType dtype = m.time_embed0.weight.scalar_type();
+  at::Tensor emb =
+      m.time_embed2(at::silu(m.time_embed0(timestep_embedding(timesteps, m.config.model_channels).to(dtype))));
   if (camera) {
     if (!m.camera_embed0) invalid_argument("unet: a camera was given but this model has no camera embedding");
     emb = emb + (*m.camera_embed2)(at::silu((*m.camera_embed0)(camera->to(m.camera_embed0->weight.scalar_type()))));
@@ -357,7 +360,9 @@ at::Tensor MultiViewUNet::forward(const at::Tensor& x, const at::Tensor& timeste
     if (cancel != nullptr) cancel->throw_if_cancelled(where);
   };
   std::vector<at::Tensor> skips;
-  at::Tensor h = x.to(dtype).contiguous();
+  // Channels-last end to end: oneDNN's direct convolutions are about twice as fast on NHWC here
+  // (benchmarks/diffusion/REPORT.md), and GroupNorm, cat and upsampling keep the layout.
+  at::Tensor h = x.to(dtype).contiguous(at::MemoryFormat::ChannelsLast);
   for (const Block& b : m.input_blocks) {
     poll("unet input block");
     h = run_block(b, h, emb_silu, ctx, state);
@@ -371,7 +376,7 @@ at::Tensor MultiViewUNet::forward(const at::Tensor& x, const at::Tensor& timeste
     skips.pop_back();
     h = run_block(b, h, emb_silu, ctx, state);
   }
-  return m.out_conv(m.out_norm.silu(h));
+  return m.out_conv(m.out_norm.silu(h)).to(at::kFloat).contiguous();
 }
 
 }  // namespace a3d::diffusion

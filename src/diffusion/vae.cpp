@@ -50,12 +50,13 @@ struct AttnBlock {
   at::Tensor operator()(const at::Tensor& x) const {
     const int64_t n = x.size(0), c = x.size(1), hgt = x.size(2), wid = x.size(3);
     const at::Tensor h = norm(x);
-    auto tokens = [&](const Conv2d& conv) { return conv(h).view({n, c, hgt * wid}).transpose(1, 2); };
+    // Channels-last activations: NCHW → tokens [n, h·w, c] is a view.
+    auto tokens = [&](const Conv2d& conv) { return conv(h).permute({0, 2, 3, 1}).reshape({n, hgt * wid, c}); };
     const at::Tensor qt = tokens(q), kt = tokens(k), vt = tokens(v);
     const int64_t rows = n, keys = hgt * wid;
     const int64_t chunk = std::clamp<int64_t>((int64_t{128} << 20) / std::max<int64_t>(1, 8 * rows * keys), 1, keys);
     const at::Tensor o = attention(qt, kt, vt, 1.0 / std::sqrt(static_cast<double>(c)), chunk);
-    return proj_out(o.transpose(1, 2).reshape({n, c, hgt, wid})).add_(x);
+    return proj_out(o.reshape({n, hgt, wid, c}).permute({0, 3, 1, 2})).add_(x);
   }
 };
 
@@ -177,7 +178,9 @@ VaePosterior AutoencoderKL::encode(const at::Tensor& image) const {
     invalid_argument("vae encode: image must be [N, {}, H, W] with H, W divisible by {}, got {}", m.config.in_channels,
                      f, shape_of(image));
   if (!at::isfinite(image).all().item<bool>()) invalid_argument("vae encode: image contains NaN or Inf");
-  at::Tensor h = m.enc_conv_in(image.to(m.enc_conv_in.weight.scalar_type()).contiguous());
+  // Channels-last end to end, as in the UNet (oneDNN's fast layout).
+  at::Tensor h = m.enc_conv_in(
+      image.to(m.enc_conv_in.weight.scalar_type()).contiguous(at::MemoryFormat::ChannelsLast));
   for (const Stage& s : m.down) {
     h = m.run_stage(s, h);
     // Asymmetric padding (right and bottom by one), then a stride-2 conv without padding.
@@ -186,7 +189,7 @@ VaePosterior AutoencoderKL::encode(const at::Tensor& image) const {
   h = (*m.enc_mid2)((*m.enc_attn)((*m.enc_mid1)(h)));
   h = m.enc_conv_out(m.enc_norm_out.silu(h));
   VaePosterior post;
-  post.moments = m.quant_conv(h);
+  post.moments = m.quant_conv(h).to(at::kFloat).contiguous();
   const int64_t e = m.config.embed_dim;
   post.mean = post.moments.narrow(1, 0, e).contiguous();
   post.logvar = post.moments.narrow(1, e, e).clamp(-30.0, 20.0);
@@ -199,14 +202,15 @@ at::Tensor AutoencoderKL::decode(const at::Tensor& z) const {
   if (z.dim() != 4 || z.size(1) != m.config.embed_dim || z.size(0) == 0)
     invalid_argument("vae decode: z must be [N, {}, h, w], got {}", m.config.embed_dim, shape_of(z));
   if (!at::isfinite(z).all().item<bool>()) invalid_argument("vae decode: z contains NaN or Inf");
-  at::Tensor h = m.dec_conv_in(m.post_quant_conv(z.to(m.post_quant_conv.weight.scalar_type()).contiguous()));
+  at::Tensor h = m.dec_conv_in(
+      m.post_quant_conv(z.to(m.post_quant_conv.weight.scalar_type()).contiguous(at::MemoryFormat::ChannelsLast)));
   h = (*m.dec_mid2)((*m.dec_attn)((*m.dec_mid1)(h)));
   for (size_t level = m.up.size(); level-- > 0;) {
     const Stage& s = m.up[level];
     h = m.run_stage(s, h);
     if (s.resample) h = (*s.resample)(at::upsample_nearest2d(h, {h.size(2) * 2, h.size(3) * 2}));
   }
-  return m.dec_conv_out(m.dec_norm_out.silu(h));
+  return m.dec_conv_out(m.dec_norm_out.silu(h)).to(at::kFloat).contiguous();
 }
 
 }  // namespace a3d::diffusion
