@@ -1,5 +1,5 @@
 # Shaders: GLSL in shaders/, compiled at build time to SPIR-V headers embedded in the library.
-set(A3D_RENDER_SHADERS skin.comp visibility.vert visibility.frag)
+set(A3D_RENDER_SHADERS skin.vert visibility.vert visibility.frag)
 set(A3D_RENDER_SHADER_DIR ${CMAKE_CURRENT_BINARY_DIR}/spirv)
 set(A3D_RENDER_SHADER_HEADERS "")
 foreach(shader IN LISTS A3D_RENDER_SHADERS)

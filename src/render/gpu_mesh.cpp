@@ -138,7 +138,7 @@ std::shared_ptr<GpuMesh> upload_mesh(const VulkanDevice& device, const asset::As
     for (size_t t = first; t < last; ++t) tri_material[t] = static_cast<uint32_t>(s.material + 1);
   }
 
-  g->vertices = upload(device, verts, kStorage);
+  g->vertices = upload(device, verts, VK_BUFFER_USAGE_VERTEX_BUFFER_BIT);
   g->indices = upload(device, m.indices, kStorage | VK_BUFFER_USAGE_INDEX_BUFFER_BIT);
   g->tri_material = upload(device, tri_material, kStorage);
   g->shading = upload(device, shading, kStorage);

@@ -34,7 +34,9 @@ bool ViewImages::surface_point(int x, int y, asset::SurfacePoint* out) const {
 
 namespace {
 
-constexpr uint32_t kBindings = 4;  // vertices, joints (uniform), skinned, views
+// Descriptor bindings 1..3: joints (uniform), skinned vertices, views. (0 was the bind-space
+// vertices, which now arrive as vertex attributes.)
+constexpr uint32_t kFirstBinding = 1, kBindings = 4;
 constexpr uint32_t kJointBinding = 1;
 constexpr size_t kMaxJoints = 1024;  // skin.comp's uniform array
 constexpr uint32_t kPushBytes = 64;
@@ -141,9 +143,10 @@ class VulkanRenderer final : public Renderer {
  private:
   void create_layouts();
   void create_pipelines();
+  VkPipeline create_skin_pipeline();
   void ensure_buffer(Buffer& b, VkDeviceSize size, VkBufferUsageFlags usage);
   void ensure_atlas(int width, int height);
-  void update_descriptors(const GpuMesh& mesh);
+  void update_descriptors();
   struct Draw {
     uint32_t first_index = 0, index_count = 0;
   };
@@ -160,7 +163,8 @@ class VulkanRenderer final : public Renderer {
   VkPipelineLayout pipeline_layout_ = VK_NULL_HANDLE;
   VkDescriptorPool pool_ = VK_NULL_HANDLE;
   VkDescriptorSet set_ = VK_NULL_HANDLE;
-  VkRenderPass render_pass_ = VK_NULL_HANDLE;
+  VkRenderPass render_pass_ = VK_NULL_HANDLE, skin_pass_ = VK_NULL_HANDLE;
+  VkFramebuffer skin_framebuffer_ = VK_NULL_HANDLE;
   VkPipeline skin_ = VK_NULL_HANDLE, visibility_ = VK_NULL_HANDLE;
   VkCommandPool command_pool_ = VK_NULL_HANDLE;
   VkCommandBuffer cmd_ = VK_NULL_HANDLE;
@@ -222,6 +226,8 @@ VulkanRenderer::~VulkanRenderer() {
   vkDestroyCommandPool(d, command_pool_, nullptr);
   for (VkPipeline p : {skin_, visibility_})
     if (p) vkDestroyPipeline(d, p, nullptr);
+  vkDestroyFramebuffer(d, skin_framebuffer_, nullptr);
+  vkDestroyRenderPass(d, skin_pass_, nullptr);
   vkDestroyRenderPass(d, render_pass_, nullptr);
   vkDestroyDescriptorPool(d, pool_, nullptr);
   vkDestroyPipelineLayout(d, pipeline_layout_, nullptr);
@@ -241,16 +247,16 @@ RendererInfo VulkanRenderer::info() const {
 void VulkanRenderer::create_layouts() {
   VkDevice d = dev_.device();
   VkDescriptorSetLayoutBinding b[kBindings];
-  for (uint32_t i = 0; i < kBindings; ++i) {
+  for (uint32_t i = kFirstBinding; i < kBindings; ++i) {
     b[i] = {};
     b[i].binding = i;
     b[i].descriptorType = i == kJointBinding ? VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
     b[i].descriptorCount = 1;
-    b[i].stageFlags = VK_SHADER_STAGE_COMPUTE_BIT | VK_SHADER_STAGE_VERTEX_BIT;
+    b[i].stageFlags = VK_SHADER_STAGE_VERTEX_BIT;
   }
   VkDescriptorSetLayoutCreateInfo linfo{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
-  linfo.bindingCount = kBindings;
-  linfo.pBindings = b;
+  linfo.bindingCount = kBindings - kFirstBinding;
+  linfo.pBindings = b + kFirstBinding;
   vk_check(vkCreateDescriptorSetLayout(d, &linfo, nullptr, &set_layout_), "vkCreateDescriptorSetLayout");
   VkPushConstantRange range{kAllStages, 0, kPushBytes};
   VkPipelineLayoutCreateInfo pl{VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO};
@@ -317,27 +323,25 @@ void VulkanRenderer::create_layouts() {
   rp.dependencyCount = 2;
   rp.pDependencies = deps;
   vk_check(vkCreateRenderPass(d, &rp, nullptr, &render_pass_), "vkCreateRenderPass");
+
+  // Skinning pass: no attachments (the rasteriser is discarded), its results leave as stores.
+  VkSubpassDescription skin_sub{};
+  skin_sub.pipelineBindPoint = VK_PIPELINE_BIND_POINT_GRAPHICS;
+  VkRenderPassCreateInfo srp{VK_STRUCTURE_TYPE_RENDER_PASS_CREATE_INFO};
+  srp.subpassCount = 1;
+  srp.pSubpasses = &skin_sub;
+  vk_check(vkCreateRenderPass(d, &srp, nullptr, &skin_pass_), "vkCreateRenderPass");
+  VkFramebufferCreateInfo fb{VK_STRUCTURE_TYPE_FRAMEBUFFER_CREATE_INFO};
+  fb.renderPass = skin_pass_;
+  fb.width = fb.height = fb.layers = 1;
+  vk_check(vkCreateFramebuffer(d, &fb, nullptr, &skin_framebuffer_), "vkCreateFramebuffer");
 }
 
 void VulkanRenderer::create_pipelines() {
   VkDevice d = dev_.device();
   const auto t0 = std::chrono::steady_clock::now();
   auto module = [&](std::span<const uint32_t> code) { return dev_.create_shader(code.data(), code.size()); };
-  auto compute = [&](std::span<const uint32_t> code) {
-    VkShaderModule m = module(code);
-    VkComputePipelineCreateInfo info{VK_STRUCTURE_TYPE_COMPUTE_PIPELINE_CREATE_INFO};
-    info.stage = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO};
-    info.stage.stage = VK_SHADER_STAGE_COMPUTE_BIT;
-    info.stage.module = m;
-    info.stage.pName = "main";
-    info.layout = pipeline_layout_;
-    VkPipeline p = VK_NULL_HANDLE;
-    const VkResult r = vkCreateComputePipelines(d, VK_NULL_HANDLE, 1, &info, nullptr, &p);
-    vkDestroyShaderModule(d, m, nullptr);
-    vk_check(r, "vkCreateComputePipelines");
-    return p;
-  };
-  skin_ = compute(spirv::skin_comp());
+  skin_ = create_skin_pipeline();
 
   VkShaderModule vs = module(spirv::visibility_vert()), fs = module(spirv::visibility_frag());
   VkPipelineShaderStageCreateInfo stages[2] = {{VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO},
@@ -402,6 +406,47 @@ void VulkanRenderer::create_pipelines() {
                std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
 }
 
+// One point per vertex, bind-space attributes in, skinned vertices stored, nothing rasterised.
+VkPipeline VulkanRenderer::create_skin_pipeline() {
+  VkDevice d = dev_.device();
+  VkShaderModule vs = dev_.create_shader(spirv::skin_vert().data(), spirv::skin_vert().size());
+  VkPipelineShaderStageCreateInfo stage{VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO};
+  stage.stage = VK_SHADER_STAGE_VERTEX_BIT;
+  stage.module = vs;
+  stage.pName = "main";
+  const VkVertexInputBindingDescription bind{0, sizeof(gpu::VertexIn), VK_VERTEX_INPUT_RATE_VERTEX};
+  const VkVertexInputAttributeDescription attr[5] = {
+      {0, 0, VK_FORMAT_R32G32B32A32_SFLOAT, offsetof(gpu::VertexIn, position)},
+      {1, 0, VK_FORMAT_R32G32B32A32_SFLOAT, offsetof(gpu::VertexIn, normal)},
+      {2, 0, VK_FORMAT_R32G32B32A32_UINT, offsetof(gpu::VertexIn, joints)},
+      {3, 0, VK_FORMAT_R32G32B32A32_SFLOAT, offsetof(gpu::VertexIn, weights0)},
+      {4, 0, VK_FORMAT_R32G32B32A32_SFLOAT, offsetof(gpu::VertexIn, weights1)}};
+  VkPipelineVertexInputStateCreateInfo vin{VK_STRUCTURE_TYPE_PIPELINE_VERTEX_INPUT_STATE_CREATE_INFO};
+  vin.vertexBindingDescriptionCount = 1;
+  vin.pVertexBindingDescriptions = &bind;
+  vin.vertexAttributeDescriptionCount = 5;
+  vin.pVertexAttributeDescriptions = attr;
+  VkPipelineInputAssemblyStateCreateInfo ia{VK_STRUCTURE_TYPE_PIPELINE_INPUT_ASSEMBLY_STATE_CREATE_INFO};
+  ia.topology = VK_PRIMITIVE_TOPOLOGY_POINT_LIST;
+  VkPipelineRasterizationStateCreateInfo rs{VK_STRUCTURE_TYPE_PIPELINE_RASTERIZATION_STATE_CREATE_INFO};
+  rs.rasterizerDiscardEnable = VK_TRUE;
+  rs.polygonMode = VK_POLYGON_MODE_FILL;
+  rs.lineWidth = 1.0f;
+  VkGraphicsPipelineCreateInfo gp{VK_STRUCTURE_TYPE_GRAPHICS_PIPELINE_CREATE_INFO};
+  gp.stageCount = 1;
+  gp.pStages = &stage;
+  gp.pVertexInputState = &vin;
+  gp.pInputAssemblyState = &ia;
+  gp.pRasterizationState = &rs;
+  gp.layout = pipeline_layout_;
+  gp.renderPass = skin_pass_;
+  VkPipeline p = VK_NULL_HANDLE;
+  const VkResult r = vkCreateGraphicsPipelines(d, VK_NULL_HANDLE, 1, &gp, nullptr, &p);
+  vkDestroyShaderModule(d, vs, nullptr);
+  vk_check(r, "vkCreateGraphicsPipelines (skinning)");
+  return p;
+}
+
 void VulkanRenderer::ensure_buffer(Buffer& b, VkDeviceSize size, VkBufferUsageFlags usage) {
   if (b.buffer && b.size >= size) return;
   b = dev_.create_buffer(std::max<VkDeviceSize>(size, b.size + b.size / 2), usage);
@@ -428,11 +473,11 @@ void VulkanRenderer::ensure_atlas(int width, int height) {
   vk_check(vkCreateFramebuffer(dev_.device(), &info, nullptr, &framebuffer_), "vkCreateFramebuffer");
 }
 
-void VulkanRenderer::update_descriptors(const GpuMesh& mesh) {
-  const VkBuffer buffers[kBindings] = {mesh.vertices.buffer, joints_.buffer, skinned_.buffer, views_.buffer};
+void VulkanRenderer::update_descriptors() {
+  const VkBuffer buffers[kBindings] = {VK_NULL_HANDLE, joints_.buffer, skinned_.buffer, views_.buffer};
   VkDescriptorBufferInfo binfo[kBindings];
   VkWriteDescriptorSet writes[kBindings];
-  for (uint32_t i = 0; i < kBindings; ++i) {
+  for (uint32_t i = kFirstBinding; i < kBindings; ++i) {
     binfo[i] = {buffers[i], 0, VK_WHOLE_SIZE};
     if (i == kJointBinding) binfo[i].range = kMaxJoints * 64;
     writes[i] = {VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET};
@@ -442,7 +487,7 @@ void VulkanRenderer::update_descriptors(const GpuMesh& mesh) {
     writes[i].descriptorType = i == kJointBinding ? VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
     writes[i].pBufferInfo = &binfo[i];
   }
-  vkUpdateDescriptorSets(dev_.device(), kBindings, writes, 0, nullptr);
+  vkUpdateDescriptorSets(dev_.device(), kBindings - kFirstBinding, writes + kFirstBinding, 0, nullptr);
 }
 
 void VulkanRenderer::begin_commands() {
@@ -467,17 +512,25 @@ void VulkanRenderer::submit_and_wait() {
 void VulkanRenderer::record_skin(const GpuMesh& mesh, const Framing& framing) {
   VkCommandBuffer c = cmd_;
   begin_commands();
-  vkCmdBindDescriptorSets(c, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline_layout_, 0, 1, &set_, 0, nullptr);
+  VkRenderPassBeginInfo rp{VK_STRUCTURE_TYPE_RENDER_PASS_BEGIN_INFO};
+  rp.renderPass = skin_pass_;
+  rp.framebuffer = skin_framebuffer_;
+  rp.renderArea = {{0, 0}, {1, 1}};
+  vkCmdBeginRenderPass(c, &rp, VK_SUBPASS_CONTENTS_INLINE);
+  vkCmdBindPipeline(c, VK_PIPELINE_BIND_POINT_GRAPHICS, skin_);
+  vkCmdBindDescriptorSets(c, VK_PIPELINE_BIND_POINT_GRAPHICS, pipeline_layout_, 0, 1, &set_, 0, nullptr);
   gpu::SkinPush sp{{framing.scale, framing.offset.x(), framing.offset.y(), framing.offset.z()},
                    mesh.vertex_count, mesh.influences};
-  vkCmdBindPipeline(c, VK_PIPELINE_BIND_POINT_COMPUTE, skin_);
   vkCmdPushConstants(c, pipeline_layout_, kAllStages, 0, sizeof sp, &sp);
-  vkCmdDispatch(c, (mesh.vertex_count + 63) / 64, 1, 1);
+  const VkDeviceSize zero = 0;
+  vkCmdBindVertexBuffers(c, 0, 1, &mesh.vertices.buffer, &zero);
+  vkCmdDraw(c, mesh.vertex_count, 1, 0, 0);
+  vkCmdEndRenderPass(c);
   // The host culls with the skinned positions; the visibility pass reads them as vertices.
   VkMemoryBarrier skinned{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
   skinned.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT;
   skinned.dstAccessMask = VK_ACCESS_VERTEX_ATTRIBUTE_READ_BIT | VK_ACCESS_HOST_READ_BIT;
-  vkCmdPipelineBarrier(c, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT,
+  vkCmdPipelineBarrier(c, VK_PIPELINE_STAGE_VERTEX_SHADER_BIT,
                        VK_PIPELINE_STAGE_VERTEX_INPUT_BIT | VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &skinned, 0, nullptr, 0,
                        nullptr);
 }
@@ -611,7 +664,7 @@ std::vector<ViewImages> VulkanRenderer::render_skinned(const asset::Asset& asset
     const int k = v % atlas.views_per_batch;
     vd[v] = view_data(cameras[v], v, (k % atlas.cols) * w, (k / atlas.cols) * h);
   }
-  update_descriptors(*mesh);
+  update_descriptors();
 
   const int threads = std::min(n, resolve(config_.threads).render);
   auto parallel_views = [&](const std::function<void(int view, int thread)>& fn) {

@@ -6,8 +6,9 @@
 //
 // Device: Mesa lavapipe (llvmpipe, CPU) by default, any Vulkan 1.1 device by name or index.
 // Geometry is uploaded once per asset (cache keyed by Asset::content_hash, bounded in bytes) and
-// every pose after that only uploads joint matrices. The device skins (compute, once per pose)
-// and rasterises triangle ids of all views into one atlas; the host resolves ids into the
+// every pose after that only uploads joint matrices. The device skins in the vertex stage (once
+// per pose, bind-space vertices as attributes, joint matrices in a uniform buffer) and rasterises
+// triangle ids of all views into one atlas; the host resolves ids into the
 // buffers (see host_resolve.h for why). Safe to call from several threads at once
 // (calls are serialised on the one device queue; lavapipe itself uses ThreadSettings::render
 // threads).
@@ -79,7 +80,7 @@ struct ViewImages {
 struct RenderStats {
   double upload_ms = 0;    // mesh upload (0 on a cache hit)
   double prepare_ms = 0;   // validation, joint/camera upload, command recording
-  double skin_ms = 0;      // skinning submission (compute pass), submit → fence
+  double skin_ms = 0;      // skinning submission (vertex-stage pass), submit → fence
   double cull_ms = 0;      // host: per-view culling of triangles that cannot cover a pixel centre
   double device_ms = 0;    // visibility submission, submit → fence; of which (device timestamps):
   double raster_ms = 0;    //   visibility passes of all views,

@@ -7,7 +7,7 @@
 
 namespace a3d::render::spirv {
 
-std::span<const uint32_t> skin_comp();
+std::span<const uint32_t> skin_vert();
 std::span<const uint32_t> visibility_vert();
 std::span<const uint32_t> visibility_frag();
 

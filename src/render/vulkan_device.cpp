@@ -156,9 +156,10 @@ VulkanDevice::VulkanDevice(const std::string& selector) {
 
     VkPhysicalDeviceFeatures features{};
     vkGetPhysicalDeviceFeatures(physical_, &features);
-    if (!features.geometryShader)
+    if (!features.geometryShader || !features.vertexPipelineStoresAndAtomics)
       fail(ErrorCode::kUnavailable,
-           "Vulkan device '{}' lacks the geometryShader feature (needed for gl_PrimitiveID)",
+           "Vulkan device '{}' lacks the geometryShader feature (needed for gl_PrimitiveID) or "
+           "vertexPipelineStoresAndAtomics (vertex-shader skinning)",
            properties_.deviceName);
 
     uint32_t nq = 0;
@@ -184,6 +185,7 @@ VulkanDevice::VulkanDevice(const std::string& selector) {
     qinfo.pQueuePriorities = &priority;
     VkPhysicalDeviceFeatures enabled{};
     enabled.geometryShader = VK_TRUE;
+    enabled.vertexPipelineStoresAndAtomics = VK_TRUE;
     VkDeviceCreateInfo dinfo{VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO};
     dinfo.queueCreateInfoCount = 1;
     dinfo.pQueueCreateInfos = &qinfo;

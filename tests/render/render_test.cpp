@@ -218,6 +218,31 @@ TEST(Renderer, CachesUploadsAndIsSafeAcrossThreads) {
     }
 }
 
+// Geometry goes up once; a new pose only changes the joint matrices the vertex stage skins with.
+TEST(Renderer, PosesRenderWithoutReupload) {
+  render::RendererConfig config;
+  config.max_image_size = 128;
+  auto r = Renderer::create(config);
+  asset::Asset a = test::make_bendy_cylinder();
+  const Framing f = rest_framing(a);
+  const std::vector<Camera> cams = render::reference_views(4, 96);
+  const asset::Pose rest = asset::rest_pose(a.tree);
+  asset::Pose bent = rest;
+  bent.local[1].rotation = Eigen::AngleAxisf(1.0f, Eigen::Vector3f::UnitZ());
+  const auto first = r->render(a, rest, f, cams);
+  EXPECT_GT(r->last_stats().upload_ms, 0.0);
+  const auto posed = r->render(a, bent, f, cams);
+  EXPECT_EQ(r->last_stats().upload_ms, 0.0);
+  const auto again = r->render(a, rest, f, cams);
+  EXPECT_EQ(r->last_stats().upload_ms, 0.0);
+  EXPECT_EQ(r->cached_meshes(), 1u);
+  check_views(posed, cams, framed_vertices(a, bent, f), a.mesh.indices, 0.995, "bent");
+  for (size_t v = 0; v < cams.size(); ++v) {
+    EXPECT_LT(test::mask_iou(first[v].mask, posed[v].mask), 0.98) << "the pose must show";
+    EXPECT_EQ(cv::norm(first[v].triangle, again[v].triangle, cv::NORM_INF), 0.0);
+  }
+}
+
 TEST(Renderer, ManyViewsSplitIntoBatchesRenderLikeOne) {
   asset::Asset a = test::make_bendy_cylinder();
   const Framing f = rest_framing(a);
