@@ -5,6 +5,7 @@
 //   bench_diffusion --case text --batch 2
 //   bench_diffusion --case sgemm
 //   bench_diffusion --case micro          (f32 vs bf16 conv / matmul kernels of the issue)
+//   bench_diffusion --case accuracy-unet|accuracy-vae|accuracy-text --batch N   (bf16 vs f32 error)
 //   any case: --precision f32|bf16|auto   (default f32)
 // Prints one line per measurement: seconds, GFLOP (counted analytically from the config), GFLOP/s,
 // % of sgemm peak, peak RSS.
@@ -12,6 +13,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -275,6 +277,16 @@ void micro_kernels() {
   }
 }
 
+// bf16 against f32 on the same seeded random weights (the bf16 model is the f32 one rounded at
+// load): relative L2 and max |diff| / max |f32| of one module call.
+void print_error(const std::string& what, const at::Tensor& bf16, const at::Tensor& f32) {
+  const at::Tensor a = bf16.to(at::kDouble), b = f32.to(at::kDouble);
+  const double rel = (a - b).norm().item<double>() / b.norm().item<double>();
+  const double max_rel = (a - b).abs().max().item<double>() / b.abs().max().item<double>();
+  std::printf("accuracy %-24s bf16 vs f32: rel L2 %.4g, max |diff| / max |f32| %.4g\n", what.c_str(), rel, max_rel);
+  std::fflush(stdout);
+}
+
 std::map<std::string, std::string> parse(int argc, char** argv) {
   std::map<std::string, std::string> o;
   for (int i = 1; i + 1 < argc; i += 2) {
@@ -318,6 +330,35 @@ int main(int argc, char** argv) {
   if (which == "sgemm") return 0;
 
   const ModelConfig config = full_size_config();
+  if (which == "accuracy-unet" || which == "accuracy-vae" || which == "accuracy-text") {
+    at::NoGradGuard no_grad;
+    ModelParts parts;
+    parts.tokenizer = false;
+    parts.unet = which == "accuracy-unet";
+    parts.vae_encoder = false;
+    parts.vae_decoder = which == "accuracy-vae";
+    parts.text = which == "accuracy-text";
+    std::vector<at::Tensor> outputs;
+    at::manual_seed(0);
+    const at::Tensor x = at::randn({batch, 4, 32, 32}), ctx = at::randn({batch, 77, config.unet.context_dim});
+    const at::Tensor cam = at::randn({batch, config.unet.camera_dim}), t = at::full({batch}, 501, at::kLong);
+    const at::Tensor z = at::randn({batch, 4, 32, 32}), tokens = at::randint(0, 49406, {batch, 77}, at::kLong);
+    for (const Precision p : {Precision::kF32, Precision::kBF16}) {
+      parts.precision = p;
+      // One model at a time keeps the peak at one model's weights.
+      const MvDreamModel model = MvDreamModel::random(config, 1234, parts);
+      if (parts.unet) outputs.push_back(model.unet().forward(x, t, ctx, cam, std::min<int64_t>(batch, 8)));
+      if (parts.vae_decoder) outputs.push_back(model.vae().decode(z));
+      if (parts.text) outputs.push_back(model.text().encode(tokens));
+    }
+    print_error(which.substr(9) + " batch " + std::to_string(batch), outputs[1], outputs[0]);
+    if (parts.vae_decoder) {
+      const double mse = (outputs[1].clamp(-1, 1) - outputs[0].clamp(-1, 1)).pow(2).mean().item<double>() / 4.0;
+      std::printf("accuracy vae decode PSNR (images in [0,1]) %.2f dB\n", 10.0 * std::log10(1.0 / mse));
+    }
+    std::printf("peak RSS %.2f GB\n", peak_rss_gb());
+    return 0;
+  }
   ModelParts parts;
   parts.unet = which == "unet";
   parts.vae_encoder = which == "vae-encode";

@@ -326,10 +326,24 @@ at::Tensor MultiViewUNet::embedding(const at::Tensor& timesteps, const std::opti
   return emb;
 }
 
+int MultiViewUNet::num_output_blocks() const { return static_cast<int>(impl_->output_blocks.size()); }
+
 at::Tensor MultiViewUNet::forward(const at::Tensor& x, const at::Tensor& timesteps, const at::Tensor& context,
                                   const std::optional<at::Tensor>& camera, int64_t num_frames,
                                   const SelfAttentionHook& hook, const CancellationToken* cancel) const {
+  std::vector<at::Tensor> none;
+  return forward_features(x, timesteps, context, camera, num_frames, {}, none, hook, cancel);
+}
+
+at::Tensor MultiViewUNet::forward_features(const at::Tensor& x, const at::Tensor& timesteps, const at::Tensor& context,
+                                           const std::optional<at::Tensor>& camera, int64_t num_frames,
+                                           const std::vector<int>& feature_blocks, std::vector<at::Tensor>& features,
+                                           const SelfAttentionHook& hook, const CancellationToken* cancel) const {
   const Impl& m = *impl_;
+  for (const int k : feature_blocks)
+    if (k < 0 || k >= num_output_blocks())
+      invalid_argument("unet: feature block {} is not an output block (0..{})", k, num_output_blocks() - 1);
+  features.assign(feature_blocks.size(), at::Tensor());
   const UNetConfig& c = m.config;
   if (x.dim() != 4 || x.size(1) != c.in_channels)
     invalid_argument("unet: x must be [N, {}, H, W], got {}", c.in_channels, shape_of(x));
@@ -370,11 +384,13 @@ at::Tensor MultiViewUNet::forward(const at::Tensor& x, const at::Tensor& timeste
   }
   poll("unet middle block");
   h = run_block(m.middle_block, h, emb_silu, ctx, state);
-  for (const Block& b : m.output_blocks) {
+  for (size_t k = 0; k < m.output_blocks.size(); ++k) {
     poll("unet output block");
     h = at::cat({h, skips.back()}, 1);
     skips.pop_back();
-    h = run_block(b, h, emb_silu, ctx, state);
+    h = run_block(m.output_blocks[k], h, emb_silu, ctx, state);
+    for (size_t i = 0; i < feature_blocks.size(); ++i)
+      if (feature_blocks[i] == static_cast<int>(k)) features[i] = h.to(at::kFloat).contiguous();
   }
   return m.out_conv(m.out_norm.silu(h)).to(at::kFloat).contiguous();
 }

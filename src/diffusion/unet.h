@@ -7,6 +7,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <ATen/ATen.h>
 
@@ -44,6 +45,18 @@ class MultiViewUNet {
                      const std::optional<at::Tensor>& camera, int64_t num_frames,
                      const SelfAttentionHook& hook = nullptr,
                      const CancellationToken* cancel = nullptr) const;
+
+  // forward(), also returning the decoder's feature maps: features[i] is the output of
+  // output_blocks[feature_blocks[i]] (after its upsample, if it has one), f32 NCHW
+  // [N, C_k, H_k, W_k]. eps is the same as forward()'s. Indices must lie in
+  // [0, num_output_blocks()); kInvalidArgument names a bad one. (The keypoints room's diffusion
+  // features, keypoints-spec.md, without an attention hook.)
+  at::Tensor forward_features(const at::Tensor& x, const at::Tensor& timesteps, const at::Tensor& context,
+                              const std::optional<at::Tensor>& camera, int64_t num_frames,
+                              const std::vector<int>& feature_blocks, std::vector<at::Tensor>& features,
+                              const SelfAttentionHook& hook = nullptr,
+                              const CancellationToken* cancel = nullptr) const;
+  int num_output_blocks() const;
 
   // time_embed(timestep_embedding(t)) (+ camera_embed(camera)): [N, time_embed_dim].
   at::Tensor embedding(const at::Tensor& timesteps, const std::optional<at::Tensor>& camera) const;
