@@ -48,6 +48,7 @@ add_library(a3d_server STATIC
   job_manager.cpp
   stages.cpp
   diagnostic_stage.cpp
+  resident.cpp
   auth.cpp
   metrics.cpp
   metrics_http.cpp
@@ -66,8 +67,8 @@ get_target_property(A3D_ASSET_SOURCES a3d_asset SOURCES)
 option(A3D_SERVER_WITH_RENDER "Serve the Render stage when src/render has its renderer" ON)
 if(A3D_SERVER_WITH_RENDER AND A3D_RENDER_SOURCES MATCHES "renderer\\.cpp"
    AND A3D_ASSET_SOURCES MATCHES "gltf_io\\.cpp")
-  target_sources(a3d_server PRIVATE render_stage.cpp stage_views.cpp)
-  target_link_libraries(a3d_server PRIVATE a3d_render a3d_asset)
+  target_sources(a3d_server PRIVATE render_stage.cpp stage_views.cpp image_codec.cpp)
+  target_link_libraries(a3d_server PRIVATE a3d_render a3d_asset PUBLIC a3d_opencv)
   # PUBLIC: the tests check the Render RPC for real when it is built in.
   target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_RENDER=1)
   set(A3D_SERVER_RENDER_BUILT ON)
@@ -79,6 +80,23 @@ if(A3D_SERVER_WITH_SOLVE AND A3D_SERVER_RENDER_BUILT AND TARGET a3d_solve)
     target_sources(a3d_server PRIVATE solve_stage.cpp)
     target_link_libraries(a3d_server PRIVATE a3d_solve)
     target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_SOLVE=1)
+  endif()
+endif()
+
+# DetectKeypoints, Generate and Articulate: the model rooms (keypoints, diffusion RSActrl, the
+# pipeline) and the resident MVDream model. Only these files include libtorch headers.
+option(A3D_SERVER_WITH_MODELS "Serve DetectKeypoints, Generate and Articulate when their rooms are built" ON)
+if(A3D_SERVER_WITH_MODELS AND A3D_SERVER_RENDER_BUILT AND TARGET a3d_pipeline AND TARGET a3d_diffusion
+   AND TARGET a3d_keypoints)
+  target_sources(a3d_server PRIVATE stage_convert.cpp keypoints_stage.cpp generate_stage.cpp
+                 articulate_stage.cpp resident_model.cpp)
+  target_link_libraries(a3d_server PRIVATE a3d_pipeline a3d_keypoints a3d_diffusion ${TORCH_LIBRARIES})
+  target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_KEYPOINTS=1 A3D_SERVER_HAVE_GENERATE=1
+                             A3D_SERVER_HAVE_ARTICULATE=1)
+  # Articulate's text mode plugs in once the pipeline room has it.
+  get_target_property(A3D_PIPELINE_SOURCES a3d_pipeline SOURCES)
+  if(A3D_PIPELINE_SOURCES MATCHES "text_mode\\.cpp")
+    target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_TEXT_MODE=1)
   endif()
 endif()
 

@@ -70,6 +70,13 @@ bool AssetStore::contains(const std::string& sha256) const {
 }
 
 std::string AssetStore::put(const std::string& bytes, bool* already_present) {
+  // Content-addressed: an asset already stored is not written again (the common case of many
+  // jobs on one asset sent inline).
+  const std::string digest = sha256_hex(bytes);
+  if (contains(digest)) {
+    if (already_present) *already_present = true;
+    return digest;
+  }
   Upload upload(*this, static_cast<int64_t>(bytes.size()));
   upload.append(bytes);
   return upload.commit(already_present);

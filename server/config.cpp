@@ -31,6 +31,7 @@ const Setting kSettings[] = {
     {"port_file", &ServerConfig::port_file, "write the bound gRPC port to this file"},
     {"data_dir", &ServerConfig::data_dir, "job store, results and uploaded assets"},
     {"model_dir", &ServerConfig::model_dir, "model directory (model.json + weights)"},
+    {"model_precision", &ServerConfig::model_precision, "diffusion weights/compute: f32 | bf16 | auto"},
     {"heavy_slots", &ServerConfig::heavy_slots, "concurrent heavy (diffusion) jobs"},
     {"light_workers", &ServerConfig::light_workers, "workers for render/keypoints/solve"},
     {"intra_op_threads", &ServerConfig::intra_op_threads, "threads per heavy job, 0 = auto"},
@@ -263,6 +264,8 @@ void validate(const ServerConfig& c) {
           "tls_cert_file and tls_key_file must be set together");
   A3D_REQUIRE(c.tls_client_ca_file.empty() || !c.tls_cert_file.empty(),
           "tls_client_ca_file (mutual TLS) needs tls_cert_file and tls_key_file");
+  A3D_REQUIRE(c.model_precision == "f32" || c.model_precision == "bf16" || c.model_precision == "auto",
+          "model_precision: '{}' is not f32, bf16 or auto", c.model_precision);
   A3D_REQUIRE(c.log_format == "text" || c.log_format == "json", "log_format: '{}' is not text or json",
           c.log_format);
   static const char* kLevels[] = {"trace", "debug", "info", "warn", "error", "critical", "off"};

@@ -18,6 +18,7 @@ struct ServerConfig {
   // Storage
   std::string data_dir = "a3d-data";     // job store (SQLite), results, uploaded assets
   std::string model_dir;                 // model directory (design §3); "" = no diffusion model
+  std::string model_precision = "auto";  // f32 | bf16 | auto (resolved at load, see GetServerInfo)
   // Scheduler
   int heavy_slots = 1;        // concurrent heavy jobs (diffusion, articulate)
   int light_workers = 2;      // pool for render / keypoints / solve

@@ -78,7 +78,7 @@ class JobManager::Context final : public JobContext {
   Context(JobManager& manager, Job& job) : manager_(manager), job_(job) {}
   const std::string& job_id() const override { return job_.id(); }
   const CancellationToken& token() const override { return job_.token(); }
-  void progress(const ProgressEvent& e) override {
+  void progress(const ProgressEvent& e, const pb::Image* preview) override {
     pb::JobEvent event;
     pb::Progress* p = event.mutable_progress();
     p->set_stage(e.stage);
@@ -89,10 +89,15 @@ class JobManager::Context final : public JobContext {
     p->set_eta_s(e.eta_s);
     p->set_message(e.message);
     for (const auto& [k, v] : e.metrics) (*p->mutable_metrics())[k] = v;
+    if (preview) *p->mutable_preview() = *preview;
     manager_.metrics_.increment("a3d_stage_steps_total", {{"stage", e.stage}});
     manager_.publish(job_, std::move(event));
   }
   void emit(pb::JobEvent event) override { manager_.publish(job_, std::move(event)); }
+  void emit_result_part(pb::JobEvent event) override {
+    event.set_payload_in_result(true);
+    manager_.publish(job_, std::move(event), /*durable_payload=*/false);
+  }
 
  private:
   JobManager& manager_;
@@ -113,7 +118,7 @@ JobManager::JobManager(const ServerConfig& config, JobStore& store, const StageR
   metrics_.describe("a3d_job_duration_seconds", T::kHistogram, "Running time of jobs, by kind");
   metrics_.describe("a3d_job_queue_seconds", T::kHistogram, "Time jobs waited in the queue");
   metrics_.describe("a3d_stage_steps_total", T::kCounter,
-                    "Progress steps by stage (rate() of stage=\"articulation\" is DDIM steps/s)");
+                    "Progress steps by stage (rate() of stage=\"rsactrl\" is DDIM steps/s)");
   std::lock_guard lock(mu_);
   update_gauges_locked();
 }
@@ -343,12 +348,27 @@ void JobManager::run(const std::shared_ptr<Job>& job) {
   mean_job_s_ = 0.8 * mean_job_s_ + 0.2 * seconds;
 }
 
-void JobManager::publish(Job& job, pb::JobEvent event) {
+namespace {
+// The header of an event whose images live in the result (see JobContext::emit_result_part).
+pb::JobEvent without_payload(const pb::JobEvent& event) {
+  pb::JobEvent header = event;
+  if (header.has_view()) {
+    pb::RenderedView* view = header.mutable_view();
+    for (pb::Image* image : {view->mutable_color(), view->mutable_mask(), view->mutable_depth(),
+                             view->mutable_triangle_id(), view->mutable_barycentrics()})
+      image->clear_data();
+  }
+  if (header.has_progress()) header.mutable_progress()->clear_preview();
+  return header;
+}
+}  // namespace
+
+void JobManager::publish(Job& job, pb::JobEvent event, bool durable_payload) {
   std::lock_guard lock(job.mu_);
   event.set_job_id(job.id());
   event.set_sequence(job.info_.last_sequence() + 1);
   event.set_unix_ms(now_unix_ms());
-  store_.append_event(event);
+  store_.append_event(durable_payload ? event : without_payload(event));
   job.info_.set_last_sequence(event.sequence());
   job.events_.push_back(std::move(event));
   job.changed_.notify_all();

@@ -118,7 +118,8 @@ class JobManager {
   void run(const std::shared_ptr<Job>& job);
   void enqueue_locked(const std::shared_ptr<Job>& job);
   // Appends one event to the job's log: numbered, stored, then visible to watchers.
-  void publish(Job& job, pb::JobEvent event);
+  // `durable_payload` false: the store gets the event without its images (they are in the result).
+  void publish(Job& job, pb::JobEvent event, bool durable_payload = true);
   void change_state(Job& job, pb::JobState state, const pb::JobError* error = nullptr,
                     int64_t result_bytes = 0);
   void remember_locked(const std::shared_ptr<Job>& job);

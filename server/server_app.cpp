@@ -16,6 +16,7 @@
 #include "server/job_manager.h"
 #include "server/job_store.h"
 #include "server/metrics.h"
+#include "server/resident.h"
 #include "server/service.h"
 #include "server/stage.h"
 
@@ -84,7 +85,7 @@ void ServerApp::start() {
 
   p.store = std::make_unique<JobStore>(config_.data_dir);
   p.assets = std::make_unique<AssetStore>(config_.data_dir + "/assets");
-  StageEnvironment environment{&config_, threads, p.assets.get()};
+  StageEnvironment environment{&config_, threads, p.assets.get(), load_resident(config_, threads)};
   p.stages = make_stage_registry(environment);
   p.jobs = std::make_unique<JobManager>(config_, *p.store, p.stages, p.metrics);
   p.service = std::make_unique<Articulate3DService>(config_, *p.jobs, *p.assets, p.stages, p.auth,

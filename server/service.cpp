@@ -113,6 +113,7 @@ grpc::Status Articulate3DService::stage_call(grpc::ServerContext* context, pb::J
     case pb::JobRequest::kRender: canonicalize_asset(request.mutable_render()->mutable_asset()); break;
     case pb::JobRequest::kGenerate: canonicalize_asset(request.mutable_generate()->mutable_asset()); break;
     case pb::JobRequest::kSolve: canonicalize_asset(request.mutable_solve()->mutable_asset()); break;
+    case pb::JobRequest::kKeypoints: canonicalize_asset(request.mutable_keypoints()->mutable_asset()); break;
     case pb::JobRequest::kArticulate: canonicalize_asset(request.mutable_articulate()->mutable_asset()); break;
     default: break;
   }
@@ -365,12 +366,15 @@ grpc::Status Articulate3DService::GetServerInfo(grpc::ServerContext* context,
         info->set_detail(d.missing_detail);
       }
     }
-    if (!config_.model_dir.empty()) {
+    if (const Resident* resident = stages_.resident(); resident && !config_.model_dir.empty()) {
+      const ResidentModel& m = resident->mvdream_info;
       pb::ModelInfo* model = response->add_models();
-      model->set_name("mvdream");
-      model->set_path(config_.model_dir);
-      std::ifstream in(config_.model_dir + "/model.json");
-      if (in) model->set_config_json(std::string(std::istreambuf_iterator<char>(in), {}));
+      model->set_name(m.name);
+      model->set_path(m.path);
+      model->set_config_json(m.config_json);
+      model->set_loaded(m.loaded);
+      model->set_detail(m.detail);
+      model->set_precision(m.precision);
     }
     pb::Limits* limits = response->mutable_limits();
     limits->set_max_message_bytes(config_.max_message_bytes);

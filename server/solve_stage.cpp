@@ -18,7 +18,7 @@ class SolveStage final : public Stage {
  public:
   explicit SolveStage(const StageEnvironment& environment)
       : config_(*environment.config), assets_(*environment.assets),
-        threads_(environment.threads.solve) {}
+        resident_(environment.resident), threads_(environment.threads.solve) {}
 
   std::string name() const override { return "solve"; }
   pb::JobKind kind() const override { return pb::JOB_KIND_SOLVE_POSE; }
@@ -48,8 +48,8 @@ class SolveStage final : public Stage {
 
   pb::JobResult run(const pb::JobRequest& request, JobContext& context) override {
     const pb::SolvePoseRequest& r = request.solve();
-    const asset::Asset loaded =
-        load_request_asset(asset_bytes(r.asset(), assets_), r.asset().filename(), config_.max_asset_bytes);
+    const auto shared = resident_->assets.get(r.asset(), assets_, config_.max_asset_bytes);
+    const asset::Asset& loaded = *shared;
     const std::vector<render::Camera> cameras = view_cameras(r.views());
     solve::SolveInput input;
     input.asset = &loaded;
@@ -97,6 +97,7 @@ class SolveStage final : public Stage {
  private:
   const ServerConfig& config_;
   const AssetStore& assets_;
+  std::shared_ptr<Resident> resident_;
   int threads_;
 };
 

@@ -13,6 +13,7 @@
 #include "core/progress.h"
 #include "core/threads.h"
 #include "server/config.h"
+#include "server/resident.h"
 
 namespace a3d::server {
 
@@ -25,10 +26,14 @@ class JobContext {
   virtual ~JobContext() = default;
   virtual const std::string& job_id() const = 0;
   virtual const CancellationToken& token() const = 0;
-  // One Progress event in the job's log (and one step on the stage's metrics).
-  virtual void progress(const ProgressEvent& event) = 0;
+  // One Progress event in the job's log (and one step on the stage's metrics), optionally with a
+  // low-res preview image.
+  virtual void progress(const ProgressEvent& event, const pb::Image* preview = nullptr) = 0;
   // A partial output (a rendered view, one view's keypoints), in order, before the result.
   virtual void emit(pb::JobEvent event) = 0;
+  // The same for a partial output that the result repeats: watchers get it whole, the durable
+  // log keeps only its header (the images are stored once, in the result).
+  virtual void emit_result_part(pb::JobEvent event) = 0;
 };
 
 // What a stage sees of the server: settings, resident resources and the asset store.
@@ -36,6 +41,7 @@ struct StageEnvironment {
   const ServerConfig* config = nullptr;
   ThreadSettings threads;
   AssetStore* assets = nullptr;
+  std::shared_ptr<Resident> resident;  // renderer, models, parsed assets (never null)
 };
 
 struct StageStatus {
@@ -64,9 +70,12 @@ class StageRegistry {
   void add(std::unique_ptr<Stage> stage);
   Stage* find(pb::JobKind kind) const;  // nullptr if this server has no such stage
   std::vector<Stage*> all() const;
+  const Resident* resident() const { return resident_.get(); }
+  void set_resident(std::shared_ptr<Resident> resident) { resident_ = std::move(resident); }
 
  private:
   std::map<pb::JobKind, std::unique_ptr<Stage>> stages_;
+  std::shared_ptr<Resident> resident_;
 };
 
 // Every public stage with the reason it is missing when it is not built into this server.

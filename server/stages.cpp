@@ -11,6 +11,9 @@
 #if A3D_SERVER_HAVE_SOLVE
 #include "server/solve_stage.h"
 #endif
+#if A3D_SERVER_HAVE_KEYPOINTS
+#include "server/model_stages.h"
+#endif
 
 namespace a3d::server {
 
@@ -50,12 +53,22 @@ const char* stage_name(pb::JobKind kind) {
 
 StageRegistry make_stage_registry(const StageEnvironment& environment) {
   StageRegistry registry;
+  registry.set_resident(environment.resident);
   if (environment.config->diagnostics) registry.add(make_diagnostic_stage(environment));
 #if A3D_SERVER_HAVE_RENDER
   registry.add(make_render_stage(environment));
 #endif
 #if A3D_SERVER_HAVE_SOLVE
   registry.add(make_solve_stage(environment));
+#endif
+#if A3D_SERVER_HAVE_KEYPOINTS
+  registry.add(make_keypoints_stage(environment));
+#endif
+#if A3D_SERVER_HAVE_GENERATE
+  registry.add(make_generate_stage(environment));
+#endif
+#if A3D_SERVER_HAVE_ARTICULATE
+  registry.add(make_articulate_stage(environment));
 #endif
   return registry;
 }

@@ -13,6 +13,7 @@ data:
       "metrics_listen": "0.0.0.0:9090",
       "data_dir": "/var/lib/articulate3d",
       "model_dir": "/models/mvdream-sd21",
+      "model_precision": "auto",
       "heavy_slots": 1,
       "light_workers": 2,
       "intra_op_threads": 0,

@@ -1,13 +1,18 @@
 // Unit tests of the server's parts that need no process: configuration, auth, metrics, the job
 // store, the error mapping.
+#include <filesystem>
 #include <fstream>
 
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "server/asset_store.h"
 #include "server/auth.h"
 #include "server/config.h"
 #include "server/error_map.h"
+#if A3D_SERVER_HAVE_RENDER
+#include "server/image_codec.h"
+#endif
 #include "server/job_store.h"
 #include "server/metrics.h"
 #include "support/test_support.h"
@@ -140,6 +145,50 @@ TEST(ErrorMap, EveryCodeHasAGrpcStatus) {
   EXPECT_EQ(to_grpc_status(job_error).error_code(), grpc::StatusCode::NOT_FOUND);
   EXPECT_EQ(to_grpc_status(job_error).error_message(), "joint 'x' missing");
 }
+
+TEST(AssetStore, PutIsContentAddressedAndSkipsStoredBytes) {
+  const std::string dir = test::temp_dir("a3d-assets");
+  AssetStore store(dir);
+  bool present = true;
+  const std::string digest = store.put("glTF-bytes-1", &present);
+  EXPECT_FALSE(present);
+  EXPECT_EQ(digest, sha256_hex("glTF-bytes-1"));
+  EXPECT_TRUE(store.contains(digest));
+  const auto written = std::filesystem::last_write_time(dir + "/" + digest);
+  EXPECT_EQ(store.put("glTF-bytes-1", &present), digest);
+  EXPECT_TRUE(present);
+  EXPECT_EQ(std::filesystem::last_write_time(dir + "/" + digest), written);  // not rewritten
+  EXPECT_EQ(store.get(digest), "glTF-bytes-1");
+  // No temporary upload files are left behind.
+  int files = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(dir)) files += entry.is_regular_file();
+  EXPECT_EQ(files, 1);
+}
+
+#if A3D_SERVER_HAVE_RENDER
+TEST(ImageCodec, ClientImagesAreCheckedAgainstTheirHeaders) {
+  articulate3d::v1::Image image;
+  image.set_format(articulate3d::v1::Image::FORMAT_U8);
+  image.set_width(4);
+  image.set_height(2);
+  image.set_channels(3);
+  image.set_data(std::string(4 * 2 * 3, '\x7f'));
+  const cv::Mat mat = decode_u8_image(image, "images[0]", 4, 2);
+  EXPECT_EQ(mat.cols, 4);
+  EXPECT_EQ(mat.channels(), 3);
+  EXPECT_EQ(mat.at<cv::Vec3b>(1, 3)[2], 0x7f);
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[0]", 8, 8); }).find("images[0] is 4x2, the views are 8x8"),
+            std::string::npos);
+  image.set_data("short");
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[1]"); }).find("images[1] has 5 bytes"), std::string::npos);
+  image.set_format(articulate3d::v1::Image::FORMAT_PNG);
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[2]"); }).find("images[2] is not a readable PNG"),
+            std::string::npos);
+  // And back to the raw wire form.
+  const articulate3d::v1::Image raw = to_image(mat, articulate3d::v1::Image::FORMAT_U8);
+  EXPECT_EQ(raw.data().size(), 24u);
+}
+#endif
 
 }  // namespace
 }  // namespace a3d::server
