@@ -62,8 +62,9 @@ render::Framing rest_framing(const asset::Asset& a) {
 }  // namespace
 
 int cmd_solve(const std::vector<std::string>& argv) {
-  Args args(argv, {"per-view-root", "translation", "verbose"});
+  Args args(argv, {"per-view-root", "translation", "verbose", "fixed-prior"});
   args.allow_only({"mesh", "correspondences", "out", "result", "free-joints", "loss", "loss-scale", "prior",
+                   "translation-prior", "fixed-prior", "nominal-noise",
                    "per-view-root", "root-scale", "translation", "max-iterations", "max-time", "threads", "verbose"});
   const asset::Asset a = load_mesh(args.require("mesh"));
   const solve::CorrespondenceFile file = solve::parse_correspondences(read_text(args.require("correspondences")));
@@ -73,6 +74,9 @@ int cmd_solve(const std::vector<std::string>& argv) {
   o.loss = parse_loss(args.get("loss", "cauchy"));
   o.loss_scale_px = args.get_double("loss-scale", o.loss_scale_px);
   o.prior_weight = args.get_double("prior", o.prior_weight);
+  o.translation_prior_weight = args.get_double("translation-prior", o.translation_prior_weight);
+  o.adapt_prior_to_noise = !args.has("fixed-prior");
+  o.nominal_noise_px = args.get_double("nominal-noise", o.nominal_noise_px);
   o.per_view_root_rotation = args.has("per-view-root");
   o.root_rotation_scale = args.get_double("root-scale", o.root_rotation_scale);
   o.solve_translation = args.has("translation");

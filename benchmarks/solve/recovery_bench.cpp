@@ -15,6 +15,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <time.h>
 #include <vector>
 
 #include <fmt/format.h>
@@ -59,6 +60,7 @@ struct Case {
   int joints = 0, correspondences = 0;
   solve::PoseError error;
   solve::SolveResult result;
+  double cpu_ms = 0;
 };
 
 // Clips in order of preference: locomotion first, then other large motions.
@@ -79,11 +81,27 @@ std::vector<const asset::AnimationClip*> pick_clips(const asset::Asset& a, int c
   return out;
 }
 
-solve::SolveOptions recovery_options() {
+struct Tuning {
+  double prior_weight = solve::SolveOptions{}.prior_weight;
+  double translation_prior_weight = solve::SolveOptions{}.translation_prior_weight;
+  bool adapt = solve::SolveOptions{}.adapt_prior_to_noise;
+};
+
+solve::SolveOptions recovery_options(const Tuning& tuning) {
   solve::SolveOptions o;
+  o.prior_weight = tuning.prior_weight;
+  o.translation_prior_weight = tuning.translation_prior_weight;
+  o.adapt_prior_to_noise = tuning.adapt;
   o.free_joints = {"all"};
   o.solve_translation = true;
   return o;
+}
+
+// The solve is single-threaded: its thread's CPU time is what it costs, whatever the machine's load.
+double thread_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return 1e3 * ts.tv_sec + 1e-6 * ts.tv_nsec;
 }
 
 double percentile(std::vector<double> v, double q) {
@@ -107,6 +125,17 @@ int main(int argc, char** argv) {
   const int clips_per_asset = std::stoi(arg(argc, argv, "clips", "3"));
   const int adam_clips = std::stoi(arg(argc, argv, "adam-clips", "1"));
   const std::string which = arg(argc, argv, "assets", "all");
+  Tuning tuning;
+  tuning.prior_weight = std::stod(arg(argc, argv, "prior", std::to_string(tuning.prior_weight)));
+  tuning.translation_prior_weight = std::stod(arg(argc, argv, "translation-prior", std::to_string(tuning.translation_prior_weight)));
+  tuning.adapt = arg(argc, argv, "adapt", tuning.adapt ? "1" : "0") == "1";
+  const std::string target_mode = arg(argc, argv, "targets", "representable");
+  const std::string cases_path = arg(argc, argv, "cases", "");
+  std::ofstream cases_csv;
+  if (!cases_path.empty()) {
+    cases_csv.open(cases_path);
+    cases_csv << "asset,clip,t,condition,mpjpe_pct,mpjpe_observed_pct,joints,observed_joints,max_joint_pct,floor_mpjpe_pct,rms_px,median_px,iterations,ms,cpu_ms,noise_px,prior_scale,worst_joint,worst_joint_points,termination\n";
+  }
 
   std::vector<std::string> names;
   if (which == "all") {
@@ -142,7 +171,9 @@ int main(int argc, char** argv) {
       const auto* clip = clips[ci];
       for (int f = 0; f < frames; ++f) {
         const float t = clip->start + (f + 0.5f) / frames * clip->duration();
-        const asset::Pose target = asset::sample_clip(a, *clip, t);
+        const asset::Pose clip_frame = asset::sample_clip(a, *clip, t);
+        const asset::Pose target = target_mode == "clip" ? clip_frame : solve::representable_pose(a, clip_frame);
+        const double floor_pct = solve::pose_error(a, solve::representable_pose(a, clip_frame), clip_frame).mpjpe_pct;
         for (int k = 0; k < 3; ++k) {
           solve::SyntheticOptions so;
           so.noise_px = kConditions[k].noise_px;
@@ -158,12 +189,45 @@ int main(int argc, char** argv) {
           c.joints = static_cast<int>(a.skeleton.joints.size());
           for (const auto& v : views) c.correspondences += static_cast<int>(v.correspondences.size());
           try {
-            c.result = solve::solve_pose(in, recovery_options());
+            const double cpu0 = thread_cpu_ms();
+            c.result = solve::solve_pose(in, recovery_options(tuning));
+            c.cpu_ms = thread_cpu_ms() - cpu0;
           } catch (const std::exception& e) {
             std::fprintf(stderr, "  %s t=%.3f %s: solve failed: %s\n", clip->name.c_str(), t, kConditions[k].name, e.what());
             continue;
           }
-          c.error = solve::pose_error(a, c.result.pose, target);
+          c.error = solve::pose_error(a, c.result.pose, target, views);
+          if (cases_csv.is_open()) {
+            const auto js = asset::joint_positions(a, c.result.pose), jt = asset::joint_positions(a, target);
+            std::vector<bool> deforming(js.size(), false);
+            for (size_t v = 0; v < a.mesh.vertex_count(); ++v)
+              for (int i = 0; i < a.mesh.influences; ++i)
+                if (a.mesh.weights[v][i] > 0) deforming[a.mesh.joints[v][i]] = true;
+            size_t worst = 0;
+            for (size_t j = 0; j < js.size(); ++j)
+              if (deforming[j] && (!deforming[worst] || (js[j] - jt[j]).norm() > (js[worst] - jt[worst]).norm())) worst = j;
+            // Correspondences whose triangle is skinned by the worst joint or one of its descendants.
+            int points = 0;
+            for (const auto& v : views)
+              for (const auto& cr : v.correspondences) {
+                bool hit = false;
+                for (int k = 0; k < 3 && !hit; ++k) {
+                  const uint32_t vi = a.mesh.indices[3 * cr.point.triangle + k];
+                  for (int i = 0; i < a.mesh.influences && !hit; ++i) {
+                    if (a.mesh.weights[vi][i] <= 0) continue;
+                    for (int j = a.mesh.joints[vi][i]; j >= 0 && !hit; j = a.skeleton.joints[j].parent)
+                      hit = j == static_cast<int>(worst);
+                  }
+                }
+                points += hit;
+              }
+            cases_csv << fmt::format("{},{},{:.3f},{},{:.3f},{:.3f},{},{},{:.3f},{:.3f},{:.3f},{:.3f},{},{:.1f},{:.1f},{:.3f},{:.4g},{},{},\"{}\"\n", name, clip->name, t,
+                                     k, c.error.mpjpe_pct, c.error.mpjpe_observed_pct, c.error.joints, c.error.observed_joints,
+                                     c.error.max_joint_pct, floor_pct, c.result.after.rms_px,
+                                     c.result.after.median_px, c.result.iterations, 1e3 * c.result.time_s, c.cpu_ms,
+                                     c.result.estimated_noise_px, c.result.prior_scale,
+                                     a.skeleton.joints[worst].name, points, c.result.termination.substr(0, 40));
+          }
 
           // Adam on the first frame of the first clips, noisy correspondences (both optimisers
           // can reach the same least-squares-level error there).
@@ -216,16 +280,19 @@ int main(int argc, char** argv) {
         {"DENSE_QR", solve::LinearSolver::kDenseQr},
         {"SPARSE_NORMAL_CHOLESKY", solve::LinearSolver::kSparseNormalCholesky}};
     for (const auto& [label, ls] : solvers) {
-      std::vector<double> ms;
+      std::vector<double> ms, cpu;
       solve::SolveResult r;
       for (int rep = 0; rep < 7; ++rep) {
-        solve::SolveOptions o = recovery_options();
+        solve::SolveOptions o = recovery_options(tuning);
         o.linear_solver = ls;
+        const double cpu0 = thread_cpu_ms();
         r = solve::solve_pose(in, o);
+        cpu.push_back(thread_cpu_ms() - cpu0);
         ms.push_back(1e3 * r.time_s);
       }
-      solver_rows << fmt::format("| {} | {:.1f} | {:.1f} | {} | {:.3f} |\n", label, percentile(ms, 0.5),
-                                 *std::min_element(ms.begin(), ms.end()), r.iterations, r.after.rms_px);
+      solver_rows << fmt::format("| {} | {:.1f} | {:.1f} | {:.1f} | {} | {:.3f} |\n", label, percentile(ms, 0.5),
+                                 *std::min_element(ms.begin(), ms.end()), percentile(cpu, 0.5), r.iterations,
+                                 r.after.rms_px);
     }
   } catch (const std::exception& e) {
     solver_rows << "| (Horse.glb not available: " << e.what() << ") | | | | |\n";
@@ -238,8 +305,15 @@ int main(int argc, char** argv) {
         "under random foreground pixels of the rest-pose render (CPU z-buffer), kept where also visible in the "
         "target pose, are projected in the target pose (8 reference views, 256 px); then 2 px Gaussian noise; then "
         "20 % of targets replaced by random pixels of the target mask. Solve from the rest pose, free joints "
-        "`all` + per-root translations, Cauchy loss 4 px, prior weight 1, SPARSE_NORMAL_CHOLESKY, 1 thread. "
-        "MPJPE and vertex error in % of the rest bounding-box diagonal (joints that carry skin weight).\n\n";
+        "`all` + per-root translations, Cauchy loss 4 px, SPARSE_NORMAL_CHOLESKY, 1 thread, "
+     << fmt::format("rotation prior {:g}, translation prior {:g}, noise-adaptive second stage {}. Targets: {}. ",
+                    tuning.prior_weight, tuning.translation_prior_weight, tuning.adapt ? "on" : "off",
+                    target_mode == "clip" ? "the clip frames as sampled"
+                                          : "the clip frames as the solve can express them (solve::representable_pose: "
+                                            "non-root bones keep their rest translation and scale)")
+     << "MPJPE and vertex error in % of the rest bounding-box diagonal (joints that carry skin weight); "
+        "'observed' counts only joints that skin the triangle of at least one correspondence. Times: wall "
+        "clock and the solving thread's CPU time.\n\n";
   {
     std::ifstream load("/proc/loadavg");
     std::string l1;
@@ -249,11 +323,11 @@ int main(int argc, char** argv) {
                       std::thread::hardware_concurrency(), l1.empty() ? "?" : l1);
   }
   md << "## Summary per condition (target beside measured)\n\n";
-  md << "| condition | cases | target | frames meeting it | median MPJPE % | p90 MPJPE % | max MPJPE % | "
-        "median vertex err % | median final rms px | median final median px | median time ms | p90 time ms | median iterations |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+  md << "| condition | cases | target | frames meeting it | same, observed joints | median MPJPE % | p90 MPJPE % | max MPJPE % | "
+        "median vertex err % | median final rms px | median final median px | median wall ms | p90 wall ms | median CPU ms | p90 CPU ms | median iterations |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (int k = 0; k < 3; ++k) {
-    std::vector<double> mp, ve, px, med, ms, its;
-    int ok = 0;
+    std::vector<double> mp, ve, px, med, ms, cpu, its;
+    int ok = 0, ok_observed = 0;
     for (const Case& c : cases) {
       if (c.condition != k) continue;
       med.push_back(c.result.after.median_px);
@@ -262,34 +336,40 @@ int main(int argc, char** argv) {
       px.push_back(c.result.after.rms_px);
       ms.push_back(1e3 * c.result.time_s);
       its.push_back(c.result.iterations);
+      cpu.push_back(c.cpu_ms);
       ok += c.error.mpjpe_pct <= kConditions[k].target_mpjpe_pct;
+      ok_observed += c.error.mpjpe_observed_pct <= kConditions[k].target_mpjpe_pct;
     }
-    md << fmt::format("| {} | {} | MPJPE ≤ {} % on ≥ 90 % | {:.1f} % | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.1f} | {:.1f} | {:.0f} |\n",
+    md << fmt::format("| {} | {} | MPJPE ≤ {} % on ≥ 90 % | {:.1f} % | {:.1f} % | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.1f} | {:.1f} | {:.1f} | {:.1f} | {:.0f} |\n",
                       kConditions[k].name, mp.size(), kConditions[k].target_mpjpe_pct,
-                      mp.empty() ? 0.0 : 100.0 * ok / mp.size(), percentile(mp, 0.5), percentile(mp, 0.9),
+                      mp.empty() ? 0.0 : 100.0 * ok / mp.size(), mp.empty() ? 0.0 : 100.0 * ok_observed / mp.size(),
+                      percentile(mp, 0.5), percentile(mp, 0.9),
                       mp.empty() ? 0.0 : *std::max_element(mp.begin(), mp.end()), percentile(ve, 0.5),
                       percentile(px, 0.5), percentile(med, 0.5), percentile(ms, 0.5), percentile(ms, 0.9),
-                      percentile(its, 0.5));
+                      percentile(cpu, 0.5), percentile(cpu, 0.9), percentile(its, 0.5));
   }
-  md << "\n## Per asset and condition\n\n| asset | joints | condition | frames | ≤ target | median MPJPE % | max MPJPE % | "
-        "median vertex % | median rms px | median ms | max ms |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+  md << "\n## Per asset and condition\n\n| asset | joints | condition | frames | ≤ target | ≤ target, observed joints | median MPJPE % | max MPJPE % | "
+        "median vertex % | median rms px | median wall ms | median CPU ms | max CPU ms |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (const std::string& name : names) {
     for (int k = 0; k < 3; ++k) {
-      std::vector<double> mp, ve, px, ms;
-      int ok = 0, joints = 0;
+      std::vector<double> mp, ve, px, ms, cpu;
+      int ok = 0, ok_observed = 0, joints = 0;
       for (const Case& c : cases) {
         if (c.asset != name || c.condition != k) continue;
         mp.push_back(c.error.mpjpe_pct);
         ve.push_back(c.error.mean_vertex_pct);
         px.push_back(c.result.after.rms_px);
         ms.push_back(1e3 * c.result.time_s);
+        cpu.push_back(c.cpu_ms);
         ok += c.error.mpjpe_pct <= kConditions[k].target_mpjpe_pct;
+        ok_observed += c.error.mpjpe_observed_pct <= kConditions[k].target_mpjpe_pct;
         joints = c.joints;
       }
       if (mp.empty()) continue;
-      md << fmt::format("| {} | {} | {} | {} | {} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.1f} | {:.1f} |\n", name, joints,
-                        kConditions[k].name, mp.size(), ok, percentile(mp, 0.5), *std::max_element(mp.begin(), mp.end()),
-                        percentile(ve, 0.5), percentile(px, 0.5), percentile(ms, 0.5), *std::max_element(ms.begin(), ms.end()));
+      md << fmt::format("| {} | {} | {} | {} | {} | {} | {:.3f} | {:.3f} | {:.3f} | {:.3f} | {:.1f} | {:.1f} | {:.1f} |\n", name, joints,
+                        kConditions[k].name, mp.size(), ok, ok_observed, percentile(mp, 0.5), *std::max_element(mp.begin(), mp.end()),
+                        percentile(ve, 0.5), percentile(px, 0.5), percentile(ms, 0.5), percentile(cpu, 0.5),
+                        *std::max_element(cpu.begin(), cpu.end()));
     }
   }
   md << "\n## Adam baseline (reference optimiser) to the same reprojection error, same run\n\n"
@@ -308,7 +388,7 @@ int main(int argc, char** argv) {
                       reached, adam_summary.size(), percentile(ratios, 0.5), *std::min_element(ratios.begin(), ratios.end()));
   }
   md << "\n## Linear solver (Horse.glb: 50 joints, 8 views, 50 correspondences/view, 2 px noise)\n\n"
-        "| linear solver | median ms (7 runs) | min ms | iterations | final rms px |\n|---|---|---|---|---|\n"
+        "| linear solver | median wall ms (7 runs) | min wall ms | median CPU ms | iterations | final rms px |\n|---|---|---|---|---|---|\n"
      << solver_rows.str();
   const std::string text = md.str();
   std::fputs(text.c_str(), stdout);

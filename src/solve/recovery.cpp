@@ -122,7 +122,20 @@ std::vector<ViewObservations> synthesize_correspondences(const asset::Asset& ass
   return views;
 }
 
-PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth) {
+asset::Pose representable_pose(const asset::Asset& asset, const asset::Pose& pose) {
+  if (pose.local.size() != asset.tree.nodes.size())
+    invalid_argument("representable pose: {} node transforms for {} nodes", pose.local.size(), asset.tree.nodes.size());
+  asset::Pose out = pose;
+  for (const auto& joint : asset.skeleton.joints) {
+    if (joint.parent < 0) continue;  // a root's translation is a solve parameter
+    out.local[joint.node].translation = asset.tree.nodes[joint.node].rest.translation;
+    out.local[joint.node].scale = asset.tree.nodes[joint.node].rest.scale;
+  }
+  return out;
+}
+
+PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth,
+                     const std::vector<ViewObservations>& views) {
   const std::vector<Eigen::Vector3f> rest_verts = asset::posed_vertices(asset, asset::rest_pose(asset.tree));
   const double diag = asset::bounds(rest_verts).diagonal();
   if (!(diag > 0)) invalid_argument("pose error: the asset's rest bounding box is empty");
@@ -130,21 +143,33 @@ PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const
   for (size_t v = 0; v < asset.mesh.vertex_count(); ++v)
     for (int i = 0; i < asset.mesh.influences; ++i)
       if (asset.mesh.weights[v][i] > 0) deforming[asset.mesh.joints[v][i]] = true;
+  std::vector<bool> observed(asset.skeleton.joints.size(), views.empty());
+  for (const ViewObservations& v : views)
+    for (const Correspondence& c : v.correspondences) {
+      if (c.confidence <= 0 || c.point.triangle >= asset.mesh.triangle_count()) continue;
+      for (int k = 0; k < 3; ++k) {
+        const uint32_t vertex = asset.mesh.indices[3 * c.point.triangle + k];
+        for (int i = 0; i < asset.mesh.influences; ++i)
+          if (asset.mesh.weights[vertex][i] > 0) observed[asset.mesh.joints[vertex][i]] = true;
+      }
+    }
   const auto js = asset::joint_positions(asset, solved), jt = asset::joint_positions(asset, truth);
   PoseError e;
-  int counted = 0;
   for (size_t j = 0; j < js.size(); ++j) {
     if (!deforming[j]) continue;
     const double d = (js[j] - jt[j]).cast<double>().norm();
     e.mpjpe_pct += d;
     e.max_joint_pct = std::max(e.max_joint_pct, d);
-    ++counted;
+    ++e.joints;
+    if (observed[j]) e.mpjpe_observed_pct += d, ++e.observed_joints;
   }
-  if (counted) e.mpjpe_pct /= counted;
+  if (e.joints) e.mpjpe_pct /= e.joints;
+  if (e.observed_joints) e.mpjpe_observed_pct /= e.observed_joints;
   const auto vs = asset::posed_vertices(asset, solved), vt = asset::posed_vertices(asset, truth);
   for (size_t v = 0; v < vs.size(); ++v) e.mean_vertex_pct += (vs[v] - vt[v]).cast<double>().norm();
   if (!vs.empty()) e.mean_vertex_pct /= vs.size();
   e.mpjpe_pct *= 100.0 / diag;
+  e.mpjpe_observed_pct *= 100.0 / diag;
   e.max_joint_pct *= 100.0 / diag;
   e.mean_vertex_pct *= 100.0 / diag;
   return e;

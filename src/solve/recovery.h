@@ -50,10 +50,22 @@ struct PoseError {
   double mpjpe_pct = 0;        // mean joint position error, % of the rest bounding-box diagonal
   double max_joint_pct = 0;
   double mean_vertex_pct = 0;  // mean vertex error, same unit
+  // Only over the joints that skin the triangle of at least one correspondence (needs the views;
+  // equals mpjpe_pct when none are given). A joint no point lies on is left where the prior puts
+  // it, so no solver can recover it from these correspondences (an IK hoof hidden in every view).
+  double mpjpe_observed_pct = 0;
+  int joints = 0, observed_joints = 0;
 };
+
+// The part of `pose` the solve's model can express (solve.h: a rotation per joint plus a world
+// translation per skeleton root): every non-root skin joint keeps its rest translation and scale,
+// so a clip that slides or scales bones (quaternius animates shoulder and body translations) gives
+// a target that rotation-only posing can actually reach. Other nodes keep `pose`'s transform.
+asset::Pose representable_pose(const asset::Asset& asset, const asset::Pose& pose);
 
 // Joints counted: those that carry skinning weight on some vertex (IK targets, pole targets and
 // other helpers are left out: no image can show where they are).
-PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth);
+PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth,
+                     const std::vector<ViewObservations>& views = {});
 
 }  // namespace a3d::solve

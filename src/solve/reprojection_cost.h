@@ -68,6 +68,9 @@ class RotationPriorCost final : public ceres::SizedCostFunction<3, 4> {
   explicit RotationPriorCost(double sqrt_weight) : sqrt_weight_(sqrt_weight) {}
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override;
+  // Between solves only (the noise-adaptive second stage rescales every prior).
+  void set_sqrt_weight(double sqrt_weight) { sqrt_weight_ = sqrt_weight; }
+  double sqrt_weight() const { return sqrt_weight_; }
 
  private:
   double sqrt_weight_;
@@ -79,6 +82,9 @@ class VectorPriorCost final : public ceres::SizedCostFunction<3, 3> {
   explicit VectorPriorCost(double sqrt_weight) : sqrt_weight_(sqrt_weight) {}
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override;
+  // Between solves only (the noise-adaptive second stage rescales every prior).
+  void set_sqrt_weight(double sqrt_weight) { sqrt_weight_ = sqrt_weight; }
+  double sqrt_weight() const { return sqrt_weight_; }
 
  private:
   double sqrt_weight_;

@@ -34,6 +34,13 @@ void validate(const SolveInput& in, const SolveOptions& o) {
     invalid_argument("pose solve: prior weight {} must be finite and ≥ 0", o.prior_weight);
   if (!(o.root_rotation_scale > 0) || !std::isfinite(o.root_rotation_scale))
     invalid_argument("pose solve: root rotation scale {} must be positive", o.root_rotation_scale);
+  if (!(o.translation_prior_weight >= 0) || !std::isfinite(o.translation_prior_weight))
+    invalid_argument("pose solve: translation prior weight {} must be finite and ≥ 0", o.translation_prior_weight);
+  if (!(o.nominal_noise_px > 0) || !std::isfinite(o.nominal_noise_px))
+    invalid_argument("pose solve: nominal noise {} px must be positive", o.nominal_noise_px);
+  if (!(o.prior_scale_min > 0) || !(o.prior_scale_max >= o.prior_scale_min) || !std::isfinite(o.prior_scale_max))
+    invalid_argument("pose solve: prior scale range [{}, {}] must be positive and ordered", o.prior_scale_min,
+                     o.prior_scale_max);
   if (o.max_iterations < 1) invalid_argument("pose solve: max_iterations {} must be ≥ 1", o.max_iterations);
   if (!(o.max_time_s > 0)) invalid_argument("pose solve: max_time_s {} must be positive", o.max_time_s);
   if (o.threads < 1) invalid_argument("pose solve: threads {} must be ≥ 1", o.threads);
@@ -96,12 +103,15 @@ class IterationReporter final : public ceres::IterationCallback {
   IterationReporter(const CancellationToken& cancel, const ProgressFn& progress, int total,
                     bool verbose)
       : cancel_(cancel), progress_(progress), total_(total), verbose_(verbose), clock_("solve") {}
+  // Iterations of a later stage continue the count of the earlier ones.
+  void set_offset(int offset) { offset_ = offset; }
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
+    const int iteration = offset_ + s.iteration;
     if (verbose_)
-      spdlog::info("solve: iteration {} cost {:.6g} step {} |gradient| {:.3g}", s.iteration, s.cost,
+      spdlog::info("solve: iteration {} cost {:.6g} step {} |gradient| {:.3g}", iteration, s.cost,
                    s.step_is_successful ? "accepted" : "rejected", s.gradient_max_norm);
     if (progress_) {
-      ProgressEvent e = clock_.event(s.iteration, total_, "iteration");
+      ProgressEvent e = clock_.event(iteration, total_, "iteration");
       e.metrics["cost"] = s.cost;
       e.metrics["gradient_max_norm"] = s.gradient_max_norm;
       progress_(e);
@@ -113,6 +123,7 @@ class IterationReporter final : public ceres::IterationCallback {
   const CancellationToken& cancel_;
   const ProgressFn& progress_;
   int total_;
+  int offset_ = 0;
   bool verbose_;
   StageClock clock_;
 };
@@ -224,17 +235,32 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   if (blocks.empty()) invalid_argument("pose solve: no correspondences with positive confidence in any view");
 
   const double sqrt_prior = std::sqrt(o.prior_weight);
+  std::vector<RotationPriorCost*> rotation_priors;  // owned by the problem
+  std::vector<VectorPriorCost*> vector_priors;
   int rotation_blocks = 0;
   for (size_t c = 0; c < free.size(); ++c) {
     if (!joint_used[c]) continue;  // moves no observed point: keep it at the start pose
     problem.SetManifold(quats[c].data(), &quaternion_manifold);
-    if (sqrt_prior > 0) problem.AddResidualBlock(new RotationPriorCost(sqrt_prior), nullptr, quats[c].data());
+    if (sqrt_prior > 0) {
+      rotation_priors.push_back(new RotationPriorCost(sqrt_prior));
+      problem.AddResidualBlock(rotation_priors.back(), nullptr, quats[c].data());
+    }
     ++rotation_blocks;
+  }
+  if (o.solve_translation && o.translation_prior_weight > 0) {
+    const double sqrt_translation_prior = std::sqrt(o.translation_prior_weight) * in.framing.scale;
+    for (auto& t : translations)
+      if (problem.HasParameterBlock(t.data())) {
+        vector_priors.push_back(new VectorPriorCost(sqrt_translation_prior));
+        problem.AddResidualBlock(vector_priors.back(), nullptr, t.data());
+      }
   }
   if (o.per_view_root_rotation) {
     for (size_t v = 0; v < in.views.size(); ++v)
-      if (view_used[v] && sqrt_prior > 0)
-        problem.AddResidualBlock(new VectorPriorCost(sqrt_prior), nullptr, thetas[v].data());
+      if (view_used[v] && sqrt_prior > 0) {
+        vector_priors.push_back(new VectorPriorCost(sqrt_prior));
+        problem.AddResidualBlock(vector_priors.back(), nullptr, thetas[v].data());
+      }
   }
 
   auto pixel_errors = [&](std::vector<std::vector<float>>* per_view) {
@@ -275,14 +301,36 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   so.gradient_tolerance = 1e-12;
   so.logging_type = ceres::SILENT;
   so.minimizer_progress_to_stdout = false;
-  IterationReporter reporter(cancel, progress, o.max_iterations, o.verbose_log);
+  IterationReporter reporter(cancel, progress, o.max_iterations * (o.adapt_prior_to_noise ? 2 : 1), o.verbose_log);
   so.callbacks.push_back(&reporter);
 
-  ceres::Solver::Summary summary;
-  ceres::Solve(so, &problem, &summary);
-  cancel.throw_if_cancelled("pose solve");
-  if (summary.termination_type == ceres::FAILURE || summary.termination_type == ceres::USER_FAILURE)
-    internal_error("pose solve failed: {}", summary.message);
+  auto run_stage = [&](ceres::Solver::Summary* summary) {
+    ceres::Solve(so, &problem, summary);
+    cancel.throw_if_cancelled("pose solve");
+    if (summary->termination_type == ceres::FAILURE || summary->termination_type == ceres::USER_FAILURE)
+      internal_error("pose solve failed: {}", summary->message);
+  };
+  ceres::Solver::Summary first, summary;
+  run_stage(&first);
+  int iterations = static_cast<int>(first.iterations.size()) - 1;
+  const bool has_priors = !rotation_priors.empty() || !vector_priors.empty();
+  const double remaining_s = o.max_time_s - std::chrono::duration<double>(Clock::now() - t0).count();
+  if (o.adapt_prior_to_noise && has_priors && remaining_s > 0) {
+    // The median residual norm of 2D Gaussian noise with σ per coordinate is σ·sqrt(2 ln 2); the
+    // median ignores a minority of outliers.
+    result.estimated_noise_px = summarize_errors(pixel_errors(nullptr)).median_px / std::sqrt(2.0 * std::log(2.0));
+    const double ratio = result.estimated_noise_px / o.nominal_noise_px;
+    result.prior_scale = std::clamp(ratio * ratio, o.prior_scale_min, o.prior_scale_max);
+    const double sqrt_scale = std::sqrt(result.prior_scale);
+    for (RotationPriorCost* p : rotation_priors) p->set_sqrt_weight(sqrt_scale * p->sqrt_weight());
+    for (VectorPriorCost* p : vector_priors) p->set_sqrt_weight(sqrt_scale * p->sqrt_weight());
+    so.max_solver_time_in_seconds = remaining_s;
+    reporter.set_offset(iterations);
+    run_stage(&summary);
+    iterations += static_cast<int>(summary.iterations.size()) - 1;
+  } else {
+    summary = first;
+  }
 
   std::vector<Eigen::Quaterniond> q(free.size());
   for (size_t c = 0; c < free.size(); ++c)
@@ -302,16 +350,16 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
     result.view_root_rotations.push_back(Eigen::Quaterniond(rotation_from_vector(phi)).cast<float>());
   }
   result.after = summarize_errors(pixel_errors(&result.final_errors_px));
-  result.iterations = static_cast<int>(summary.iterations.size()) - 1;
-  result.initial_cost = summary.initial_cost;
+  result.iterations = iterations;
+  result.initial_cost = first.initial_cost;
   result.final_cost = summary.final_cost;
   result.termination = std::string(ceres::TerminationTypeToString(summary.termination_type)) + ": " + summary.message;
   result.converged = summary.termination_type == ceres::CONVERGENCE;
   result.time_s = std::chrono::duration<double>(Clock::now() - t0).count();
   spdlog::info("solve: {} free joints ({} observed), {} correspondences in {} views: rms {:.3f} → {:.3f} px, "
-               "{} iterations, {:.1f} ms ({})",
+               "noise σ̂ {:.2f} px → prior ×{:.3g}, {} iterations, {:.1f} ms ({})",
                free.size(), rotation_blocks, blocks.size(), in.views.size(), result.before.rms_px,
-               result.after.rms_px, result.iterations, 1e3 * result.time_s,
+               result.after.rms_px, result.estimated_noise_px, result.prior_scale, result.iterations, 1e3 * result.time_s,
                ceres::TerminationTypeToString(summary.termination_type));
   return result;
 }

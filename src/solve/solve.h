@@ -46,8 +46,9 @@ struct SolveOptions {
   RobustLoss loss = RobustLoss::kCauchy;
   double loss_scale_px = 4.0;
   // Weight of the pull of every free rotation toward rest: residual sqrt(w)·(rotation vector),
-  // i.e. one radian costs as much as a w-pixel² reprojection error.
-  double prior_weight = 1.0;
+  // i.e. one radian costs as much as a w-pixel² reprojection error. 10 at the nominal noise below
+  // (1 and 30 measured worse on the quaternius recovery frames, benchmarks/solve/REPORT.md).
+  double prior_weight = 10.0;
   // One rotation per view about the framed centre, φ_v = scale·θ_v, with θ_v under the same
   // prior as the joints, so a view's rotation costs 1/scale² as much as a joint's.
   bool per_view_root_rotation = false;
@@ -55,7 +56,21 @@ struct SolveOptions {
   // A world-space translation per skeleton root joint: the global translation for a single-rooted
   // rig; rigs whose feet hang off separate IK roots (quaternius) get one per IK root too.
   bool solve_translation = false;
-  int max_iterations = 100;
+  // Pull of every root translation toward its start: residual sqrt(w)·(framed translation), the
+  // framed unit being the cube the cameras look at. Without it a root seen by a few points (an IK
+  // foot with 2–3 correspondences, each in one view) can slide along the viewing rays unchecked.
+  // At 1e3 a tenth of the cube costs 10 px², negligible for a root that many points pin down.
+  double translation_prior_weight = 1e3;
+  // Noise-adaptive priors (MAP with the pixel noise estimated from the data): the priors above
+  // are tuned for `nominal_noise_px` (σ per image coordinate). After a first solve, σ is estimated
+  // robustly from the median residual, every prior weight is scaled by (σ̂/nominal)², clamped to
+  // [prior_scale_min, prior_scale_max], and the solve continues from the first result. Exact
+  // correspondences thus end nearly unregularised (no pull toward rest biasing the pose), noisy
+  // ones keep the pull that stops weakly seen joints from fitting the noise.
+  bool adapt_prior_to_noise = true;
+  double nominal_noise_px = 2.0;
+  double prior_scale_min = 1e-3, prior_scale_max = 4.0;
+  int max_iterations = 100;  // per stage
   double max_time_s = 10.0;
   LinearSolver linear_solver = LinearSolver::kSparseNormalCholesky;
   int threads = 1;
@@ -84,7 +99,9 @@ struct SolveResult {
   std::vector<Eigen::Vector3f> root_translations;  // per root joint, world units; zero when off
   ResidualStats before, after;       // unweighted pixel distances over every correspondence
   std::vector<std::vector<float>> final_errors_px;  // [view][correspondence]
-  int iterations = 0;
+  int iterations = 0;                // both stages
+  double estimated_noise_px = 0;     // σ̂ after the first stage (0 when not adapted)
+  double prior_scale = 1;            // factor the second stage applied to every prior weight
   double time_s = 0;
   double initial_cost = 0, final_cost = 0;
   std::string termination;           // Ceres' termination type and message

@@ -5,12 +5,14 @@
 #include <gtest/gtest.h>
 
 #include "asset/animation.h"
+#include "asset/gltf_io.h"
 #include "asset/pose.h"
 #include "asset/sample.h"
 #include "core/error.h"
 #include "render/camera.h"
 #include "solve/recovery.h"
 #include "solve/solve.h"
+#include "support/test_support.h"
 
 namespace a3d::solve {
 namespace {
@@ -85,6 +87,85 @@ TEST(SolveRecovery, RobustLossKeepsOutlierRecoveryWithinBound) {
   const Recovery least_squares = recover(target, synth, plain);
   // Without the robust loss the same outliers drag the pose measurably further.
   EXPECT_GT(least_squares.error.mpjpe_pct, 1.5 * robust.error.mpjpe_pct);
+}
+
+// Exact correspondences: the first stage's residual shows there is no noise, so the second stage
+// drops the priors to their floor and the pull toward rest no longer biases the pose. With 2 px
+// noise the estimate finds the noise and keeps the priors.
+TEST(SolveNoiseAdaptivePrior, EstimatesTheNoiseAndScalesThePriors) {
+  const asset::Pose target = clip_pose(sample(), "sit", 0.6f);
+  SolveOptions strong = recovery_options();
+  strong.prior_weight = 100;  // strong enough to bias an unadapted exact solve measurably
+  SolveOptions fixed = strong;
+  fixed.adapt_prior_to_noise = false;
+  const Recovery adapted = recover(target, {}, strong);
+  const Recovery biased = recover(target, {}, fixed);
+  EXPECT_LT(adapted.result.estimated_noise_px, 0.5);
+  EXPECT_LT(adapted.result.prior_scale, 0.01);  // σ̂ is the first stage's bias, a fraction of a pixel
+  EXPECT_EQ(biased.result.prior_scale, 1.0);
+  EXPECT_LT(adapted.error.mpjpe_pct, 0.1);
+  EXPECT_GT(biased.error.mpjpe_pct, 3 * adapted.error.mpjpe_pct);
+
+  SyntheticOptions noisy;
+  noisy.noise_px = 2.0f;
+  noisy.seed = 3;
+  const Recovery n = recover(target, noisy, recovery_options());
+  EXPECT_GT(n.result.estimated_noise_px, 1.4);
+  EXPECT_LT(n.result.estimated_noise_px, 2.6);
+  EXPECT_GT(n.result.prior_scale, 0.5);
+  EXPECT_LT(n.result.prior_scale, 1.7);
+  EXPECT_LT(n.error.mpjpe_pct, 1.0);
+}
+
+TEST(SolveRecovery, RepresentablePoseKeepsRotationsAndRootTranslationOnly) {
+  const asset::Asset& a = sample();
+  asset::Pose p = clip_pose(a, "walk", 0.4f);
+  int root = -1, child = -1;
+  for (size_t j = 0; j < a.skeleton.joints.size(); ++j)
+    (a.skeleton.joints[j].parent < 0 ? root : child) = static_cast<int>(j);
+  ASSERT_GE(root, 0);
+  ASSERT_GE(child, 0);
+  const int root_node = a.skeleton.joints[root].node, child_node = a.skeleton.joints[child].node;
+  p.local[root_node].translation += Eigen::Vector3f(0.1f, 0, 0);
+  p.local[child_node].translation += Eigen::Vector3f(0, 0.2f, 0);
+  p.local[child_node].scale = Eigen::Vector3f::Constant(1.5f);
+  const asset::Pose r = representable_pose(a, p);
+  EXPECT_TRUE(r.local[root_node].translation.isApprox(p.local[root_node].translation));
+  EXPECT_TRUE(r.local[child_node].translation.isApprox(a.tree.nodes[child_node].rest.translation));
+  EXPECT_TRUE(r.local[child_node].scale.isApprox(a.tree.nodes[child_node].rest.scale));
+  for (size_t n = 0; n < p.local.size(); ++n) EXPECT_TRUE(r.local[n].rotation.isApprox(p.local[n].rotation));
+  // And the solve reaches it exactly from the rest pose.
+  const Recovery rec = recover(r, {}, recovery_options());
+  EXPECT_LT(rec.error.mpjpe_pct, 0.1);
+}
+
+// Quaternius rigs hang each hoof off its own IK root: a root that 2–3 correspondences see, each
+// in one view, can slide along the viewing rays. The benchmark found this frame (Horse walk,
+// 20 % outliers) sending a hoof four diagonals away without the translation prior.
+TEST(SolveRecovery, TranslationPriorKeepsWeaklySeenIkRootsInPlace) {
+  const asset::Asset horse = asset::load_asset_file(test::shared_path("assets/quaternius/Horse.glb"));
+  const asset::Pose rest = asset::rest_pose(horse.tree);
+  const render::Framing framing = framing_of(horse);
+  const asset::AnimationClip* walk = asset::find_clip(horse, "AnimalArmature|Walk");
+  ASSERT_NE(walk, nullptr);
+  const asset::Pose target = asset::sample_clip(horse, *walk, walk->start + 0.7f * walk->duration());
+  SyntheticOptions synth;
+  synth.noise_px = 2.0f;
+  synth.outlier_fraction = 0.2f;
+  synth.seed = 33;
+  const auto views = synthesize_correspondences(horse, framing, render::reference_views(8, 256), rest, target, synth);
+  const SolveInput in{&horse, framing, views, nullptr};
+  SolveOptions unpinned = recovery_options();
+  unpinned.translation_prior_weight = 0;
+  unpinned.prior_weight = 1;
+  unpinned.adapt_prior_to_noise = false;
+  const PoseError loose = pose_error(horse, solve_pose(in, unpinned).pose, target, views);
+  const PoseError pinned = pose_error(horse, solve_pose(in, recovery_options()).pose, target, views);
+  EXPECT_GT(loose.max_joint_pct, 50.0);
+  EXPECT_LT(pinned.max_joint_pct, 20.0);
+  EXPECT_LT(pinned.mpjpe_pct, 2.0);
+  EXPECT_LE(pinned.observed_joints, pinned.joints);
+  EXPECT_GT(pinned.observed_joints, pinned.joints / 2);
 }
 
 TEST(SolveRecovery, NoisyCorrespondencesStayWithinOnePercent) {
