@@ -38,7 +38,7 @@ namespace {
 // vertices, which now arrive as vertex attributes.)
 constexpr uint32_t kFirstBinding = 1, kBindings = 4;
 constexpr uint32_t kJointBinding = 1;
-constexpr size_t kMaxJoints = 1024;  // skin.comp's uniform array
+constexpr size_t kMaxJoints = 1024;  // skin.vert's uniform array
 constexpr uint32_t kPushBytes = 64;
 constexpr VkShaderStageFlags kAllStages = VK_SHADER_STAGE_ALL;
 
