@@ -5,7 +5,7 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 
-layout(location = 0) in vec4 position;  // framed world, from skin.comp
+layout(location = 0) in vec4 position;  // framed world, from skin.vert
 layout(std430, set = 0, binding = 3) readonly buffer Views { ViewData views[]; };
 
 layout(push_constant) uniform Push { uint view; } pc;
