@@ -104,25 +104,65 @@ at::Tensor rsactrl_self_attention(const at::Tensor& q, const at::Tensor& k, cons
   return out.view({batch, 2 * views * L, dim_v});
 }
 
+at::Tensor rsactrl_self_attention_call(const at::Tensor& hidden, const SelfAttentionOps& ops,
+                                       int64_t views, int64_t tokens_per_view, bool rewire,
+                                       RewireForm form, int64_t query_chunk) {
+  const int64_t L = tokens_per_view;
+  if (views < 1 || L < 1 || hidden.dim() != 3 || hidden.size(1) != 2 * views * L) {
+    std::ostringstream shape;
+    shape << hidden.sizes();
+    invalid_argument("rsactrl attention: expected hidden states [G, 2·{}·{}, C], got {}", views, L,
+                     shape.str());
+  }
+  if (form == RewireForm::kEfficient || !rewire) {
+    const at::Tensor x = ops.norm(hidden);
+    return ops.output(rsactrl_self_attention(ops.query(x), ops.key(x), ops.value(x), views, L,
+                                             rewire, RewireForm::kEfficient, query_chunk));
+  }
+  const int64_t groups = hidden.size(0), channels = hidden.size(2);
+  const at::Tensor frames = hidden.reshape({groups, views, 2, L, channels});
+  const at::Tensor src = frames.select(2, 0).reshape({groups, views * L, channels});
+  const at::Tensor art = frames.select(2, 1).reshape({groups, views * L, channels});
+  at::Tensor out = at::empty({groups, views, 2, L, channels}, hidden.options());
+  const at::Tensor xs = ops.norm(src);
+  const at::Tensor q_src = ops.query(xs);
+  const double scale = 1.0 / std::sqrt(static_cast<double>(q_src.size(2)));
+  out.select(2, 0).copy_(ops.output(attention(q_src, ops.key(xs), ops.value(xs), scale, query_chunk))
+                             .view({groups, views, L, channels}));
+  for (int64_t view = 0; view < views; ++view) {
+    // The key set of view v as the authors build it: the articulation tokens with block v taken
+    // from the source frame, normalised and projected anew together with all the queries.
+    at::Tensor context = art.clone();
+    context.narrow(1, view * L, L).copy_(src.narrow(1, view * L, L));
+    const at::Tensor xq = ops.norm(art), xc = ops.norm(context);
+    const at::Tensor all_rows =
+        ops.output(attention(ops.query(xq), ops.key(xc), ops.value(xc), scale, query_chunk));
+    out.select(2, 1).select(1, view).copy_(all_rows.narrow(1, view * L, L));
+  }
+  return out.view({groups, 2 * views * L, channels});
+}
+
 SelfAttentionHook make_rsactrl_hook(const RewireSchedule& schedule, int step, RewireForm form,
                                     std::shared_ptr<AttentionTimer> timer) {
   schedule.validate();
-  return [schedule, step, form, timer](const at::Tensor& q, const at::Tensor& k,
-                                       const at::Tensor& v, const SelfAttentionSite& site) {
+  return SelfAttentionHook::whole_call([schedule, step, form, timer](const at::Tensor& hidden,
+                                                                     const SelfAttentionOps& ops,
+                                                                     const SelfAttentionSite& site) {
     if (site.num_frames < 2 || site.num_frames % 2 != 0)
       invalid_argument("rsactrl attention at layer {}: num_frames {} is not 2·views", site.layer,
                        site.num_frames);
     const auto start = std::chrono::steady_clock::now();
-    at::Tensor out = rsactrl_self_attention(q, k, v, site.num_frames / 2, site.tokens_per_view,
-                                            schedule.rewires(site.layer, step), form,
-                                            site.query_chunk);
+    at::Tensor out = rsactrl_self_attention_call(hidden, ops, site.num_frames / 2,
+                                                 site.tokens_per_view,
+                                                 schedule.rewires(site.layer, step), form,
+                                                 site.query_chunk);
     if (timer) {
       timer->seconds +=
           std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
       ++timer->calls;
     }
     return out;
-  };
+  });
 }
 
 }  // namespace a3d::diffusion

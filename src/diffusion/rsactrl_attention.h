@@ -41,7 +41,8 @@ struct RewireSchedule {
   void validate() const;  // kInvalidArgument on empty/negative ranges or negative layer ids
 };
 
-// Accumulates the wall time spent inside the hook (attention core only), for benchmarks.
+// Accumulates the wall time spent inside the hook (the whole attn1 call: norm1, projections and
+// core), for benchmarks.
 struct AttentionTimer {
   double seconds = 0;
   int64_t calls = 0;
@@ -52,7 +53,19 @@ at::Tensor rsactrl_self_attention(const at::Tensor& q, const at::Tensor& k, cons
                                   int64_t views, int64_t tokens_per_view, bool rewire,
                                   RewireForm form, int64_t query_chunk);
 
-// A hook for one UNet call at articulation step `step`. The UNet must be called with the RSActrl
+// The rewired attn1 call at the level where the authors' cost lives: hidden is the block input
+// before norm1, [G, 2V·L, C] in the layout above, ops the module's norm1/projections; returns attn1's
+// output [G, 2V·L, C] (before the residual).
+//   kEfficient: norm1 and the projections once over all 2V·L tokens, then the rewired core above.
+//   kStraightforward, as the authors' per-view loop: the source frames once; for each view v the
+//     articulation queries norm1(A_0 … A_{V−1}) and the key set norm1(A_0 … S_v … A_{V−1}) are
+//     normalised and projected again, all V·L queries attend, to_out runs on all rows, and only
+//     view v's rows are kept.
+at::Tensor rsactrl_self_attention_call(const at::Tensor& hidden, const SelfAttentionOps& ops,
+                                       int64_t views, int64_t tokens_per_view, bool rewire,
+                                       RewireForm form, int64_t query_chunk);
+
+// A hook (whole-call form, rsactrl_self_attention_call) for one UNet call at articulation step `step`. The UNet must be called with the RSActrl
 // frame layout and num_frames = 2V. Throws kInvalidArgument from inside the UNet when the site's
 // frame count is odd or the tensor shapes do not match the site.
 SelfAttentionHook make_rsactrl_hook(const RewireSchedule& schedule, int step,

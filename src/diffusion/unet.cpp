@@ -84,12 +84,10 @@ struct Attention {
     return attention(q, k, v, scale, chunk);
   }
 
-  // Self-attention over x [G, F·L, C]; the hook may replace the core.
-  at::Tensor self(const at::Tensor& x, ForwardState& state, int64_t tokens_per_view) const {
-    at::Tensor q = split_heads(to_q(x), heads);
-    at::Tensor k = split_heads(to_k(x), heads);
-    at::Tensor v = split_heads(to_v(x), heads);
-    at::Tensor o;
+  // Self-attention over norm(hidden), hidden [G, F·L, C]; the hook may replace the core or the
+  // whole call (RSActrl's straightforward form re-projects per view).
+  at::Tensor self(const at::Tensor& hidden, const LayerNorm& norm, ForwardState& state,
+                  int64_t tokens_per_view) const {
     SelfAttentionSite site;
     site.layer = state.layer++;
     site.num_frames = state.num_frames;
@@ -97,7 +95,26 @@ struct Attention {
     site.heads = heads;
     site.query_chunk = state.options->query_chunk > 0
                            ? state.options->query_chunk
-                           : choose_query_chunk(q.size(0), q.size(1), k.size(1), state.options->budget_bytes);
+                           : choose_query_chunk(hidden.size(0) * heads, hidden.size(1), hidden.size(1),
+                                                state.options->budget_bytes);
+    if (state.hook != nullptr && state.hook->replaces_whole_call()) {
+      SelfAttentionOps ops;
+      ops.norm = [&](const at::Tensor& t) { return norm(t); };
+      ops.query = [&](const at::Tensor& t) { return split_heads(to_q(t), heads); };
+      ops.key = [&](const at::Tensor& t) { return split_heads(to_k(t), heads); };
+      ops.value = [&](const at::Tensor& t) { return split_heads(to_v(t), heads); };
+      ops.output = [&](const at::Tensor& o) { return to_out(merge_heads(o, heads)); };
+      at::Tensor out = state.hook->call(hidden, ops, site);
+      if (!out.sizes().equals(hidden.sizes()))
+        invalid_argument("self-attention hook at layer {} returned shape {}, expected {}", site.layer,
+                         shape_of(out), shape_of(hidden));
+      return out;
+    }
+    const at::Tensor x = norm(hidden);
+    at::Tensor q = split_heads(to_q(x), heads);
+    at::Tensor k = split_heads(to_k(x), heads);
+    at::Tensor v = split_heads(to_v(x), heads);
+    at::Tensor o;
     if (state.hook != nullptr && *state.hook) {
       o = (*state.hook)(q, k, v, site);
       if (!o.sizes().equals(q.sizes()))
@@ -135,7 +152,7 @@ struct TransformerBlock3D {
   at::Tensor operator()(at::Tensor x, const at::Tensor& context, ForwardState& state) const {
     const int64_t n = x.size(0), l = x.size(1), c = x.size(2), f = state.num_frames;
     at::Tensor grouped = x.view({n / f, f * l, c});
-    x = attn1.self(norm1(grouped), state, l).add_(grouped).view({n, l, c});
+    x = attn1.self(grouped, norm1, state, l).add_(grouped).view({n, l, c});
     x = attn2.cross(norm2(x), context, *state.options).add_(x);
     at::Tensor projected = ff_proj(norm3(x));
     at::Tensor value = projected.narrow(-1, 0, 4 * c);

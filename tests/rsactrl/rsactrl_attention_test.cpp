@@ -48,6 +48,107 @@ struct Case {
   int64_t views, tokens, chunk;
 };
 
+// An attn1 module with random weights (LayerNorm with affine terms, bias-free q/k/v, biased out),
+// heads of size C / heads, exposed as the ops the UNet hands to a whole-call hook.
+struct RandomAttn1 {
+  int64_t channels, heads;
+  at::Tensor norm_w, norm_b, wq, wk, wv, wo, bo;
+  RandomAttn1(int64_t c, int64_t h)
+      : channels(c), heads(h), norm_w(at::randn({c}) * 0.5 + 1), norm_b(at::randn({c}) * 0.1),
+        wq(at::randn({c, c}) * 0.7), wk(at::randn({c, c}) * 0.7), wv(at::randn({c, c}) * 0.5),
+        wo(at::randn({c, c}) * 0.5), bo(at::randn({c}) * 0.1) {}
+  at::Tensor split(const at::Tensor& x) const {
+    return x.view({x.size(0), x.size(1), heads, channels / heads})
+        .permute({0, 2, 1, 3})
+        .reshape({x.size(0) * heads, x.size(1), channels / heads});
+  }
+  at::Tensor merge(const at::Tensor& o) const {
+    return o.view({o.size(0) / heads, heads, o.size(1), o.size(2)})
+        .permute({0, 2, 1, 3})
+        .reshape({o.size(0) / heads, o.size(1), channels});
+  }
+  SelfAttentionOps ops() const {
+    SelfAttentionOps ops;
+    ops.norm = [this](const at::Tensor& x) { return at::layer_norm(x, {channels}, norm_w, norm_b); };
+    ops.query = [this](const at::Tensor& x) { return split(at::linear(x, wq)); };
+    ops.key = [this](const at::Tensor& x) { return split(at::linear(x, wk)); };
+    ops.value = [this](const at::Tensor& x) { return split(at::linear(x, wv)); };
+    ops.output = [this](const at::Tensor& o) { return at::linear(merge(o), wo, bo); };
+    return ops;
+  }
+};
+
+// The whole attn1 call of both forms (the efficient one projecting once, the authors' one
+// re-normalising and re-projecting per view) equals the explicit per-frame construction applied to
+// the projected tokens: norm1 and the projections are token-wise, so projecting a key set built
+// from blocks equals building it from projected blocks.
+TEST(RsactrlAttention, WholeCallFormsEqualTheExplicitConstruction) {
+  at::manual_seed(17);
+  const std::vector<Case> cases = {{1, 5, 0}, {2, 6, 4}, {3, 4, 1}, {4, 9, 7}, {8, 4, 3}};
+  for (const Case& c : cases) {
+    for (bool rewire : {true, false}) {
+      const int64_t G = 2, C = 16, T = 2 * c.views * c.tokens;
+      const RandomAttn1 attn1(C, 2);
+      const SelfAttentionOps ops = attn1.ops();
+      const at::Tensor hidden = at::randn({G, T, C}) * 3 + 0.5;
+      const at::Tensor x = ops.norm(hidden);
+      const at::Tensor expected = ops.output(
+          explicit_rsactrl(ops.query(x), ops.key(x), ops.value(x), c.views, c.tokens, rewire));
+      for (RewireForm form : {RewireForm::kEfficient, RewireForm::kStraightforward}) {
+        const at::Tensor got =
+            rsactrl_self_attention_call(hidden, ops, c.views, c.tokens, rewire, form, c.chunk);
+        ASSERT_EQ(got.sizes(), hidden.sizes());
+        EXPECT_LT((got - expected).abs().max().item<double>(), 5e-5)
+            << "V " << c.views << " L " << c.tokens << " chunk " << c.chunk << " rewire "
+            << rewire << " form " << static_cast<int>(form);
+      }
+    }
+  }
+  const RandomAttn1 attn1(8, 2);
+  try {
+    rsactrl_self_attention_call(at::randn({2, 10, 8}), attn1.ops(), 2, 3, true,
+                                RewireForm::kStraightforward, 0);
+    FAIL() << "token count 10 accepted for V = 2, L = 3";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+  }
+}
+
+// bf16 q/k/v (the UNet's bf16 precision mode): scores and softmax stay in f32. Logits 1000, 1001,
+// 1002 are exact f32 products of bf16-representable inputs but collapse onto bf16's grid of 4 at
+// that magnitude, so a bf16 softmax would give weights near (1/3, 1/3, 1/3) instead of
+// (0.090, 0.245, 0.665).
+TEST(RsactrlAttention, Bf16InputsKeepSoftmaxInF32) {
+  const at::Tensor q = at::tensor({1.0f, 1.0f}).view({1, 1, 2});
+  const at::Tensor k = at::tensor({1000.0f, 0.0f, 1000.0f, 1.0f, 1000.0f, 2.0f}).view({1, 3, 2});
+  const at::Tensor v = at::tensor({1.0f, 0.0f, 0.0f, 0.0f, 1.0f, 0.0f, 0.0f, 0.0f, 1.0f}).view({1, 3, 3});
+  const at::Tensor reference = attention(q, k, v, 1.0, 0);
+  const at::Tensor got = attention(q.to(at::kBFloat16), k.to(at::kBFloat16), v.to(at::kBFloat16), 1.0, 0);
+  EXPECT_EQ(got.scalar_type(), at::kBFloat16);
+  // bf16 output rounding: relative 2^-8.
+  EXPECT_LT((got.to(at::kFloat) - reference).abs().max().item<double>(), 4e-3);
+  EXPECT_NEAR(reference[0][0][2].item<double>(), std::exp(2.0) / (1 + std::exp(1.0) + std::exp(2.0)),
+              1e-6);
+
+  // Random bf16 tensors through both rewired forms and query chunks: equal to the f32 result of
+  // the same (bf16-rounded) inputs within bf16 output precision.
+  at::manual_seed(23);
+  const int64_t V = 4, L = 8, D = 16, T = 2 * V * L;
+  const at::Tensor qb = (at::randn({2, T, D}) * 2).to(at::kBFloat16),
+                   kb = (at::randn({2, T, D}) * 2).to(at::kBFloat16),
+                   vb = at::randn({2, T, D}).to(at::kBFloat16);
+  const at::Tensor expected = explicit_rsactrl(qb.to(at::kFloat), kb.to(at::kFloat), vb.to(at::kFloat), V, L, true);
+  for (RewireForm form : {RewireForm::kEfficient, RewireForm::kStraightforward}) {
+    for (int64_t chunk : {0, 5}) {
+      const at::Tensor out = rsactrl_self_attention(qb, kb, vb, V, L, true, form, chunk);
+      EXPECT_EQ(out.scalar_type(), at::kBFloat16);
+      const double err = (out.to(at::kFloat) - expected).abs().max().item<double>();
+      EXPECT_LT(err, 2e-2) << "form " << static_cast<int>(form) << " chunk " << chunk;
+    }
+  }
+  EXPECT_THROW(attention(qb, kb.to(at::kFloat), vb, 1.0, 0), Error);
+}
+
 TEST(RsactrlAttention, BothFormsEqualTheExplicitConstruction) {
   at::manual_seed(7);
   const std::vector<Case> cases = {{1, 5, 0}, {2, 6, 0},  {2, 6, 4},  {3, 4, 1},
@@ -108,8 +209,10 @@ TEST(RsactrlAttention, IdenticalFramesGiveIdenticalOutputs) {
 
 TEST(RsactrlAttention, HookChecksFramesAndFollowsTheSchedule) {
   at::manual_seed(11);
-  const int64_t V = 2, L = 3, D = 4, T = 2 * V * L;
-  const at::Tensor q = at::randn({2, T, D}), k = at::randn({2, T, D}), v = at::randn({2, T, D});
+  const int64_t V = 2, L = 3, T = 2 * V * L;
+  const RandomAttn1 attn1(8, 2);
+  const SelfAttentionOps ops = attn1.ops();
+  const at::Tensor hidden = at::randn({2, T, 8});
   RewireSchedule schedule;
   schedule.layer_begin = 2;
   schedule.layer_end = 4;
@@ -118,14 +221,18 @@ TEST(RsactrlAttention, HookChecksFramesAndFollowsTheSchedule) {
   SelfAttentionSite site;
   site.num_frames = 2 * V;
   site.tokens_per_view = L;
-  const at::Tensor on = rsactrl_self_attention(q, k, v, V, L, true, RewireForm::kEfficient, 0);
-  const at::Tensor off = rsactrl_self_attention(q, k, v, V, L, false, RewireForm::kEfficient, 0);
+  const at::Tensor on =
+      rsactrl_self_attention_call(hidden, ops, V, L, true, RewireForm::kEfficient, 0);
+  const at::Tensor off =
+      rsactrl_self_attention_call(hidden, ops, V, L, false, RewireForm::kEfficient, 0);
+  ASSERT_FALSE(at::allclose(on, off));
   for (int step : {0, 1, 5}) {
     const SelfAttentionHook hook = make_rsactrl_hook(schedule, step, RewireForm::kEfficient, timer);
+    ASSERT_TRUE(hook.replaces_whole_call());
     for (int layer : {0, 2, 3, 4}) {
       site.layer = layer;
       const bool expect_on = step >= 1 && layer >= 2 && layer < 4;
-      EXPECT_TRUE(at::equal(hook(q, k, v, site), expect_on ? on : off))
+      EXPECT_TRUE(at::equal(hook.call(hidden, ops, site), expect_on ? on : off))
           << "step " << step << " layer " << layer;
     }
   }
@@ -135,12 +242,19 @@ TEST(RsactrlAttention, HookChecksFramesAndFollowsTheSchedule) {
   EXPECT_FALSE(schedule.rewires(2, 1));
 
   const SelfAttentionHook hook = make_rsactrl_hook({}, 0);
+  try {  // the whole-call hook has no core to offer
+    const at::Tensor qkv = attn1.ops().query(hidden);
+    hook(qkv, qkv, qkv, site);
+    FAIL() << "core call of a whole-call hook accepted";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::kFailedPrecondition);
+  }
   site.num_frames = 3;
-  EXPECT_THROW(hook(q, k, v, site), Error);
+  EXPECT_THROW(hook.call(hidden, ops, site), Error);
   site.num_frames = 2 * V;
   site.tokens_per_view = L + 1;
   try {
-    hook(q, k, v, site);
+    hook.call(hidden, ops, site);
     FAIL() << "mismatched tokens_per_view accepted";
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
