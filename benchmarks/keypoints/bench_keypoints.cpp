@@ -7,14 +7,18 @@
 
 #include <chrono>
 #include <cstdlib>
+#include <map>
 #include <memory>
+#include <string>
 
+#include "asset/gltf_io.h"
 #include "asset/sample.h"
 #include "diffusion/weights.h"
 #include "keypoints/classical.h"
 #include "keypoints/features_torch.h"
 #include "keypoints/superanimal.h"
 #include "render_pairs.h"
+#include "support/test_support.h"
 
 namespace {
 using namespace a3d;
@@ -23,6 +27,42 @@ const test::RenderPair& sample_pair() {
   static std::unique_ptr<render::Renderer> renderer = render::Renderer::create();
   static test::RenderPair pair = test::make_render_pair(*renderer, asset::make_sample_asset(), "walk", 0.25f);
   return pair;
+}
+
+// Render → animation-frame pairs of the textured assets (plus the sample, whose texture is
+// procedural). Untextured assets (the Quaternius flat-colour animals, RiggedFigure) give no
+// features to match and are not in the classical matcher's scope.
+struct PairSpec {
+  const char* label;
+  const char* asset;  // "" = embedded sample, else a path under shared/assets
+  const char* clip;
+  float time;
+};
+constexpr PairSpec kPairs[] = {
+    {"sample walk 0.25", "", "walk", 0.25f},
+    {"sample walk 0.5", "", "walk", 0.5f},
+    {"sample sit 0.5", "", "sit", 0.5f},
+    {"khronos Fox Walk 0.3", "khronos/Fox.glb", "Walk", 0.3f},
+    {"khronos Fox Run 0.6", "khronos/Fox.glb", "Run", 0.6f},
+    {"khronos Fox Survey 1.5", "khronos/Fox.glb", "Survey", 1.5f},
+    {"CesiumMan 0.6", "khronos/CesiumMan.glb", "", 0.6f},
+    {"CesiumMan 1.2", "khronos/CesiumMan.glb", "", 1.2f},
+    {"quaternius Sheep Walk 0.5", "quaternius/Sheep.glb", "Walk", 0.5f},
+    {"phoenix 1.0", "sketchfab/phoenix_bird.glb", "Take 001", 1.0f},
+};
+
+const test::RenderPair& textured_pair(size_t index) {
+  static std::unique_ptr<render::Renderer> renderer = render::Renderer::create();
+  static std::map<size_t, test::RenderPair> pairs;
+  auto it = pairs.find(index);
+  if (it == pairs.end()) {
+    const PairSpec& spec = kPairs[index];
+    asset::Asset a = std::string(spec.asset).empty()
+                         ? asset::make_sample_asset()
+                         : asset::load_asset_file(test::shared_path(std::string("assets/") + spec.asset));
+    it = pairs.emplace(index, test::make_render_pair(*renderer, std::move(a), spec.clip, spec.time)).first;
+  }
+  return it->second;
 }
 
 template <typename Fn>
@@ -50,15 +90,69 @@ void report(benchmark::State& state, const test::RenderPair& p, const std::vecto
   state.counters["inlier_ratio"] = pairs > 0 ? inliers / pairs : 0.0;
 }
 
+// The per-view target: at least 50 matches and 80 % of them within 3 px.
+void report_per_view(benchmark::State& state, const test::RenderPair& p,
+                     const std::vector<keypoints::ViewCorrespondences>& views) {
+  report(state, p, views);
+  double min_matches = 1e9, min_ratio = 1, meeting = 0;
+  for (const auto& v : views) {
+    double inliers = 0;
+    for (const auto& c : v.pairs) {
+      const auto truth = test::true_target_position(p, v.view, c.surface);
+      if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
+    }
+    const double n = double(v.pairs.size()), ratio = n > 0 ? inliers / n : 0.0;
+    min_matches = std::min(min_matches, n);
+    min_ratio = std::min(min_ratio, ratio);
+    if (n >= 50 && ratio >= 0.8) ++meeting;
+  }
+  state.counters["min_matches_view"] = min_matches;
+  state.counters["min_inlier_ratio_view"] = min_ratio;
+  state.counters["views_on_target"] = meeting;
+}
+
+// Arguments: pair index, detector (0 SIFT, 1 AKAZE), local verification (0 off, 1 on).
+void BM_ClassicalPairs(benchmark::State& state) {
+  const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
+  keypoints::ClassicalOptions o;
+  o.detector = state.range(1) == 0 ? keypoints::ClassicalOptions::Detector::kSift : keypoints::ClassicalOptions::Detector::kAkaze;
+  o.verify_locally = state.range(2) != 0;
+  const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
+  report_per_view(state, p, views);
+  state.SetLabel(std::string(kPairs[state.range(0)].label) + (state.range(1) == 0 ? " SIFT" : " AKAZE") +
+                 (o.verify_locally ? " verified" : " unverified"));
+}
+BENCHMARK(BM_ClassicalPairs)
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0, 1}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
+
 void BM_Classical(benchmark::State& state) {
   const auto& p = sample_pair();
   keypoints::ClassicalOptions o;
   o.detector = state.range(0) == 0 ? keypoints::ClassicalOptions::Detector::kSift : keypoints::ClassicalOptions::Detector::kAkaze;
+  o.verify_locally = state.range(1) != 0;
   const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
   report(state, p, views);
-  state.SetLabel(state.range(0) == 0 ? "SIFT" : "AKAZE");
+  state.SetLabel(std::string(state.range(0) == 0 ? "SIFT" : "AKAZE") + (o.verify_locally ? " verified" : " unverified"));
 }
-BENCHMARK(BM_Classical)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_Classical)->ArgsProduct({{0, 1}, {0, 1}})->Unit(benchmark::kMillisecond)->Iterations(3);
+
+// Tuning of the verified AKAZE matcher: pair index, Lowe ratio ×100, detector threshold ×1e5.
+void BM_ClassicalTuning(benchmark::State& state) {
+  const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
+  keypoints::ClassicalOptions o;
+  o.detector = keypoints::ClassicalOptions::Detector::kAkaze;
+  o.ratio = static_cast<float>(state.range(1)) / 100.0f;
+  o.akaze_threshold = static_cast<float>(state.range(2)) * 1e-5f;
+  const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
+  report_per_view(state, p, views);
+  state.SetLabel(kPairs[state.range(0)].label);
+}
+BENCHMARK(BM_ClassicalTuning)
+    ->ArgsProduct({{2, 3, 5, 6, 8}, {80, 90}, {100, 30}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
 
 void BM_SuperAnimalContractFixture(benchmark::State& state) {
   const char* dir = std::getenv("A3D_KEYPOINTS_FIXTURE_DIR");

@@ -4,6 +4,7 @@ set(A3D_KEYPOINTS_SOURCES
   correspondence.cpp
   lifting.cpp
   masks.cpp
+  local_consistency.cpp
   classical.cpp
   features.cpp
   superanimal.cpp

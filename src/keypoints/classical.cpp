@@ -18,7 +18,8 @@ struct Features {
 };
 
 cv::Ptr<cv::Feature2D> make_detector(const ClassicalOptions& o) {
-  if (o.detector == ClassicalOptions::Detector::kAkaze) return cv::AKAZE::create();
+  if (o.detector == ClassicalOptions::Detector::kAkaze)
+    return cv::AKAZE::create(cv::AKAZE::DESCRIPTOR_MLDB, 0, 3, o.akaze_threshold);
   return cv::SIFT::create(std::max(0, o.max_features));
 }
 
@@ -65,12 +66,27 @@ Eigen::Vector2f to_pixels(const cv::Point2f& p, float upscale) {
   return {(p.x + 0.5f) / upscale, (p.y + 0.5f) / upscale};
 }
 
+// Verification inputs: nearness on the rest-pose surface when the geometry is known (parts that
+// overlap in the image stay apart), else in the render.
+std::vector<MatchForVerification> for_verification(const std::vector<Correspondence>& pairs,
+                                                   const SourceGeometry& geometry) {
+  std::vector<MatchForVerification> out;
+  out.reserve(pairs.size());
+  for (const Correspondence& c : pairs) {
+    const Eigen::Vector3f where = geometry.empty() ? Eigen::Vector3f(c.source_px.x(), c.source_px.y(), 0.0f)
+                                                   : surface_position(geometry, c.surface);
+    out.push_back({c.source_px, c.target_px, where});
+  }
+  return out;
+}
+
 }  // namespace
 
 std::vector<ImageMatch> match_images(const cv::Mat& source, const cv::Mat& source_mask, const cv::Mat& target,
                                      const cv::Mat& target_mask, const ClassicalOptions& o) {
   if (!(o.upscale > 0.0f && o.upscale <= 8.0f)) invalid_argument("classical matcher: upscale {} outside (0, 8]", o.upscale);
   if (!(o.ratio > 0.0f && o.ratio <= 1.0f)) invalid_argument("classical matcher: ratio {} outside (0, 1]", o.ratio);
+  if (!(o.akaze_threshold > 0.0f)) invalid_argument("classical matcher: AKAZE threshold {} must be positive", o.akaze_threshold);
   const Features s = detect(source, source_mask, o), t = detect(target, target_mask, o);
   std::vector<ImageMatch> out;
   if (s.points.size() < 2 || t.points.size() < 2) return out;
@@ -100,14 +116,24 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
     ViewCorrespondences out;
     out.view = static_cast<int>(v);
     const auto matches = match_images(sources[v].colour, sources[v].mask, targets[v].image, tmask, o);
+    std::vector<Correspondence> lifted_pairs;
     for (const ImageMatch& m : matches) {
       const int tx = static_cast<int>(m.target_px.x()), ty = static_cast<int>(m.target_px.y());
       if (tx < 0 || ty < 0 || tx >= tmask.cols || ty >= tmask.rows || !tmask_tolerant.at<uint8_t>(ty, tx)) continue;
       const auto lifted = lift_to_surface(sources[v], geometry, m.source_px, o.lift);
       if (!lifted) continue;
-      out.pairs.push_back(make_correspondence(*lifted, m.target_px, std::clamp(1.0f - m.ratio, 0.0f, 1.0f)));
+      lifted_pairs.push_back(make_correspondence(*lifted, m.target_px, std::clamp(1.0f - m.ratio, 0.0f, 1.0f)));
     }
-    spdlog::debug("keypoints: classical view {}: {} matches, {} lifted", v, matches.size(), out.pairs.size());
+    if (o.verify_locally) {
+      const auto keep = locally_consistent(for_verification(lifted_pairs, geometry),
+                                           std::max(tmask.cols, tmask.rows), o.local);
+      for (size_t i = 0; i < lifted_pairs.size(); ++i)
+        if (keep[i]) out.pairs.push_back(std::move(lifted_pairs[i]));
+    } else {
+      out.pairs = std::move(lifted_pairs);
+    }
+    spdlog::debug("keypoints: classical view {}: {} matches, {} lifted and verified", v, matches.size(),
+                  out.pairs.size());
     views.push_back(std::move(out));
   }
   return views;

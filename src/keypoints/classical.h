@@ -11,17 +11,26 @@
 
 #include "keypoints/correspondence.h"
 #include "keypoints/lifting.h"
+#include "keypoints/local_consistency.h"
 
 namespace a3d::keypoints {
 
 struct ClassicalOptions {
   enum class Detector { kSift, kAkaze };
-  Detector detector = Detector::kSift;
-  float ratio = 0.8f;         // Lowe's ratio: best distance < ratio × second best, both ways
+  // Defaults chosen by measurement on render → animation-frame pairs of the textured assets
+  // (benchmarks/keypoints/REPORT.md): AKAZE with a lower threshold than OpenCV's 0.001 and a loose
+  // ratio find more true matches than SIFT, and the local verification removes the extra outliers.
+  Detector detector = Detector::kAkaze;
+  float ratio = 0.9f;         // Lowe's ratio: best distance < ratio × second best, both ways
   bool mutual = true;         // keep a pair only if each is the other's best match
   float upscale = 3.0f;       // detect on images enlarged by this factor (small renders)
   int max_features = 0;       // per image, 0 = unlimited
+  float akaze_threshold = 0.0003f;  // AKAZE detector response threshold
   int target_mask_dilate_px = 1;  // tolerance for target points on the silhouette edge
+  // Geometric verification fit for a pose change (local_consistency.h): each lifted match must
+  // agree with the local affine of its nearest matches on the rest-pose surface.
+  bool verify_locally = true;
+  LocalConsistencyOptions local;
   LiftOptions lift;
 };
 
@@ -37,7 +46,8 @@ std::vector<ImageMatch> match_images(const cv::Mat& source, const cv::Mat& sourc
                                      const ClassicalOptions& options = {});
 
 // The method over all views: matches per view, lifts the source side onto the mesh.
-// Confidence = 1 − ratio. Validates the views first (validate_views).
+// Confidence = 1 − ratio. Validates the views first (validate_views). With `verify_locally`,
+// neighbourhoods are measured on the rest-pose surface when geometry is given, else in the render.
 std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& sources,
                                                  const std::vector<TargetView>& targets,
                                                  const SourceGeometry& geometry,

@@ -81,7 +81,9 @@ MethodChoice choose_method(const CorrespondenceRequest& request, const KeypointM
   std::string why = models.superanimal ? "the asset is not a quadruped" : "no SuperAnimal model";
   if (models.features)
     return {Method::kFeatures, "auto: " + why + "; dense features (" + models.features->describe() + ")"};
-  return {Method::kClassical, "auto: " + why + " and no feature extractor; classical SIFT matcher"};
+  const bool akaze = request.classical.detector == ClassicalOptions::Detector::kAkaze;
+  return {Method::kClassical,
+          "auto: " + why + " and no feature extractor; classical " + (akaze ? "AKAZE" : "SIFT") + " matcher"};
 }
 
 CorrespondenceResult find_correspondences(const std::vector<SourceView>& sources, const std::vector<TargetView>& targets,

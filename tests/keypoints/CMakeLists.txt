@@ -1,7 +1,7 @@
 # Keypoint tests. The TorchScript tests need fixtures that tools/make_superanimal_fixture.py makes
 # with Debian's python3-torch (seeded random weights); a CTest fixture runs it before them.
 a3d_add_test(test_keypoints
-  SOURCES superanimal_test.cpp features_test.cpp features_torch_test.cpp
+  SOURCES superanimal_test.cpp features_test.cpp features_torch_test.cpp local_consistency_test.cpp
   LIBS a3d_keypoints)
 
 a3d_add_test(test_keypoints_render

@@ -6,6 +6,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "asset/gltf_io.h"
 #include "asset/sample.h"
 #include "core/error.h"
 #include "keypoints/classical.h"
@@ -52,11 +53,49 @@ TEST_F(ClassicalOnRenders, SampleAssetWalkFrameGivesManyAccurateMatchesPerView) 
   expect_accurate(p, views, 50, 0.8);
 }
 
+TEST_F(ClassicalOnRenders, SampleAssetSitFrameGivesManyAccurateMatchesPerView) {
+  // The larger pose change (legs folded under the body) that unverified matching left below target.
+  const auto p = pair(asset::make_sample_asset(), "sit", 0.5f);
+  const auto views = match_classical(p.sources, p.targets, p.geometry);
+  expect_accurate(p, views, 50, 0.8);
+}
+
+TEST_F(ClassicalOnRenders, LocalVerificationRaisesTheInlierRatioOnTheKhronosFox) {
+  // A real textured asset; without verification about one match in ten is wrong on this frame.
+  const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/Fox.glb")), "Walk", 0.3f);
+  ClassicalOptions unverified;
+  unverified.verify_locally = false;
+  const auto fraction = [&](const std::vector<ViewCorrespondences>& views) {
+    double inliers = 0, total = 0;
+    for (const auto& v : views)
+      for (const auto& c : v.pairs) {
+        ++total;
+        const auto truth = test::true_target_position(p, v.view, c.surface);
+        if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
+      }
+    return total > 0 ? inliers / total : 0.0;
+  };
+  const auto before = match_classical(p.sources, p.targets, p.geometry, unverified);
+  const auto after = match_classical(p.sources, p.targets, p.geometry);
+  EXPECT_GE(fraction(after), 0.85);
+  EXPECT_GT(fraction(after), fraction(before) + 0.02);
+  size_t total = 0;
+  for (const auto& v : after) total += v.pairs.size();
+  EXPECT_GE(total, 8u * 50u);
+}
+
 TEST_F(ClassicalOnRenders, EveryLiftedPointIsOnTheMeshAndProjectsOntoItsKeypoint) {
   const auto p = pair(asset::make_sample_asset(), "walk", 0.25f);
   const size_t triangles = p.asset.mesh.triangle_count();
+  // The SIFT configuration this test was written for. With the AKAZE defaults only 88 % of view
+  // 5's raw matches lift (more detections near the silhouette); the verified output is lifted by
+  // construction and is checked by the tests above.
+  ClassicalOptions sift;
+  sift.detector = ClassicalOptions::Detector::kSift;
+  sift.ratio = 0.8f;
   for (size_t v = 0; v < p.sources.size(); ++v) {
-    const auto matches = match_images(p.sources[v].colour, p.sources[v].mask, p.targets[v].image, p.targets[v].mask);
+    const auto matches =
+        match_images(p.sources[v].colour, p.sources[v].mask, p.targets[v].image, p.targets[v].mask, sift);
     ASSERT_FALSE(matches.empty());
     int lifted_count = 0;
     for (const ImageMatch& m : matches) {
@@ -162,7 +201,22 @@ TEST_F(ClassicalOnRenders, BadViewsAreRejectedWithTheProblemNamed) {
   auto bad_ids = p.sources;
   bad_ids[0].triangle_ids = cv::Mat(256, 256, CV_32FC1, cv::Scalar(0));
   expect_error(bad_ids, p.targets, "view 0: triangle-id buffer must be CV_32SC1");
+  auto small_target_mask = p.targets;
+  cv::resize(small_target_mask[6].mask, small_target_mask[6].mask, cv::Size(200, 256), 0, 0, cv::INTER_NEAREST);
+  expect_error(p.sources, small_target_mask, "view 6: target mask is 200x256 but the render is 256x256");
   expect_error({}, {}, "no source views");
+  // The entry point checks the views before any method runs, whichever is requested.
+  CorrespondenceRequest request;
+  for (const Method method : {Method::kAuto, Method::kClassical}) {
+    request.method = method;
+    try {
+      find_correspondences(p.sources, {p.targets.begin(), p.targets.begin() + 3}, p.geometry, request, {});
+      ADD_FAILURE() << "no error for mismatched view counts with method " << to_string(method);
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+      EXPECT_NE(std::string(e.what()).find("8 source views but 3 target views"), std::string::npos) << e.what();
+    }
+  }
 }
 
 }  // namespace
