@@ -311,11 +311,14 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
       internal_error("pose solve failed: {}", summary->message);
   };
   ceres::Solver::Summary first, summary;
+  const bool two_stages = o.adapt_prior_to_noise && (!rotation_priors.empty() || !vector_priors.empty());
+  // The first stage only has to land in the right basin and measure the noise; the second polishes.
+  if (two_stages) so.function_tolerance = 1e-4;
   run_stage(&first);
+  so.function_tolerance = 1e-6;
   int iterations = static_cast<int>(first.iterations.size()) - 1;
-  const bool has_priors = !rotation_priors.empty() || !vector_priors.empty();
   const double remaining_s = o.max_time_s - std::chrono::duration<double>(Clock::now() - t0).count();
-  if (o.adapt_prior_to_noise && has_priors && remaining_s > 0) {
+  if (two_stages && remaining_s > 0) {
     // The median residual norm of 2D Gaussian noise with σ per coordinate is σ·sqrt(2 ln 2); the
     // median ignores a minority of outliers.
     result.estimated_noise_px = summarize_errors(pixel_errors(nullptr)).median_px / std::sqrt(2.0 * std::log(2.0));
