@@ -124,11 +124,16 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
                      const CancellationToken& cancel, const JobPlan& plan, const TailStages& stages,
                      ArticulateResult& result) {
   plan.report(stages.keypoints, 0, "finding correspondences");
-  result.correspondences = run_stage("keypoints", result.timings, [&] {
-    return keypoints::find_correspondences(sources, targets, geometry, options.keypoints, models);
-  });
   result.targets.clear();
   for (const auto& t : targets) result.targets.push_back(t.image);
+  result.correspondences = run_stage("keypoints", result.timings, [&] {
+    auto found = keypoints::find_correspondences(sources, targets, geometry, options.keypoints, models);
+    // Without one pair the solve has nothing to fit; say why here rather than let it fail vaguely.
+    if (found.total_pairs() == 0)
+      fail(ErrorCode::kFailedPrecondition, "no correspondences between the source renders and the targets ({}: {})",
+           keypoints::to_string(found.method), found.reason);
+    return found;
+  });
   cancel.throw_if_cancelled("articulate");
 
   plan.report(stages.solve, 0, "solving the pose");
@@ -247,14 +252,19 @@ ArticulateResult articulate_to_targets(render::Renderer& renderer, const asset::
   result.framing = job_framing(asset);
   const asset::Pose rest = asset::rest_pose(asset.tree);
 
-  plan.report(render_stage, 0, fmt::format("rendering {} views of '{}'", options.views, asset.name));
-  result.source_renders = run_stage("render", result.timings, [&] {
-    return renderer.render(asset, rest, result.framing, result.cameras, options.render);
-  });
-  cancel.throw_if_cancelled("articulate");
-  const auto sources = keypoints::source_views(result.source_renders, result.cameras);
-  pose_to_targets(renderer, asset, sources, framed_geometry(asset, rest, result.framing), targets, options,
-                  models, cancel, plan, tail, result);
+  try {
+    plan.report(render_stage, 0, fmt::format("rendering {} views of '{}'", options.views, asset.name));
+    result.source_renders = run_stage("render", result.timings, [&] {
+      return renderer.render(asset, rest, result.framing, result.cameras, options.render);
+    });
+    cancel.throw_if_cancelled("articulate");
+    const auto sources = keypoints::source_views(result.source_renders, result.cameras);
+    pose_to_targets(renderer, asset, sources, framed_geometry(asset, rest, result.framing), targets, options,
+                    models, cancel, plan, tail, result);
+  } catch (const Error& e) {
+    spdlog::warn("articulate: job failed: {}", e.what());
+    throw JobFailure(e, std::make_shared<ArticulateResult>(std::move(result)));
+  }
   return result;
 }
 

@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -16,6 +17,7 @@
 
 #include "asset/gltf_save.h"
 #include "asset/model.h"
+#include "core/error.h"
 #include "core/progress.h"
 #include "keypoints/correspond.h"
 #include "render/camera.h"
@@ -58,12 +60,25 @@ struct ArticulateResult {
   double total_seconds() const;
 };
 
+// A failed job: the stage's error (same code, the message names the stage) with what the job had
+// produced before it — source renders, targets, correspondences — kept for inspection.
+class JobFailure : public Error {
+ public:
+  JobFailure(const Error& error, std::shared_ptr<const ArticulateResult> partial)
+      : Error(error.code(), error.what()), partial_(std::move(partial)) {}
+  const ArticulateResult& partial() const { return *partial_; }
+
+ private:
+  std::shared_ptr<const ArticulateResult> partial_;
+};
+
 // The cameras and framing every stage of a job shares.
 std::vector<render::Camera> job_cameras(const ArticulateOptions& options);
 render::Framing job_framing(const asset::Asset& asset);
 
 // Poses `asset` so that its renders match `targets` (one per view of job_cameras(options)).
-// Throws a3d::Error naming the stage that failed ("keypoints: ...", "solve: ...").
+// Throws a3d::Error naming the stage that failed ("keypoints: ...", "solve: ..."); a JobFailure
+// (an Error) once the stages have started, carrying the partial result.
 ArticulateResult articulate_to_targets(render::Renderer& renderer, const asset::Asset& asset,
                                        const std::vector<keypoints::TargetView>& targets,
                                        const ArticulateOptions& options,

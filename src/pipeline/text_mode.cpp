@@ -9,6 +9,7 @@
 #include "asset/gltf_save.h"
 #include "asset/pose.h"
 #include "diffusion/model.h"
+#include "keypoints/features_torch.h"
 #include "pipeline/job.h"
 
 namespace a3d::pipeline {
@@ -292,7 +293,14 @@ std::shared_ptr<const PreparedSource> prepare_source(render::Renderer& renderer,
   return s;
 }
 
-// One prompt against a prepared source: articulation → decode → keypoints → solve → save.
+void generate_and_pose(render::Renderer& renderer, const diffusion::MvDreamModel& model,
+                       const diffusion::RsactrlModel& rsactrl, const asset::Asset& asset, const PreparedSource& source,
+                       const std::string& target_prompt, const ArticulateOptions& o, const TextModeOptions& t,
+                       const keypoints::KeypointModels& keypoint_models, const CancellationToken& cancel,
+                       const JobPlan& plan, const PromptStages& stages, TextArticulateResult& result);
+
+// One prompt against a prepared source: articulation → decode → keypoints → solve → save. Failures
+// after the source side are JobFailures carrying this prompt's partial result.
 TextArticulateResult articulate_prepared(render::Renderer& renderer, const diffusion::MvDreamModel& model,
                                          const diffusion::RsactrlModel& rsactrl, const asset::Asset& asset,
                                          const PreparedSource& source, const std::string& target_prompt,
@@ -310,6 +318,23 @@ TextArticulateResult articulate_prepared(render::Renderer& renderer, const diffu
   m.depth_mode = t.rsactrl.depth_mode;
   m.inversion_noise_difference_rms = source.inversion.noise_difference_rms;
 
+  try {
+    generate_and_pose(renderer, model, rsactrl, asset, source, target_prompt, o, t, keypoint_models, cancel, plan,
+                      stages, result);
+  } catch (const Error& e) {
+    spdlog::warn("articulate: \"{}\" failed: {}", target_prompt, e.what());
+    throw JobFailure(e, std::make_shared<ArticulateResult>(std::move(job)));
+  }
+  return result;
+}
+
+void generate_and_pose(render::Renderer& renderer, const diffusion::MvDreamModel& model,
+                       const diffusion::RsactrlModel& rsactrl, const asset::Asset& asset, const PreparedSource& source,
+                       const std::string& target_prompt, const ArticulateOptions& o, const TextModeOptions& t,
+                       const keypoints::KeypointModels& keypoint_models, const CancellationToken& cancel,
+                       const JobPlan& plan, const PromptStages& stages, TextArticulateResult& result) {
+  ArticulateResult& job = result.job;
+  TextModeMetrics& m = result.text;
   plan.report(stages.articulation, 0, fmt::format("articulating \"{}\"", target_prompt));
   diffusion::RsactrlCallbacks callbacks;
   callbacks.cancel = cancel;
@@ -355,7 +380,6 @@ TextArticulateResult articulate_prepared(render::Renderer& renderer, const diffu
   const std::vector<keypoints::TargetView> targets = to_target_views(target_images);
   pose_to_targets(renderer, asset, source.source_views, source.geometry, targets, o, keypoint_models, cancel, plan,
                   stages.tail, job);
-  return result;
 }
 
 void add_timings(std::vector<StageTiming>& into, const std::vector<StageTiming>& from) {
@@ -367,6 +391,18 @@ void add_timings(std::vector<StageTiming>& into, const std::vector<StageTiming>&
 }
 
 }  // namespace
+
+std::shared_ptr<const keypoints::FeatureExtractor> resident_feature_extractor(const diffusion::MvDreamModel& model) {
+  keypoints::DiffusionFeatureOptions o;
+  o.input_size = model_image_size(model);
+  o.grid = std::max(8, o.input_size / 4);
+  const int layers = model.unet().num_self_attention_layers();
+  constexpr int kDiftLayer = 9;
+  if (layers < 16) o.layers = {std::max(0, layers - 4), layers - 1};
+  else o.layers = {kDiftLayer};
+  return std::make_shared<keypoints::DiffusionFeatureExtractor>(model.unet(), model.vae(), model.config().schedule,
+                                                                model.encode_prompts({""}), o);
+}
 
 std::string default_source_prompt(const asset::Asset& asset) {
   static const std::set<std::string> kNoise = {"rig", "rigged", "model", "mesh", "glb", "gltf", "asset", "sample",

@@ -43,6 +43,12 @@ struct TextModeOptions {
 // dropped); "an animal" when nothing usable is left.
 std::string default_source_prompt(const asset::Asset& asset);
 
+// The features method's extractor on the resident MVDream UNet (no extra network): DIFT's tap
+// (self-attention layer 9, output_blocks[5]) when the UNet has it, else its last stride-2 and
+// stride-1 decoder layers (small configs); input at the model's image size, a grid of a quarter
+// of it, the empty prompt as context. The model must outlive the extractor.
+std::shared_ptr<const keypoints::FeatureExtractor> resident_feature_extractor(const diffusion::MvDreamModel& model);
+
 struct ArticulationCacheLimits {
   size_t max_entries = 4;
   size_t max_bytes = size_t{2} << 30;  // tensors and images held, as counted by the entries
