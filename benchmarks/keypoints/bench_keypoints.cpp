@@ -5,6 +5,7 @@
 // are of the plumbing and of those small networks, not of the real models.
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <map>
@@ -177,7 +178,7 @@ void BM_DiffusionFeaturesTiny(benchmark::State& state) {
   diffusion::AutoencoderKL vae(cfg.vae, w);
   keypoints::DiffusionFeatureOptions o;
   o.input_size = static_cast<int>(state.range(0));
-  o.layers = {unet.num_self_attention_layers() - 4};
+  o.output_blocks = {std::min(5, unet.num_output_blocks() - 1)};
   const keypoints::DiffusionFeatureExtractor ex(unet, vae, cfg.schedule, at::zeros({1, 77, cfg.unet.context_dim}), o);
   const auto views = timed(state, [&] { return keypoints::match_features_with(ex, p.sources, p.targets, p.geometry); });
   report(state, p, views);

@@ -84,7 +84,13 @@ DiffusionFeatureExtractor::DiffusionFeatureExtractor(const diffusion::MultiViewU
   if (context_.dim() != 3 || context_.size(0) != 1 || context_.size(2) != cfg.context_dim)
     invalid_argument("diffusion features: context must be [1, T, {}], got {}", cfg.context_dim,
                      fmt::format("{}", fmt::join(context_.sizes().vec(), "x")));
-  if (options_.layers.empty()) invalid_argument("diffusion features: no layers to tap");
+  if (options_.layers.empty() && options_.output_blocks.empty())
+    invalid_argument("diffusion features: no decoder blocks or layers to tap");
+  if (options_.layers.empty())
+    for (int block : options_.output_blocks)
+      if (block < 0 || block >= unet_.num_output_blocks())
+        invalid_argument("diffusion features: output block {} outside the UNet's {} decoder blocks", block,
+                         unet_.num_output_blocks());
   for (int layer : options_.layers)
     if (layer < 0 || layer >= unet_.num_self_attention_layers())
       invalid_argument("diffusion features: layer {} outside the UNet's {} self-attention layers", layer,
@@ -99,6 +105,9 @@ DiffusionFeatureExtractor::DiffusionFeatureExtractor(const diffusion::MultiViewU
 }
 
 std::string DiffusionFeatureExtractor::describe() const {
+  if (options_.layers.empty())
+    return fmt::format("MVDream UNet output_blocks [{}], t={}, {} px, grid {}", fmt::join(options_.output_blocks, ","),
+                       options_.timestep, options_.input_size, options_.grid);
   return fmt::format("MVDream UNet self-attention layers [{}], t={}, {} px, grid {}", fmt::join(options_.layers, ","),
                      options_.timestep, options_.input_size, options_.grid);
 }
@@ -130,6 +139,21 @@ std::vector<FeatureMap> DiffusionFeatureExtractor::extract(const std::vector<cv:
     camera = c;
   }
 
+  std::vector<at::Tensor> parts;
+  if (options_.layers.empty()) {
+    std::vector<at::Tensor> maps;
+    unet_.forward_features(xt, t, context, camera, frames, options_.output_blocks, maps);
+    if (maps.size() != options_.output_blocks.size())
+      internal_error("diffusion features: got {} of {} decoder maps", maps.size(), options_.output_blocks.size());
+    const double weight = 1.0 / std::sqrt(static_cast<double>(maps.size()));
+    for (const at::Tensor& map : maps) {
+      at::Tensor f = l2_normalise_channels(map.to(at::kFloat));
+      f = at::upsample_bilinear2d(f, {options_.grid, options_.grid}, /*align_corners=*/false);
+      parts.push_back(l2_normalise_channels(f) * weight);
+    }
+    return to_feature_maps(at::cat(parts, 1), images);
+  }
+
   // Capture the tapped layers' attention outputs; stop the pass after the last one (the UNet polls
   // its cancellation token between blocks), so the rest of the decoder is not computed.
   const int last = *std::max_element(options_.layers.begin(), options_.layers.end());
@@ -156,7 +180,6 @@ std::vector<FeatureMap> DiffusionFeatureExtractor::extract(const std::vector<cv:
   if (captured.size() != options_.layers.size())
     internal_error("diffusion features: captured {} of {} layers", captured.size(), options_.layers.size());
 
-  std::vector<at::Tensor> parts;
   const double weight = 1.0 / std::sqrt(static_cast<double>(options_.layers.size()));
   for (int layer : options_.layers) {
     const at::Tensor tokens = captured.at(layer);  // [N, L, C]

@@ -20,10 +20,15 @@ namespace a3d::keypoints {
 struct DiffusionFeatureOptions {
   int input_size = 256;      // images are resized to input_size² before the VAE
   int64_t timestep = 261;    // DIFT's t (spec §3.4); sd-dino uses 100
-  // Self-attention layers (diffusion::SelfAttentionSite::layer, call order) whose outputs are the
-  // features. MVDream's layer 9 is the transformer of output_blocks[5], the block DIFT taps
-  // (spec §3.4, stride 32 inside the block); 8 and 11 are output_blocks[4] and [7] of sd-dino.
-  std::vector<int> layers{9};
+  // Decoder blocks whose outputs are the features (spec §3.4): output_blocks[k] after its
+  // upsample, read through MultiViewUNet::forward_features. 5 is DIFT's block (stride 16 after
+  // its upsample at 256 px); sd-dino uses 4 and 7.
+  std::vector<int> output_blocks{5};
+  // The earlier tap, kept for callers that set it: when non-empty, the outputs of these
+  // self-attention layers (diffusion::SelfAttentionSite::layer, call order; MVDream's 9 is the
+  // transformer inside output_blocks[5]) are the features instead, captured through the attention
+  // hook, and the pass stops after the last one.
+  std::vector<int> layers;
   int grid = 64;             // features are upsampled bilinearly to grid × grid, then normalised
   uint64_t noise_seed = 42;  // one fixed noise tensor, so results are reproducible (spec §5)
   int64_t num_frames = 0;    // views per multi-view attention group; 0 = all images of a call
@@ -31,9 +36,8 @@ struct DiffusionFeatureOptions {
 
 // MVDream-UNet features: VAE posterior mean × scale factor, noised to `timestep` with a fixed
 // noise tensor, one UNet pass with the views' cameras and a fixed text context, the outputs of the
-// chosen decoder self-attention layers captured through the UNet's attention hook (the pass stops
-// once the last one is captured). Each layer is L2-normalised, upsampled, normalised again and
-// the layers concatenated with equal weight.
+// chosen decoder blocks (or self-attention layers, see `layers`). Each tapped map is
+// L2-normalised, upsampled, normalised again and the maps concatenated with equal weight.
 class DiffusionFeatureExtractor : public FeatureExtractor {
  public:
   // `context`: [1, T, context_dim] text embedding used for every image (e.g. of "" or of

@@ -71,6 +71,43 @@ TEST(DiffusionFeatures, ShapesAreOneUnitNormGridPerImage) {
   EXPECT_NE(ex.describe().find("t=261"), std::string::npos);
 }
 
+TEST(DiffusionFeatures, DecoderBlockOutputsAreTheDefaultTap) {
+  DiffusionFeatureOptions o;
+  o.input_size = 64;
+  o.grid = 16;
+  const int blocks = tiny().unet.num_output_blocks();
+  o.output_blocks = {blocks - 2, blocks - 1};
+  const DiffusionFeatureExtractor ex(tiny().unet, tiny().vae, tiny().config.schedule, tiny().context, o);
+  EXPECT_NE(ex.describe().find("output_blocks"), std::string::npos) << ex.describe();
+  const std::vector<cv::Mat> images = {pattern_image(96, 1), pattern_image(96, 2)};
+  const auto maps = ex.extract(images, cameras(2, 96));
+  // The channels are those of the two blocks' maps as the UNet reports them.
+  c10::InferenceMode inference;
+  const auto& cfg = tiny().unet.config();
+  std::vector<at::Tensor> direct;
+  tiny().unet.forward_features(at::zeros({2, cfg.in_channels, 8, 8}), at::full({2}, 261, at::kLong),
+                               tiny().context.expand({2, tiny().context.size(1), tiny().context.size(2)}).contiguous(),
+                               cfg.camera_dim > 0 ? std::optional<at::Tensor>(at::zeros({2, cfg.camera_dim})) : std::nullopt,
+                               2, o.output_blocks, direct);
+  ASSERT_EQ(direct.size(), 2u);
+  ASSERT_EQ(maps.size(), 2u);
+  for (const FeatureMap& m : maps) {
+    EXPECT_EQ(m.height, 16);
+    EXPECT_EQ(m.channels, direct[0].size(1) + direct[1].size(1));
+    for (int i = 0; i < 16 * 16; ++i) {
+      double norm = 0;
+      for (int k = 0; k < m.channels; ++k) norm += double(m.data[i * m.channels + k]) * m.data[i * m.channels + k];
+      ASSERT_NEAR(norm, 1.0, 1e-4);
+    }
+  }
+  EXPECT_EQ(ex.extract(images, cameras(2, 96))[1].data, maps[1].data);
+  EXPECT_NE(maps[0].data, maps[1].data);
+  o.output_blocks = {blocks};
+  EXPECT_THROW(DiffusionFeatureExtractor(tiny().unet, tiny().vae, tiny().config.schedule, tiny().context, o), Error);
+  o.output_blocks = {};
+  EXPECT_THROW(DiffusionFeatureExtractor(tiny().unet, tiny().vae, tiny().config.schedule, tiny().context, o), Error);
+}
+
 TEST(DiffusionFeatures, DeterministicAcrossCalls) {
   const DiffusionFeatureExtractor ex(tiny().unet, tiny().vae, tiny().config.schedule, tiny().context, tiny_options());
   const std::vector<cv::Mat> images = {pattern_image(64, 7), pattern_image(64, 8)};
