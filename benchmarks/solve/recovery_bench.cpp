@@ -5,6 +5,8 @@
 // run. Writes a Markdown report.
 //   bench_solve_recovery [--out REPORT.md] [--frames 5] [--clips 3] [--adam-clips 1]
 //                        [--assets all|sample|<relative path>,...]   (A3D_SHARED_DIR overrides ../shared)
+//                        [--targets representable|clip] [--cases per-case.csv]
+//                        [--prior W] [--translation-prior W] [--adapt 1|0]   (default: SolveOptions')
 #include <algorithm>
 #include <chrono>
 #include <cmath>
