@@ -1,5 +1,5 @@
-// RSActrl command: posed target views from V source views (a folder of renders, or a mesh rendered
-// with the reference orbit) and a source/target prompt pair, with a progress bar.
+// RSActrl command: posed target views from V source views (a folder of renders, or a mesh or the
+// embedded sample rendered with the reference orbit) and a source/target prompt pair, with a progress bar.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -16,6 +16,7 @@
 #include "args.h"
 #include "asset/gltf_io.h"
 #include "asset/pose.h"
+#include "asset/sample.h"
 #include "commands.h"
 #include "core/error.h"
 #include "diffusion/model.h"
@@ -74,8 +75,14 @@ std::vector<at::Tensor> read_views(const std::string& dir, int size) {
   return views;
 }
 
-std::vector<at::Tensor> render_views(const std::string& mesh, const std::vector<render::Camera>& cams) {
-  const asset::Asset a = asset::load_asset_file(mesh);
+// rsactrl-spec §2.1: the multi-view model was trained on 4-view groups; the authors run 4, 8 or 12.
+void check_view_count(int views, const std::string& where) {
+  if (views != 4 && views != 8 && views != 12)
+    invalid_argument("{}: {} views; RSActrl takes 4, 8 or 12", where, views);
+}
+
+std::vector<at::Tensor> render_views(const asset::Asset& a, const std::vector<render::Camera>& cams,
+                                     const std::string& name) {
   auto renderer = render::Renderer::create({});
   render::RenderOptions options;
   options.background = {kBackground, kBackground, kBackground, 1.0f};
@@ -84,7 +91,7 @@ std::vector<at::Tensor> render_views(const std::string& mesh, const std::vector<
   const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, rest)));
   std::vector<at::Tensor> views;
   for (const render::ViewImages& v : renderer->render(a, rest, framing, cams, options))
-    views.push_back(to_tensor(v.color, cams.front().width, mesh));
+    views.push_back(to_tensor(v.color, cams.front().width, name));
   return views;
 }
 
@@ -130,13 +137,18 @@ void progress_bar(const ProgressEvent& e) {
 }  // namespace
 
 int cmd_generate(const std::vector<std::string>& argv) {
-  Args args(argv, {"no-time-shift", "no-rewire", "straightforward", "quiet"});
-  args.allow_only({"model", "views", "mesh", "source-prompt", "prompt", "negative-prompt", "suffix", "out",
+  Args args(argv, {"sample", "no-time-shift", "no-rewire", "straightforward", "quiet"});
+  args.allow_only({"model", "views", "mesh", "sample", "source-prompt", "prompt", "negative-prompt", "suffix", "out",
                    "num-views", "steps", "guidance", "inversion-guidance", "inversion-mode", "depth",
                    "depth-mode", "anchor-weight", "no-time-shift", "rewire-layers", "rewire-steps",
                    "no-rewire", "straightforward", "preview-every", "threads", "quiet"});
   const std::string out = args.require("out");
-  if (args.has("views") == args.has("mesh")) invalid_argument("give exactly one of --views DIR and --mesh FILE");
+  if (args.has("views") + args.has("mesh") + args.has("sample") != 1)
+    invalid_argument("give exactly one of --views DIR, --mesh FILE and --sample");
+  const std::string source_prompt = args.require("source-prompt"), prompt = args.require("prompt");
+  for (const auto& [option, text] : {std::pair{"source-prompt", &source_prompt}, {"prompt", &prompt}})
+    if (text->find_first_not_of(" \t\r\n") == std::string::npos) invalid_argument("--{} is empty", option);
+  if (!args.has("views")) check_view_count(args.get_int("num-views", 8), "--num-views");
   ThreadSettings threads;
   threads.intra_op = args.get_int("threads", 0);
   if (threads.intra_op < 0) invalid_argument("--threads must be >= 0");
@@ -149,10 +161,13 @@ int cmd_generate(const std::vector<std::string>& argv) {
   std::vector<render::Camera> cams;
   if (args.has("views")) {
     views = read_views(args.get("views", ""), size);
+    check_view_count(static_cast<int>(views.size()), "--views " + args.get("views", ""));
     cams = render::reference_views(static_cast<int>(views.size()), size);
   } else {
     cams = render::reference_views(args.get_int("num-views", 8), size);
-    views = render_views(args.get("mesh", ""), cams);
+    const std::string mesh = args.get("mesh", "");
+    views = args.has("sample") ? render_views(asset::make_sample_asset(), cams, "the embedded sample")
+                               : render_views(asset::load_asset_file(mesh), cams, mesh);
   }
   std::vector<at::Tensor> cam_rows;
   for (const render::Camera& c : cams)
@@ -177,7 +192,7 @@ int cmd_generate(const std::vector<std::string>& argv) {
 
   const std::string suffix = args.get("suffix", ", 3d asset");
   const at::Tensor contexts = model.encode_prompts(
-      {args.require("source-prompt") + suffix, args.require("prompt") + suffix, args.get("negative-prompt", "")});
+      {source_prompt + suffix, prompt + suffix, args.get("negative-prompt", "")});
   RsactrlInputs inputs;
   inputs.images = at::stack(views);
   inputs.cameras = at::stack(cam_rows);

@@ -16,7 +16,7 @@ using a3d::tools::Command;
 const Command kCommands[] = {
     {"init-weights", "write a seeded random MVDream model directory of any config (--config tiny|full|PATH)", a3d::tools::cmd_init_weights},
     {"run-module", "run one diffusion module (unet, vae-encode, ..., ddim-invert) on a safetensors file", a3d::tools::cmd_run_module},
-    {"generate", "RSActrl: posed target views from source views (--views DIR | --mesh F) and prompts", a3d::tools::cmd_generate},
+    {"generate", "RSActrl: posed target views from source views (--views DIR | --mesh F | --sample) and prompts", a3d::tools::cmd_generate},
     {"render", "render an asset's views: colour, depth, mask, triangle ids, barycentrics + contact sheet", a3d::tools::cmd_render},
     {"solve", "fit the skeleton to per-view correspondences (Ceres) and write the posed GLB", a3d::tools::cmd_solve},
     {"make-correspondences", "synthetic solve input: project surface points of a clip frame into the reference views", a3d::tools::cmd_make_correspondences},
