@@ -427,8 +427,11 @@ int cmd_generate(const Args& args) {
 }
 
 int cmd_keypoints(const Args& args) {
-  args.allow_only(known({"image", "method"}));
+  args.allow_only(known({"asset", "asset-sha", "views", "size", "image", "method", "category"}));
   auto r = base_request<pb::DetectKeypointsRequest>(args);
+  set_asset(args, r.mutable_asset());
+  set_views(args, r.mutable_views());
+  if (args.has("category")) r.set_category(args.get("category", ""));
   for (const std::string& path : args.get_all("image")) {
     pb::Image* image = r.add_images();
     image->set_format(pb::Image::FORMAT_PNG);
@@ -449,8 +452,18 @@ int cmd_solve(const Args& args) {
 
 int cmd_articulate(const Args& args) {
   args.allow_only(known({"asset", "asset-sha", "views", "size", "prompt", "source-prompt", "steps",
-                         "guidance", "seed", "preview-every"}));
+                         "guidance", "seed", "preview-every", "target-image", "target-clip",
+                         "target-time", "method", "more-prompt"}));
   auto r = base_request<pb::ArticulateRequest>(args);
+  for (const std::string& path : args.get_all("target-image")) {
+    pb::Image* image = r.add_target_images();
+    image->set_format(pb::Image::FORMAT_PNG);
+    image->set_data(read_file(path));
+  }
+  if (args.has("target-clip")) r.set_target_clip(args.get("target-clip", ""));
+  if (args.has("target-time")) r.set_target_time(static_cast<float>(args.get_double("target-time", 0)));
+  if (args.has("method")) r.set_keypoint_method(args.get("method", ""));
+  for (const std::string& prompt : args.get_all("more-prompt")) r.add_more_prompts(prompt);
   set_asset(args, r.mutable_asset());
   set_views(args, r.mutable_views());
   if (args.has("prompt")) r.set_prompt(args.get("prompt", ""));
@@ -575,9 +588,9 @@ const std::vector<Command>& commands() {
       {"upload", "upload FILE once, print its sha256 (use with --asset-sha)", cmd_upload},
       {"render", "render views of --asset FILE [--views N --size S --depth --surface]", cmd_render},
       {"generate", "target views for --asset and --prompt (diffusion)", cmd_generate},
-      {"keypoints", "keypoints of --image FILE.png ...", cmd_keypoints},
+      {"keypoints", "correspondences: --asset FILE --image TARGET.png per view [--method M]", cmd_keypoints},
       {"solve", "pose solve from --request FILE.json correspondences", cmd_solve},
-      {"articulate", "the whole pipeline: --asset FILE --prompt TEXT --out posed.glb", cmd_articulate},
+      {"articulate", "the whole pipeline: --asset FILE (--prompt TEXT | --target-image PNG... | --target-clip NAME) --out posed.glb", cmd_articulate},
       {"diagnose", "a synthetic job [--steps N --step-ms MS --heavy] (if the server enables it)", cmd_diagnose},
       {"job", "get|watch|cancel|result JOB_ID, list [--state S]", cmd_job},
   };

@@ -33,15 +33,21 @@ void load_mvdream(const ServerConfig& config, const ThreadSettings& threads, Res
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
     spdlog::info("model mvdream loaded: {} (precision {} from config '{}')", model.detail,
                  model.precision, config.model_precision);
-    // The keypoint stage's "features" method borrows the same UNet and VAE (no second network).
-    keypoints::DiffusionFeatureOptions options;
-    options.input_size = static_cast<int>(unet.image_size * out.mvdream->vae().downsample_factor());
-    const diffusion::MvDreamModel& m = *out.mvdream;
-    out.features = std::make_shared<keypoints::DiffusionFeatureExtractor>(
-        m.unet(), m.vae(), m.config().schedule, m.encode_prompts({""}), options);
   } catch (const Error& e) {
     model.detail = fmt::format("model directory '{}' failed to load: {}", config.model_dir, e.what());
     spdlog::error("{}", model.detail);
+    return;
+  }
+  try {
+    // The keypoint stage's "features" method borrows the same UNet and VAE (no second network).
+    const diffusion::MvDreamModel& m = *out.mvdream;
+    keypoints::DiffusionFeatureOptions options;
+    options.input_size = static_cast<int>(m.config().unet.image_size * m.vae().downsample_factor());
+    out.features = std::make_shared<keypoints::DiffusionFeatureExtractor>(
+        m.unet(), m.vae(), m.config().schedule, m.encode_prompts({""}), options);
+  } catch (const Error& e) {
+    // The model still serves generation; only the "features" correspondence method is missing.
+    spdlog::error("diffusion features unavailable: {}", e.what());
   }
 }
 

@@ -3,8 +3,8 @@
 //   2. a minimal job round trip (1-step diagnostic: queue + store + stream),
 //   3. streaming event latency (server timestamp → client receipt, same clock),
 //   4. Render over RPC vs the direct library call (when the render stage is built in),
-//   5. a bounded load test: N concurrent clients for S seconds (Render if serving, else a
-//      diagnostic job), reporting throughput, p50/p99 and errors.
+//   5. bounded load tests: N concurrent clients for S seconds on Render (else a diagnostic job)
+//      and on SolvePose, reporting throughput, p50/p99 and errors.
 #include <algorithm>
 #include <csignal>
 #include <unistd.h>
@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <functional>
 #include <thread>
 
 #include "args.h"
@@ -134,60 +135,109 @@ int main(int argc, char** argv) {
   }
 #if A3D_BENCH_DIRECT_RENDER
   if (render_serving && !fox.empty()) {
-    const pb::RenderRequest one = render_request(fox, 1, 64);
-    Stats rpc, direct;
-    for (int i = 0; i < 50; ++i) {
-      const auto t = Clock::now();
-      run_job(*stub, &one, nullptr);
-      rpc.ms.push_back(ms_since(t));
-    }
+    // RPC and direct call alternate in one loop, so that machine load shifts both alike.
     auto renderer = a3d::render::Renderer::create();
-    for (int i = 0; i < 50; ++i) {
-      const auto t = Clock::now();
-      // The same work the stage does per request: load, frame, render one view.
-      const auto asset = a3d::asset::load_asset_bytes(
-          {reinterpret_cast<const uint8_t*>(fox.data()), fox.size()}, "Fox.glb");
-      const auto pose = a3d::asset::rest_pose(asset.tree);
-      const auto framing = a3d::render::Framing::unit_cube(
-          a3d::asset::bounds(a3d::asset::posed_vertices(asset, pose)));
-      const auto cameras = a3d::render::reference_views(1, 64);
-      a3d::render::RenderOptions options;
-      options.buffers = a3d::render::kColor;
-      renderer->render(asset, pose, framing, cameras, options);
-      direct.ms.push_back(ms_since(t));
+    for (const auto [views, size] : {std::pair{1, 64}, std::pair{8, 128}}) {
+      const pb::RenderRequest request = render_request(fox, views, size);
+      Stats rpc, direct;
+      for (int i = 0; i < 60; ++i) {
+        auto t = Clock::now();
+        run_job(*stub, &request, nullptr);
+        rpc.ms.push_back(ms_since(t));
+        t = Clock::now();
+        // The same work the stage does per request: load, frame, render the views (colour).
+        const auto asset = a3d::asset::load_asset_bytes(
+            {reinterpret_cast<const uint8_t*>(fox.data()), fox.size()}, "Fox.glb");
+        const auto pose = a3d::asset::rest_pose(asset.tree);
+        const auto framing = a3d::render::Framing::unit_cube(
+            a3d::asset::bounds(a3d::asset::posed_vertices(asset, pose)));
+        const auto cameras = a3d::render::reference_views(views, size);
+        a3d::render::RenderOptions options;
+        options.buffers = a3d::render::kColor;
+        renderer->render(asset, pose, framing, cameras, options);
+        direct.ms.push_back(ms_since(t));
+      }
+      const std::string label = std::to_string(views) + " view(s) " + std::to_string(size) + " px";
+      rpc.print(("Render " + label + " over RPC (job)").c_str());
+      direct.print("same, direct library call");
+      std::printf("RPC overhead (%s): %.3f ms at p50\n", label.c_str(),
+                  rpc.percentile(0.5) - direct.percentile(0.5));
     }
-    rpc.print("Render 1 view 64px over RPC (job)");
-    direct.print("same, direct library call");
-    std::printf("RPC overhead: %.3f ms at p50\n", rpc.percentile(0.5) - direct.percentile(0.5));
   }
 #endif
 
-  // Load test.
-  const bool use_render = render_serving && !fox.empty();
-  const pb::RenderRequest load_render = render_request(fox, 2, 64);
-  pb::DiagnosticRequest load_diag;
-  load_diag.set_steps(5);
-  load_diag.set_step_ms(2);
+  // Load tests: N clients, a channel each, submitting jobs back to back for S seconds.
   std::atomic<int> errors{0};
-  std::vector<Stats> per_client(static_cast<size_t>(clients));
-  const auto until = Clock::now() + std::chrono::milliseconds(static_cast<int64_t>(seconds * 1000));
-  std::vector<std::thread> threads;
-  for (int c = 0; c < clients; ++c)
-    threads.emplace_back([&, c] {
-      auto own = server.stub();  // a channel per client, as separate processes would have
-      while (Clock::now() < until) {
-        const auto t = Clock::now();
-        if (!run_job(*own, use_render ? &load_render : nullptr, use_render ? nullptr : &load_diag)) ++errors;
-        per_client[static_cast<size_t>(c)].ms.push_back(ms_since(t));
+  const auto load = [&](const char* what, const std::function<bool(pb::Articulate3D::Stub&)>& job) {
+    const int before = errors.load();
+    std::vector<Stats> per_client(static_cast<size_t>(clients));
+    const auto until = Clock::now() + std::chrono::milliseconds(static_cast<int64_t>(seconds * 1000));
+    std::vector<std::thread> threads;
+    for (int c = 0; c < clients; ++c)
+      threads.emplace_back([&, c] {
+        auto own = server.stub();  // a channel per client, as separate processes would have
+        while (Clock::now() < until) {
+          const auto t = Clock::now();
+          if (!job(*own)) ++errors;
+          per_client[static_cast<size_t>(c)].ms.push_back(ms_since(t));
+        }
+      });
+    for (auto& t : threads) t.join();
+    Stats all;
+    for (auto& st : per_client) all.ms.insert(all.ms.end(), st.ms.begin(), st.ms.end());
+    std::printf("load: %d clients x %.0f s of %s: %zu jobs, %.1f jobs/s, %d errors\n", clients,
+                seconds, what, all.ms.size(), all.ms.size() / seconds, errors.load() - before);
+    all.print("load test job latency");
+  };
+  const bool use_render = render_serving && !fox.empty();
+  if (use_render) {
+    const pb::RenderRequest load_render = render_request(fox, 2, 64);
+    load("Render(2 views, 64 px)", [&](pb::Articulate3D::Stub& s) { return run_job(s, &load_render, nullptr); });
+  } else {
+    pb::DiagnosticRequest load_diag;
+    load_diag.set_steps(5);
+    load_diag.set_step_ms(2);
+    load("diagnostic(5 x 2 ms)", [&](pb::Articulate3D::Stub& s) { return run_job(s, nullptr, &load_diag); });
+  }
+  bool solve_serving = false;
+  for (const auto& st : info.stages()) solve_serving |= st.name() == "solve" && st.serving();
+  if (use_render && solve_serving) {
+    // Correspondences from a rest render's surface buffers (every 7th foreground pixel).
+    pb::RenderRequest surface = render_request(fox, 2, 64);
+    surface.set_surface(true);
+    pb::SolvePoseRequest solve;
+    *solve.mutable_asset() = surface.asset();
+    *solve.mutable_views() = surface.views();
+    solve.set_max_iterations(10);
+    grpc::ClientContext context;
+    auto reader = stub->Render(&context, surface);
+    pb::JobEvent event;
+    while (reader->Read(&event)) {
+      if (!event.has_view()) continue;
+      pb::ViewCorrespondences* v = solve.add_correspondences();
+      v->set_view(event.view().index());
+      const auto* tri = reinterpret_cast<const uint32_t*>(event.view().triangle_id().data().data());
+      const auto* bary = reinterpret_cast<const float*>(event.view().barycentrics().data().data());
+      for (int i = 0; i < 64 * 64; i += 7) {
+        if (tri[i] == 0xFFFFFFFFu) continue;
+        pb::Correspondence* m = v->add_matches();
+        m->mutable_point()->set_triangle(tri[i]);
+        m->mutable_point()->set_b1(bary[2 * i]);
+        m->mutable_point()->set_b2(bary[2 * i + 1]);
+        m->set_u(static_cast<float>(i % 64) + 0.5f);
+        m->set_v(static_cast<float>(i / 64) + 0.5f);
       }
+    }
+    reader->Finish();
+    load("SolvePose(2 views, 10 iterations)", [&](pb::Articulate3D::Stub& s) {
+      grpc::ClientContext c;
+      c.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
+      auto r = s.SolvePose(&c, solve);
+      pb::JobEvent e;
+      while (r->Read(&e)) {}
+      return r->Finish().ok();
     });
-  for (auto& t : threads) t.join();
-  Stats all;
-  for (auto& s : per_client) all.ms.insert(all.ms.end(), s.ms.begin(), s.ms.end());
-  std::printf("load: %d clients x %.0f s of %s: %zu jobs, %.1f jobs/s, %d errors\n", clients, seconds,
-              use_render ? "Render(2 views, 64 px)" : "diagnostic(5 x 2 ms)", all.ms.size(),
-              all.ms.size() / seconds, errors.load());
-  all.print("load test job latency");
+  }
   server.signal(SIGTERM);
   server.wait_exit();
   std::system(("rm -rf " + dir).c_str());

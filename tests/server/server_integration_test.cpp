@@ -11,6 +11,7 @@
 
 #include "server/asset_store.h"
 #include "server_process.h"
+#include "stream_helpers.h"
 #include "support/test_support.h"
 
 namespace a3d::test {
@@ -26,30 +27,6 @@ pb::DiagnosticRequest diagnostic(int steps, int step_ms, const std::string& id =
   r.mutable_options()->set_job_id(id);
   r.mutable_options()->set_keep_running_on_disconnect(keep_running);
   return r;
-}
-
-struct StreamOutcome {
-  std::vector<pb::JobEvent> events;
-  grpc::Status status;
-  std::map<std::string, std::string> initial_metadata;  // copied: the context owns the originals
-};
-
-// Reads a whole stream; `stop_after` > 0 cancels the call after that many events.
-template <typename Reader>
-StreamOutcome drain_stream(grpc::ClientContext& context, Reader& reader, size_t stop_after = 0) {
-  StreamOutcome out;
-  pb::JobEvent event;
-  while (reader->Read(&event)) {
-    out.events.push_back(event);
-    if (stop_after && out.events.size() == stop_after) {
-      context.TryCancel();
-      break;
-    }
-  }
-  out.status = reader->Finish();
-  for (const auto& [key, value] : context.GetServerInitialMetadata())
-    out.initial_metadata[std::string(key.data(), key.size())] = std::string(value.data(), value.size());
-  return out;
 }
 
 StreamOutcome run_diagnostic(pb::Articulate3D::Stub& stub, const pb::DiagnosticRequest& request,
@@ -73,11 +50,6 @@ pb::Job get_job(pb::Articulate3D::Stub& stub, const std::string& id, grpc::Statu
 std::string metadata_value(const std::map<std::string, std::string>& md, const std::string& key) {
   auto it = md.find(key);
   return it == md.end() ? "" : it->second;
-}
-
-void expect_gap_free(const std::vector<pb::JobEvent>& events, int64_t first) {
-  for (size_t i = 0; i < events.size(); ++i)
-    ASSERT_EQ(events[i].sequence(), first + static_cast<int64_t>(i)) << "event " << i;
 }
 
 class ServerTest : public ::testing::Test {

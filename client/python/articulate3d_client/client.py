@@ -6,7 +6,7 @@ import hashlib
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Dict, Iterator, List, Optional, Union
+from typing import Callable, Dict, Iterator, List, Optional, Sequence, Union
 
 import grpc
 
@@ -235,13 +235,19 @@ class Client:
         return result
 
     # -- the pipeline --------------------------------------------------------------------------
-    def pose(self, asset: Union[str, bytes, os.PathLike], prompt: str, *,
+    def pose(self, asset: Union[str, bytes, os.PathLike], prompt: str = "", *,
              on_progress: Optional[ProgressCallback] = None, job_id: str = "", steps: int = 0,
-             seed: int = 0, priority: int = 0) -> pb.ArticulateResult:
+             seed: int = 0, priority: int = 0, more_prompts: Sequence[str] = (),
+             target_clip: str = "", target_time: float = 0.0,
+             keypoint_method: str = "") -> pb.ArticulateResult:
         """Poses a rigged asset from a text prompt (the Articulate RPC) and returns the posed GLB,
         per-joint rotations, target views and metrics. `asset` is a path, GLB bytes, or the
-        sha256 of an uploaded asset."""
-        request = pb.ArticulateRequest(prompt=prompt, steps=steps, seed=seed)
+        sha256 of an uploaded asset. `more_prompts` pose the same asset again in the same job
+        (results in `.more`, the source inversion reused); `target_clip`/`target_time` pose it to
+        a frame of its own animation instead of a prompt (a run with a known answer)."""
+        request = pb.ArticulateRequest(prompt=prompt, steps=steps, seed=seed,
+                                       more_prompts=list(more_prompts), target_clip=target_clip,
+                                       target_time=target_time, keypoint_method=keypoint_method)
         request.options.job_id = job_id
         request.options.priority = priority
         _set_asset(request.asset, asset)
