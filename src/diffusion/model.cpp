@@ -60,7 +60,7 @@ MvDreamModel MvDreamModel::load(const std::string& dir, const ModelParts& parts)
   m.config_ = load_model_config((root / kConfigFile).string());
   m.schedule_ = NoiseSchedule::make(m.config_.schedule);
   const std::string weights_path = (root / kWeightsFile).string();
-  m.precision_ = resolve_precision(parts.requested_precision());
+  m.precision_ = resolve_precision(parts.precision);
   Weights w = Weights::from_file(weights_path, compute_dtype(m.precision_));
   if (parts.unet) m.unet_ = std::make_shared<MultiViewUNet>(m.config_.unet, w);
   if (parts.vae_encoder || parts.vae_decoder)
@@ -79,7 +79,7 @@ MvDreamModel MvDreamModel::random(const ModelConfig& config, uint64_t seed, Mode
   MvDreamModel m;
   m.config_ = config;
   m.schedule_ = NoiseSchedule::make(config.schedule);
-  m.precision_ = resolve_precision(parts.requested_precision());
+  m.precision_ = resolve_precision(parts.precision);
   Weights w = Weights::random(seed, compute_dtype(m.precision_));
   if (parts.unet) m.unet_ = std::make_shared<MultiViewUNet>(config.unet, w);
   if (parts.vae_encoder || parts.vae_decoder) m.vae_ = std::make_shared<AutoencoderKL>(config.vae, w, parts.vae_encoder);

@@ -28,9 +28,6 @@ struct ModelParts {
   bool tokenizer = true;  // needs bpe_simple_vocab_16e6.txt.gz in the directory
   // Resolved once at load (auto per the CPU, see precision.h); weights are converted to it then.
   Precision precision = Precision::kF32;
-  // Older spelling of the same choice: kBFloat16 here means Precision::kBF16. Prefer `precision`.
-  at::ScalarType dtype = at::kFloat;
-  Precision requested_precision() const { return dtype == at::kBFloat16 ? Precision::kBF16 : precision; }
 };
 
 class MvDreamModel {

@@ -100,7 +100,7 @@ struct ArticulationResult {
   std::vector<at::Tensor> source_x, target_x, target_pred_x0;
   std::vector<at::Tensor> source_eps;  // guided ε of the source frames at each step (recorded)
   std::vector<double> noise_difference;  // per articulation step, over the 2V frames
-  double attention_s = 0;                 // wall time inside the rewired attention hook
+  double attention_s = 0;                 // wall time of the rewired attn1 calls (norm1, projections, core)
 };
 
 struct RsactrlDiagnostics {
@@ -112,7 +112,7 @@ struct RsactrlDiagnostics {
   std::vector<double> articulation_noise_difference;
   int64_t unet_calls = 0, unet_images = 0;  // forward passes and images through them
   double encode_s = 0, inversion_s = 0, articulation_s = 0, search_s = 0, decode_s = 0;
-  double attention_s = 0;  // inside the rewired hook (articulation)
+  double attention_s = 0;  // the rewired attn1 calls of the articulation (norm1, projections, core)
 };
 
 struct RsactrlResult {

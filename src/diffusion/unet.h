@@ -39,8 +39,9 @@ class MultiViewUNet {
   // x [N, in, H, W] (H, W divisible by 2^(levels−1)), timesteps [N] int64, context
   // [N, T, context_dim], camera [N, camera_dim] or none, num_frames F dividing N (groups of F
   // consecutive samples share self-attention). Returns eps [N, out, H, W]. The hook, when given,
-  // replaces the core of each self-attention call (SelfAttentionSite::layer counts attn1 calls in
-  // order, 0…num_self_attention_layers()−1). `cancel` is polled between blocks.
+  // replaces the core of each self-attention call, or the whole attn1 call (norm1, projections,
+  // core, to_out) for a SelfAttentionHook::whole_call hook (SelfAttentionSite::layer counts attn1
+  // calls in order, 0…num_self_attention_layers()−1). `cancel` is polled between blocks.
   at::Tensor forward(const at::Tensor& x, const at::Tensor& timesteps, const at::Tensor& context,
                      const std::optional<at::Tensor>& camera, int64_t num_frames,
                      const SelfAttentionHook& hook = nullptr,
