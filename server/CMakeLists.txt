@@ -93,11 +93,6 @@ if(A3D_SERVER_WITH_MODELS AND A3D_SERVER_RENDER_BUILT AND TARGET a3d_pipeline AN
   target_link_libraries(a3d_server PRIVATE a3d_pipeline a3d_keypoints a3d_diffusion ${TORCH_LIBRARIES})
   target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_KEYPOINTS=1 A3D_SERVER_HAVE_GENERATE=1
                              A3D_SERVER_HAVE_ARTICULATE=1)
-  # Articulate's text mode plugs in once the pipeline room has it.
-  get_target_property(A3D_PIPELINE_SOURCES a3d_pipeline SOURCES)
-  if(A3D_PIPELINE_SOURCES MATCHES "text_mode\\.cpp")
-    target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_TEXT_MODE=1)
-  endif()
 endif()
 
 add_executable(articulate3d-server main.cpp)

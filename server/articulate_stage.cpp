@@ -15,11 +15,9 @@
 #include "asset/model.h"
 #include "asset/pose.h"
 #include "core/error.h"
-#include "pipeline/articulate.h"
-#if A3D_SERVER_HAVE_TEXT_MODE
 #include "diffusion/model.h"
+#include "pipeline/articulate.h"
 #include "pipeline/text_mode.h"
-#endif
 #include "render/renderer.h"
 #include "server/image_codec.h"
 #include "server/model_stages.h"
@@ -28,12 +26,6 @@
 
 namespace a3d::server {
 namespace {
-
-#if !A3D_SERVER_HAVE_TEXT_MODE
-constexpr const char* kTextModeMissing =
-    "text mode (targets generated from the prompt) is not built into this server; give "
-    "target_images or target_clip";
-#endif
 
 pb::Image png_image(const cv::Mat& rgb) {
   cv::Mat bgr;
@@ -99,9 +91,7 @@ class ArticulateStage final : public Stage {
     pipeline::ArticulateOptions o = options(r);
     o.keypoints.asset_is_quadruped = keypoints::is_quadruped(*loaded);
     render::Renderer& renderer = *resident_->renderer;
-#if A3D_SERVER_HAVE_TEXT_MODE
     if (r.target_images_size() == 0 && r.target_clip().empty()) return run_text_mode(r, *loaded, o, context);
-#endif
     const std::vector<keypoints::TargetView> targets =
         r.target_images_size() > 0
             ? decode_targets(r.target_images(), nullptr, o.image_size, "target_images")
@@ -157,7 +147,6 @@ class ArticulateStage final : public Stage {
     for (const pipeline::StageTiming& t : posed.timings) metrics[t.stage + "_s"] = t.seconds;
   }
 
-#if A3D_SERVER_HAVE_TEXT_MODE
   std::string text_mode_status() const {
     if (!resident_->mvdream) return "not serving (" + resident_->mvdream_info.detail + ")";
     return "serving on the resident model, inversions cached per asset";
@@ -240,12 +229,6 @@ class ArticulateStage final : public Stage {
   }
 
   pipeline::ArticulationCache cache_;
-#else
-  static std::string text_mode_status() { return kTextModeMissing; }
-  static void validate_text_mode(const pb::ArticulateRequest&) {
-    fail(ErrorCode::kUnavailable, "{}", kTextModeMissing);
-  }
-#endif
 
   pipeline::ArticulateOptions options(const pb::ArticulateRequest& r) const {
     pipeline::ArticulateOptions o;

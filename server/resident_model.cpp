@@ -7,7 +7,7 @@
 #include "core/error.h"
 #include "diffusion/model.h"
 #include "diffusion/torch_threads.h"
-#include "keypoints/features_torch.h"
+#include "pipeline/text_mode.h"
 #include "server/resident.h"
 
 namespace a3d::server::detail {
@@ -17,14 +17,15 @@ void load_mvdream(const ServerConfig& config, const ThreadSettings& threads, Res
   // libtorch's intra-op pool is process-wide: sized once here, for the heavy slots.
   diffusion::apply_torch_threads(threads);
   diffusion::ModelParts parts;
-  // "auto" is f32 on this CPU build: bf16 matmuls are emulated on CPUs without AMX/AVX512-BF16 and
-  // are slower than f32 there; a deployment that wants bf16 asks for it.
-  model.precision = config.model_precision == "bf16" ? "bf16" : "f32";
-  parts.dtype = model.precision == "bf16" ? at::kBFloat16 : at::kFloat;
+  // "auto" resolves per the processor (bf16 where it has native bf16 dot products: measured 1.3x
+  // faster than f32 for the UNet on a Zen 4 without AMX, benchmarks/diffusion/REPORT.md).
+  parts.precision = diffusion::parse_precision(config.model_precision);
+  model.precision = config.model_precision;  // until the load resolves it
   const auto start = std::chrono::steady_clock::now();
   try {
     out.mvdream = std::make_shared<const diffusion::MvDreamModel>(
         diffusion::MvDreamModel::load(config.model_dir, parts));
+    model.precision = diffusion::to_string(out.mvdream->precision());
     const auto& unet = out.mvdream->config().unet;
     model.loaded = true;
     model.detail = fmt::format(
@@ -40,11 +41,8 @@ void load_mvdream(const ServerConfig& config, const ThreadSettings& threads, Res
   }
   try {
     // The keypoint stage's "features" method borrows the same UNet and VAE (no second network).
-    const diffusion::MvDreamModel& m = *out.mvdream;
-    keypoints::DiffusionFeatureOptions options;
-    options.input_size = static_cast<int>(m.config().unet.image_size * m.vae().downsample_factor());
-    out.features = std::make_shared<keypoints::DiffusionFeatureExtractor>(
-        m.unet(), m.vae(), m.config().schedule, m.encode_prompts({""}), options);
+    // The same extractor the pipeline's text mode builds, so both stages match alike.
+    out.features = pipeline::resident_feature_extractor(*out.mvdream);
   } catch (const Error& e) {
     // The model still serves generation; only the "features" correspondence method is missing.
     spdlog::error("diffusion features unavailable: {}", e.what());

@@ -362,7 +362,6 @@ TEST(ModelStages, ArticulateToAClipFrameReturnsAPosedGlbAndMetrics) {
 }
 #endif
 
-#if A3D_SERVER_HAVE_TEXT_MODE
 // Text mode on the tiny random-weight model: the generated targets are noise-like, so this checks
 // the job's mechanics (events, result, inversion reuse, cancellation), not pose quality.
 TEST(ModelStages, ArticulateTextModeReusesTheInversionAndCancels) {
@@ -445,7 +444,6 @@ TEST(ModelStages, ArticulateTextModeReusesTheInversionAndCancels) {
     return stub->GetJob(&c, get, &job).ok() && job.state() == pb::JOB_STATE_CANCELLED;
   }, std::chrono::seconds(20)));
 }
-#endif
 
 }  // namespace
 }  // namespace a3d::test
