@@ -8,10 +8,8 @@
 //
 // DIR: a model directory with its vocabulary, e.g. a seeded random one from
 // `articulate3d-tool init-weights --config tiny|full --seed 1 --vocab VOCAB --out DIR`.
-#include <chrono>
 #include <cstdio>
 #include <cstring>
-#include <ctime>
 #include <map>
 #include <string>
 #include <vector>
@@ -19,6 +17,7 @@
 #include <fmt/format.h>
 
 #include "asset/sample.h"
+#include "core/clock.h"
 #include "core/threads.h"
 #include "diffusion/model.h"
 #include "diffusion/torch_threads.h"
@@ -28,19 +27,12 @@ using namespace a3d;
 
 namespace {
 
-double now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-double cpu_s() {
-  timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
+using a3d::process_cpu_seconds;
+using a3d::wall_seconds;
 
 struct Clock {
-  double wall = now_s(), cpu = cpu_s();
-  std::pair<double, double> lap() const { return {now_s() - wall, cpu_s() - cpu}; }
+  double wall = wall_seconds(), cpu = process_cpu_seconds();
+  std::pair<double, double> lap() const { return {wall_seconds() - wall, process_cpu_seconds() - cpu}; }
 };
 
 std::string arg(int argc, char** argv, const char* name, const std::string& fallback) {

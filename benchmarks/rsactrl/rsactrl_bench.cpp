@@ -7,10 +7,8 @@
 //   bench_rsactrl [--views 8] [--threads 2] [--groups G] [--skip-steps] [--skip-straightforward-step]
 //                 [--skip-vae] [--bf16] [--one-group]
 #include <algorithm>
-#include <chrono>
 #include <cstdio>
 #include <cstring>
-#include <ctime>
 #include <fstream>
 #include <string>
 #include <vector>
@@ -18,6 +16,7 @@
 #include <ATen/Parallel.h>
 #include <fmt/format.h>
 
+#include "core/clock.h"
 #include "diffusion/config.h"
 #include "diffusion/model.h"
 #include "diffusion/rsactrl.h"
@@ -28,15 +27,8 @@ using namespace a3d::diffusion;
 
 namespace {
 
-double now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-double cpu_s() {
-  timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
+using a3d::process_cpu_seconds;
+using a3d::wall_seconds;
 
 double peak_rss_gb() {
   std::ifstream status("/proc/self/status");
@@ -129,9 +121,9 @@ int main(int argc, char** argv) {
     auto time_it = [&](auto&& fn) {
       if (lv.tokens < 1024) fn();  // warm-up (allocator, OpenMP pool); level 0 is long enough
       const int reps = lv.tokens >= 256 ? 1 : (lv.tokens >= 64 ? 2 : 10);
-      const double w0 = now_s(), c0 = cpu_s();
+      const double w0 = wall_seconds(), c0 = process_cpu_seconds();
       for (int r = 0; r < reps; ++r) fn();
-      return Timing{group_scale * (now_s() - w0) / reps, group_scale * (cpu_s() - c0) / reps};
+      return Timing{group_scale * (wall_seconds() - w0) / reps, group_scale * (process_cpu_seconds() - c0) / reps};
     };
     const Timing eff = time_it([&] {
       return rsactrl_self_attention_call(hidden, ops, V, lv.tokens, true, RewireForm::kEfficient, chunk);
@@ -168,17 +160,17 @@ int main(int argc, char** argv) {
     ModelParts parts;
     parts.vae_encoder = parts.vae_decoder = parts.text = parts.tokenizer = false;
     if (bf16) parts.precision = Precision::kBF16;
-    double t0 = now_s();
+    double t0 = wall_seconds();
     const MvDreamModel model = MvDreamModel::random(full_size_config(), 42, parts);
-    fmt::print("model ({}) built in {:.1f} s, peak RSS {:.2f} GB\n", bf16 ? "bf16" : "f32", now_s() - t0,
+    fmt::print("model ({}) built in {:.1f} s, peak RSS {:.2f} GB\n", bf16 ? "bf16" : "f32", wall_seconds() - t0,
                peak_rss_gb());
     at::manual_seed(1);
     auto unet_call = [&](int64_t frames, const SelfAttentionHook& hook) {
       const at::Tensor x = at::randn({frames, 4, 32, 32}), t = at::full({frames}, 501, at::kLong);
       const at::Tensor ctx = at::randn({frames, 77, 1024}), cam = at::randn({frames, 16});
-      const double w0 = now_s(), c0 = cpu_s();
+      const double w0 = wall_seconds(), c0 = process_cpu_seconds();
       const at::Tensor eps = model.unet().forward(x, t, ctx, cam, frames, hook);
-      return Timing{now_s() - w0, cpu_s() - c0};
+      return Timing{wall_seconds() - w0, process_cpu_seconds() - c0};
     };
     const Timing inv = unet_call(V, nullptr);
     fmt::print("inversion, one branch (UNet batch {}, num_frames {}): {:.1f} s (cpu {:.1f}); step = 2x; "
@@ -211,9 +203,9 @@ int main(int argc, char** argv) {
   parts.text = parts.tokenizer = false;
   parts.vae_encoder = parts.vae_decoder = !skip_vae;
   if (bf16) parts.precision = Precision::kBF16;
-  double t0 = now_s();
+  double t0 = wall_seconds();
   const MvDreamModel model = MvDreamModel::random(full_size_config(), 42, parts);
-  fmt::print("model ({}) built in {:.1f} s, peak RSS {:.2f} GB\n", bf16 ? "bf16" : "f32", now_s() - t0,
+  fmt::print("model ({}) built in {:.1f} s, peak RSS {:.2f} GB\n", bf16 ? "bf16" : "f32", wall_seconds() - t0,
              peak_rss_gb());
   const RsactrlModel rsactrl = rsactrl_model(model);
   at::manual_seed(1);
@@ -224,16 +216,16 @@ int main(int argc, char** argv) {
   at::Tensor latents = at::randn({V, 4, 32, 32}) * 0.8;
   if (!skip_vae) {
     const at::Tensor images = at::rand({V, 3, 256, 256}) * 2 - 1;
-    double w0 = now_s(), c0 = cpu_s();
+    double w0 = wall_seconds(), c0 = process_cpu_seconds();
     latents = encode_views(rsactrl, images);
-    encode = now_s() - w0;
+    encode = wall_seconds() - w0;
     fmt::print("VAE encode of {} views: {:.1f} s (cpu {:.1f}), peak RSS {:.2f} GB\n", V, encode,
-               cpu_s() - c0, peak_rss_gb());
-    w0 = now_s(), c0 = cpu_s();
+               process_cpu_seconds() - c0, peak_rss_gb());
+    w0 = wall_seconds(), c0 = process_cpu_seconds();
     const at::Tensor decoded = decode_latents(rsactrl, at::cat({latents, latents}));
-    decode = now_s() - w0;
+    decode = wall_seconds() - w0;
     fmt::print("VAE decode of {} latents: {:.1f} s (cpu {:.1f}), peak RSS {:.2f} GB\n", 2 * V, decode,
-               cpu_s() - c0, peak_rss_gb());
+               process_cpu_seconds() - c0, peak_rss_gb());
     std::fflush(stdout);
   }
   RsactrlOptions options;
@@ -241,22 +233,22 @@ int main(int argc, char** argv) {
   options.depth_mode = DepthMode::kNoiseDifference;  // the norms are part of what is timed
   options.depth_rule = {0, 1};
 
-  t0 = now_s();
-  double c0 = cpu_s();
+  t0 = wall_seconds();
+  double c0 = process_cpu_seconds();
   const InversionResult inv = invert(rsactrl, latents, cameras, ctx_src, ctx_neg, options);
-  const double inversion_step = now_s() - t0;
+  const double inversion_step = wall_seconds() - t0;
   fmt::print("inversion step (UNet batch {} = {} source frames x CFG, num_frames {}): {:.1f} s (cpu {:.1f}), "
-             "peak RSS {:.2f} GB\n", 2 * V, V, V, inversion_step, cpu_s() - c0, peak_rss_gb());
+             "peak RSS {:.2f} GB\n", 2 * V, V, V, inversion_step, process_cpu_seconds() - c0, peak_rss_gb());
   std::fflush(stdout);
 
   auto articulation_step = [&](RewireForm form, double* attention_s, double* cpu) {
     RsactrlOptions o = options;
     o.rewire_form = form;
-    const double start = now_s(), cpu_start = cpu_s();
+    const double start = wall_seconds(), cpu_start = process_cpu_seconds();
     const ArticulationResult r = articulate(rsactrl, inv, cameras, ctx_tgt, ctx_neg, o, 0, false);
     *attention_s = r.attention_s;
-    *cpu = cpu_s() - cpu_start;
-    return now_s() - start;
+    *cpu = process_cpu_seconds() - cpu_start;
+    return wall_seconds() - start;
   };
   double att_eff = 0, att_ref = 0, cpu_eff = 0, cpu_ref = 0;
   const double art_eff = articulation_step(RewireForm::kEfficient, &att_eff, &cpu_eff);
