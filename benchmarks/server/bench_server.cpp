@@ -17,6 +17,7 @@
 
 #include "args.h"
 #include "server_process.h"
+#include "surface_matches.h"
 
 #if A3D_BENCH_DIRECT_RENDER
 #include "asset/gltf_io.h"
@@ -213,20 +214,7 @@ int main(int argc, char** argv) {
     auto reader = stub->Render(&context, surface);
     pb::JobEvent event;
     while (reader->Read(&event)) {
-      if (!event.has_view()) continue;
-      pb::ViewCorrespondences* v = solve.add_correspondences();
-      v->set_view(event.view().index());
-      const auto* tri = reinterpret_cast<const uint32_t*>(event.view().triangle_id().data().data());
-      const auto* bary = reinterpret_cast<const float*>(event.view().barycentrics().data().data());
-      for (int i = 0; i < 64 * 64; i += 7) {
-        if (tri[i] == 0xFFFFFFFFu) continue;
-        pb::Correspondence* m = v->add_matches();
-        m->mutable_point()->set_triangle(tri[i]);
-        m->mutable_point()->set_b1(bary[2 * i]);
-        m->mutable_point()->set_b2(bary[2 * i + 1]);
-        m->set_u(static_cast<float>(i % 64) + 0.5f);
-        m->set_v(static_cast<float>(i / 64) + 0.5f);
-      }
+      if (event.has_view()) a3d::test::add_surface_matches(event.view(), 7, solve.add_correspondences());
     }
     reader->Finish();
     load("SolvePose(2 views, 10 iterations)", [&](pb::Articulate3D::Stub& s) {

@@ -12,6 +12,7 @@
 #include "server/asset_store.h"
 #include "server_process.h"
 #include "stream_helpers.h"
+#include "surface_matches.h"
 #include "support/test_support.h"
 
 namespace a3d::test {
@@ -698,18 +699,7 @@ TEST_F(ServerTest, SolvePoseFromRenderedSurfacePointsKeepsTheRestPose) {
   for (const auto& e : rendered.events) {
     if (!e.has_view()) continue;
     pb::ViewCorrespondences* v = solve.add_correspondences();
-    v->set_view(e.view().index());
-    const auto* tri = reinterpret_cast<const uint32_t*>(e.view().triangle_id().data().data());
-    const auto* bary = reinterpret_cast<const float*>(e.view().barycentrics().data().data());
-    for (int i = 0; i < 64 * 64; i += 7) {
-      if (tri[i] == 0xFFFFFFFFu) continue;
-      pb::Correspondence* m = v->add_matches();
-      m->mutable_point()->set_triangle(tri[i]);
-      m->mutable_point()->set_b1(bary[2 * i]);
-      m->mutable_point()->set_b2(bary[2 * i + 1]);
-      m->set_u(static_cast<float>(i % 64) + 0.5f);
-      m->set_v(static_cast<float>(i / 64) + 0.5f);
-    }
+    add_surface_matches(e.view(), 7, v);
     ASSERT_GT(v->matches_size(), 10);
   }
   grpc::ClientContext context;
