@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <memory>
@@ -112,19 +113,25 @@ void report_per_view(benchmark::State& state, const test::RenderPair& p,
   state.counters["views_on_target"] = meeting;
 }
 
-// Arguments: pair index, detector (0 SIFT, 1 AKAZE), local verification (0 off, 1 on).
+const char* stage_name(int64_t stage) {
+  return stage == 0 ? " unverified" : stage == 1 ? " verified" : " verified+guided";
+}
+
+// Arguments: pair index, detector (0 SIFT, 1 AKAZE), stage (0 raw matches, 1 local verification,
+// 2 verification + guided matching = the default).
 void BM_ClassicalPairs(benchmark::State& state) {
   const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
   keypoints::ClassicalOptions o;
   o.detector = state.range(1) == 0 ? keypoints::ClassicalOptions::Detector::kSift : keypoints::ClassicalOptions::Detector::kAkaze;
   o.verify_locally = state.range(2) != 0;
+  if (state.range(2) < 2) o.guided.rounds = 0;
   const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
   report_per_view(state, p, views);
   state.SetLabel(std::string(kPairs[state.range(0)].label) + (state.range(1) == 0 ? " SIFT" : " AKAZE") +
-                 (o.verify_locally ? " verified" : " unverified"));
+                 stage_name(state.range(2)));
 }
 BENCHMARK(BM_ClassicalPairs)
-    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0, 1}, {0, 1}})
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0, 1}, {0, 1, 2}})
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 
@@ -133,11 +140,12 @@ void BM_Classical(benchmark::State& state) {
   keypoints::ClassicalOptions o;
   o.detector = state.range(0) == 0 ? keypoints::ClassicalOptions::Detector::kSift : keypoints::ClassicalOptions::Detector::kAkaze;
   o.verify_locally = state.range(1) != 0;
+  if (state.range(1) < 2) o.guided.rounds = 0;
   const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
   report(state, p, views);
-  state.SetLabel(std::string(state.range(0) == 0 ? "SIFT" : "AKAZE") + (o.verify_locally ? " verified" : " unverified"));
+  state.SetLabel(std::string(state.range(0) == 0 ? "SIFT" : "AKAZE") + stage_name(state.range(1)));
 }
-BENCHMARK(BM_Classical)->ArgsProduct({{0, 1}, {0, 1}})->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_Classical)->ArgsProduct({{0, 1}, {0, 1, 2}})->Unit(benchmark::kMillisecond)->Iterations(3);
 
 // Tuning of the verified AKAZE matcher: pair index, Lowe ratio ×100, detector threshold ×1e5.
 void BM_ClassicalTuning(benchmark::State& state) {
@@ -152,6 +160,49 @@ void BM_ClassicalTuning(benchmark::State& state) {
 }
 BENCHMARK(BM_ClassicalTuning)
     ->ArgsProduct({{2, 3, 5, 6, 8}, {80, 90}, {100, 30}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
+
+// Per view of each pair with the default matcher: "matches:inlier ratio" for each view in the
+// label, to see which views miss the target and why.
+void BM_ClassicalPerView(benchmark::State& state) {
+  const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
+  keypoints::ClassicalOptions o;
+  if (state.range(1) == 0) o.guided.rounds = 0;
+  const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
+  report_per_view(state, p, views);
+  std::string label = std::string(kPairs[state.range(0)].label) + stage_name(state.range(1) + 1) + ":";
+  for (const auto& v : views) {
+    int inliers = 0;
+    for (const auto& c : v.pairs) {
+      const auto truth = test::true_target_position(p, v.view, c.surface);
+      if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
+    }
+    char cell[48];
+    std::snprintf(cell, sizeof cell, " %zu:%.2f", v.pairs.size(), v.pairs.empty() ? 0.0 : double(inliers) / v.pairs.size());
+    label += cell;
+  }
+  state.SetLabel(label);
+}
+BENCHMARK(BM_ClassicalPerView)
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0, 1}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
+
+// Tuning of guided matching on the verified AKAZE matches: pair index, colour (0 grey, 1 RGB),
+// min NCC ×100, patch radius (px); two rounds.
+void BM_GuidedTuning(benchmark::State& state) {
+  const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
+  keypoints::ClassicalOptions o;
+  o.guided.colour = state.range(1) != 0;
+  o.guided.min_ncc = static_cast<float>(state.range(2)) / 100.0f;
+  o.guided.patch_radius_px = static_cast<int>(state.range(3));
+  const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
+  report_per_view(state, p, views);
+  state.SetLabel(kPairs[state.range(0)].label);
+}
+BENCHMARK(BM_GuidedTuning)
+    ->ArgsProduct({{3, 4, 5, 6, 8, 9}, {0, 1}, {85, 90}, {5, 7}})
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 

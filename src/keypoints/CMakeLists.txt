@@ -5,6 +5,7 @@ set(A3D_KEYPOINTS_SOURCES
   lifting.cpp
   masks.cpp
   local_consistency.cpp
+  guided_matching.cpp
   classical.cpp
   features.cpp
   superanimal.cpp

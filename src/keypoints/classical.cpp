@@ -73,10 +73,19 @@ std::vector<MatchForVerification> for_verification(const std::vector<Corresponde
   std::vector<MatchForVerification> out;
   out.reserve(pairs.size());
   for (const Correspondence& c : pairs) {
-    const Eigen::Vector3f where = geometry.empty() ? Eigen::Vector3f(c.source_px.x(), c.source_px.y(), 0.0f)
-                                                   : surface_position(geometry, c.surface);
-    out.push_back({c.source_px, c.target_px, where});
+    out.push_back({c.source_px, c.target_px, neighbourhood_of(c, geometry)});
   }
+  return out;
+}
+
+// The pairs that pass the local-affine verification, in their order.
+std::vector<Correspondence> verified(std::vector<Correspondence> pairs, const SourceGeometry& geometry,
+                                     const cv::Mat& target_mask, const LocalConsistencyOptions& local) {
+  const auto keep = locally_consistent(for_verification(pairs, geometry), std::max(target_mask.cols, target_mask.rows),
+                                       local);
+  std::vector<Correspondence> out;
+  for (size_t i = 0; i < pairs.size(); ++i)
+    if (keep[i]) out.push_back(std::move(pairs[i]));
   return out;
 }
 
@@ -124,16 +133,18 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
       if (!lifted) continue;
       lifted_pairs.push_back(make_correspondence(*lifted, m.target_px, std::clamp(1.0f - m.ratio, 0.0f, 1.0f)));
     }
-    if (o.verify_locally) {
-      const auto keep = locally_consistent(for_verification(lifted_pairs, geometry),
-                                           std::max(tmask.cols, tmask.rows), o.local);
-      for (size_t i = 0; i < lifted_pairs.size(); ++i)
-        if (keep[i]) out.pairs.push_back(std::move(lifted_pairs[i]));
-    } else {
-      out.pairs = std::move(lifted_pairs);
+    const size_t lifted_count = lifted_pairs.size();
+    out.pairs = o.verify_locally ? verified(std::move(lifted_pairs), geometry, tmask, o.local) : std::move(lifted_pairs);
+    const size_t verified_count = out.pairs.size();
+    for (int round = 0; o.verify_locally && round < o.guided.rounds; ++round) {
+      auto added = guided_matches(sources[v], targets[v].image, tmask_tolerant, geometry, out.pairs, o.guided,
+                                  o.local, o.lift);
+      if (added.empty()) break;
+      out.pairs.insert(out.pairs.end(), std::make_move_iterator(added.begin()), std::make_move_iterator(added.end()));
+      out.pairs = verified(std::move(out.pairs), geometry, tmask, o.local);
     }
-    spdlog::debug("keypoints: classical view {}: {} matches, {} lifted and verified", v, matches.size(),
-                  out.pairs.size());
+    spdlog::debug("keypoints: classical view {}: {} matches, {} lifted, {} verified, {} after guided matching", v,
+                  matches.size(), lifted_count, verified_count, out.pairs.size());
     views.push_back(std::move(out));
   }
   return views;

@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 
 #include "keypoints/correspondence.h"
+#include "keypoints/guided_matching.h"
 #include "keypoints/lifting.h"
 #include "keypoints/local_consistency.h"
 
@@ -31,6 +32,9 @@ struct ClassicalOptions {
   // agree with the local affine of its nearest matches on the rest-pose surface.
   bool verify_locally = true;
   LocalConsistencyOptions local;
+  // Densification after verification (guided_matching.h; needs verify_locally): each round adds
+  // NCC matches predicted by the verified matches' local affine maps, then verifies all again.
+  GuidedMatchingOptions guided;
   LiftOptions lift;
 };
 

@@ -12,9 +12,7 @@
 namespace a3d::keypoints {
 namespace {
 
-using Affine = Eigen::Matrix<float, 2, 3>;
-
-Eigen::Vector2f apply(const Affine& a, const Eigen::Vector2f& p) { return a.leftCols<2>() * p + a.col(2); }
+using Affine = LocalAffine;
 
 // The affine map taking three source points exactly onto their targets; nothing when the source
 // triangle is too thin to pin one down.
@@ -47,14 +45,15 @@ std::optional<Affine> affine_least_squares(const std::vector<MatchForVerificatio
   return out;
 }
 
-// The indices of the `k` matches nearest to match `i` in neighbourhood space (not `i` itself).
-std::vector<int> nearest_others(const std::vector<MatchForVerification>& m, size_t i, int k) {
+// The indices of the `k` matches nearest to `where` in neighbourhood space, leaving out `exclude`.
+std::vector<int> nearest_others(const std::vector<MatchForVerification>& m, const Eigen::Vector3f& where,
+                                int exclude, int k) {
   std::vector<int> order;
-  order.reserve(m.size() - 1);
+  order.reserve(m.size());
   for (size_t j = 0; j < m.size(); ++j)
-    if (j != i) order.push_back(static_cast<int>(j));
+    if (static_cast<int>(j) != exclude) order.push_back(static_cast<int>(j));
   const size_t n = std::min(order.size(), static_cast<size_t>(k));
-  const auto dist = [&](int j) { return (m[j].neighbourhood - m[i].neighbourhood).squaredNorm(); };
+  const auto dist = [&](int j) { return (m[j].neighbourhood - where).squaredNorm(); };
   std::partial_sort(order.begin(), order.begin() + n, order.end(),
                     [&](int a, int b) { return dist(a) < dist(b) || (dist(a) == dist(b) && a < b); });
   order.resize(n);
@@ -93,22 +92,38 @@ std::optional<Affine> local_affine(const std::vector<MatchForVerification>& m, c
   return affine_least_squares(m, best);
 }
 
-}  // namespace
-
-std::vector<bool> locally_consistent(const std::vector<MatchForVerification>& matches, int view_size,
-                                     const LocalConsistencyOptions& o) {
+void check(const LocalConsistencyOptions& o, int view_size) {
   if (o.min_support < 3) invalid_argument("local consistency: min_support {} must be at least 3", o.min_support);
   if (o.neighbours < o.min_support)
     invalid_argument("local consistency: {} neighbours cannot give a support of {}", o.neighbours, o.min_support);
   if (!(o.tolerance_px > 0.0f) || !(o.fit_tolerance_px > 0.0f))
     invalid_argument("local consistency: tolerances must be positive");
   if (view_size <= 0) invalid_argument("local consistency: view size {} must be positive", view_size);
+}
+
+}  // namespace
+
+Eigen::Vector2f apply(const LocalAffine& a, const Eigen::Vector2f& p) { return a.leftCols<2>() * p + a.col(2); }
+
+std::optional<LocalAffine> fit_local_affine(const std::vector<MatchForVerification>& matches,
+                                            const Eigen::Vector3f& where, int view_size,
+                                            const LocalConsistencyOptions& o, int exclude) {
+  check(o, view_size);
+  const float fit_tol = o.fit_tolerance_px * static_cast<float>(view_size) / 256.0f;
+  const auto nb = nearest_others(matches, where, exclude, o.neighbours);
+  if (static_cast<int>(nb.size()) < o.min_support) return std::nullopt;
+  return local_affine(matches, nb, fit_tol, o.min_support);
+}
+
+std::vector<bool> locally_consistent(const std::vector<MatchForVerification>& matches, int view_size,
+                                     const LocalConsistencyOptions& o) {
+  check(o, view_size);
   const float scale = static_cast<float>(view_size) / 256.0f;
   const float tol = o.tolerance_px * scale, fit_tol = o.fit_tolerance_px * scale;
   std::vector<bool> keep(matches.size(), false);
   if (static_cast<int>(matches.size()) <= o.min_support) return keep;
   for (size_t i = 0; i < matches.size(); ++i) {
-    const auto nb = nearest_others(matches, i, o.neighbours);
+    const auto nb = nearest_others(matches, matches[i].neighbourhood, static_cast<int>(i), o.neighbours);
     const auto model = local_affine(matches, nb, fit_tol, o.min_support);
     keep[i] = model && (apply(*model, matches[i].source_px) - matches[i].target_px).norm() <= tol;
   }

@@ -6,6 +6,7 @@
 // its target position.
 #pragma once
 
+#include <optional>
 #include <vector>
 
 #include <Eigen/Core>
@@ -31,5 +32,17 @@ struct MatchForVerification {
 // the longer image side) scales the pixel tolerances. Deterministic.
 std::vector<bool> locally_consistent(const std::vector<MatchForVerification>& matches, int view_size,
                                      const LocalConsistencyOptions& options = {});
+
+// An image affine map, source pixel → target pixel: [linear part | translation].
+using LocalAffine = Eigen::Matrix<float, 2, 3>;
+Eigen::Vector2f apply(const LocalAffine& affine, const Eigen::Vector2f& source_px);
+
+// The robust local affine at `where` (a point of neighbourhood space): fitted to the
+// `options.neighbours` matches nearest to it, leaving out match `exclude` (−1 = none), with at
+// least `options.min_support` of them agreeing within the fit tolerance. Nothing otherwise. This
+// is the model `locally_consistent` tests each match against; guided matching predicts with it.
+std::optional<LocalAffine> fit_local_affine(const std::vector<MatchForVerification>& matches,
+                                            const Eigen::Vector3f& where, int view_size,
+                                            const LocalConsistencyOptions& options = {}, int exclude = -1);
 
 }  // namespace a3d::keypoints

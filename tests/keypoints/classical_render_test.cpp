@@ -60,6 +60,44 @@ TEST_F(ClassicalOnRenders, SampleAssetSitFrameGivesManyAccurateMatchesPerView) {
   expect_accurate(p, views, 50, 0.8);
 }
 
+// Real textured assets: guided matching after the local verification brings every view to the
+// target (benchmarks/keypoints/REPORT.md lists the pairs where some views still miss it).
+TEST_F(ClassicalOnRenders, KhronosFoxWalkFrameGivesManyAccurateMatchesPerView) {
+  const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/Fox.glb")), "Walk", 0.3f);
+  const auto views = match_classical(p.sources, p.targets, p.geometry);
+  expect_accurate(p, views, 50, 0.8);
+}
+
+TEST_F(ClassicalOnRenders, CesiumManFramesGiveManyAccurateMatchesPerView) {
+  for (const float time : {0.6f, 1.2f}) {
+    SCOPED_TRACE(time);
+    const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/CesiumMan.glb")), "", time);
+    const auto views = match_classical(p.sources, p.targets, p.geometry);
+    expect_accurate(p, views, 50, 0.8);
+  }
+}
+
+TEST_F(ClassicalOnRenders, GuidedMatchingMultipliesTheVerifiedMatchesAtAHighInlierRatio) {
+  const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/CesiumMan.glb")), "", 0.6f);
+  ClassicalOptions verified_only;
+  verified_only.guided.rounds = 0;
+  const auto count_and_ratio = [&](const std::vector<ViewCorrespondences>& views) {
+    double inliers = 0, total = 0;
+    for (const auto& v : views)
+      for (const auto& c : v.pairs) {
+        ++total;
+        const auto truth = test::true_target_position(p, v.view, c.surface);
+        if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
+      }
+    return std::pair{total, total > 0 ? inliers / total : 0.0};
+  };
+  const auto [before, before_ratio] = count_and_ratio(match_classical(p.sources, p.targets, p.geometry, verified_only));
+  const auto [after, after_ratio] = count_and_ratio(match_classical(p.sources, p.targets, p.geometry));
+  EXPECT_GT(after, 2.0 * before);
+  EXPECT_GE(after_ratio, 0.9);
+  EXPECT_GT(before_ratio, 0.9);
+}
+
 TEST_F(ClassicalOnRenders, LocalVerificationRaisesTheInlierRatioOnTheKhronosFox) {
   // A real textured asset; without verification about one match in ten is wrong on this frame.
   const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/Fox.glb")), "Walk", 0.3f);

@@ -78,6 +78,20 @@ TEST(LocalConsistency, IsDeterministicAndScalesItsTolerancesWithTheViewSize) {
   EXPECT_EQ(locally_consistent(doubled, 512), locally_consistent(c.matches, 256));
 }
 
+TEST(LocalConsistency, TheLocalAffineAtAPointIsThatPartsMap) {
+  const Crafted c = two_parts_with_outliers();
+  // Inside the body block the map is the shift by (6, 2); on the leg, the 35° swing about the hip.
+  const auto body = fit_local_affine(c.matches, {100.0f, 90.0f, 0.0f}, 256);
+  ASSERT_TRUE(body);
+  EXPECT_LT((apply(*body, {100.0f, 90.0f}) - Eigen::Vector2f(106.0f, 92.0f)).norm(), 0.5f);
+  const auto leg = fit_local_affine(c.matches, {172.0f, 190.0f, 0.0f}, 256);
+  ASSERT_TRUE(leg);
+  EXPECT_LT((apply(*leg, {172.0f, 190.0f}) - rotate({172.0f, 190.0f}, {170.0f, 125.0f}, 35.0f)).norm(), 0.5f);
+  // With too few matches near the point to agree on a map there is none.
+  const std::vector<MatchForVerification> three(c.matches.begin(), c.matches.begin() + 3);
+  EXPECT_FALSE(fit_local_affine(three, {50.0f, 60.0f, 0.0f}, 256));
+}
+
 TEST(LocalConsistency, TooFewMatchesToVoteAreAllRejected) {
   std::vector<MatchForVerification> few;
   for (int i = 0; i < 4; ++i) few.push_back({{float(10 * i), float(i * i)}, {float(10 * i), float(i * i)}, {float(i), 0, 0}});

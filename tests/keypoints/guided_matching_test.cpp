@@ -1,0 +1,137 @@
+// Guided matching on crafted images: a smooth random texture moved by a known affine map, a few
+// exact seed matches; every densified match must land where the map sends its source pixel.
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.h"
+#include "keypoints/guided_matching.h"
+
+namespace a3d::keypoints {
+namespace {
+
+constexpr int kSize = 256;
+
+// Blobs a few pixels wide, like a texture seen at render resolution.
+cv::Mat smooth_texture(unsigned seed) {
+  cv::Mat coarse(kSize / 8, kSize / 8, CV_8UC3);
+  cv::RNG rng(seed);
+  rng.fill(coarse, cv::RNG::UNIFORM, 0, 256);
+  cv::Mat fine;
+  cv::resize(coarse, fine, cv::Size(kSize, kSize), 0, 0, cv::INTER_CUBIC);
+  return fine;
+}
+
+struct Scene {
+  SourceView source;
+  cv::Mat target, target_mask;
+  LocalAffine truth;  // source px → target px (camera.h pixel convention)
+  std::vector<Correspondence> seeds;
+};
+
+Eigen::Vector2f moved(const Scene& s, const Eigen::Vector2f& p) { return apply(s.truth, p); }
+
+// The texture rotated by 8°, scaled by 1.05 and shifted; all of it inside a 24-px border is
+// "surface" (one triangle; no geometry, so neighbourhoods are measured in the render).
+Scene make_scene() {
+  Scene s;
+  s.source.colour = smooth_texture(11);
+  s.source.mask = cv::Mat(kSize, kSize, CV_8UC1, cv::Scalar(0));
+  s.source.mask(cv::Rect(24, 24, kSize - 48, kSize - 48)).setTo(255);
+  s.source.triangle_ids = cv::Mat(kSize, kSize, CV_32SC1, cv::Scalar(-1));
+  s.source.triangle_ids.setTo(0, s.source.mask);
+  s.source.barycentrics = cv::Mat(kSize, kSize, CV_32FC2, cv::Scalar(0.25f, 0.25f));
+  s.source.camera.width = s.source.camera.height = kSize;
+  const float a = 8.0f * 3.14159265f / 180.0f, k = 1.05f;
+  const Eigen::Vector2f centre(128, 128), shift(4.0f, -3.0f);
+  Eigen::Matrix2f linear;
+  linear << k * std::cos(a), -k * std::sin(a), k * std::sin(a), k * std::cos(a);
+  s.truth.leftCols<2>() = linear;
+  s.truth.col(2) = centre + shift - linear * centre;
+  // OpenCV works on pixel indices; camera.h pixel centres are at index + 0.5.
+  const Eigen::Vector2f index_shift = s.truth.col(2) + (linear - Eigen::Matrix2f::Identity()) * Eigen::Vector2f(0.5f, 0.5f);
+  const cv::Matx23d to_target(linear(0, 0), linear(0, 1), index_shift.x(), linear(1, 0), linear(1, 1), index_shift.y());
+  cv::warpAffine(s.source.colour, s.target, to_target, s.source.colour.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  cv::warpAffine(s.source.mask, s.target_mask, to_target, s.source.colour.size(), cv::INTER_NEAREST);
+  for (int y = 60; y <= 196; y += 34)
+    for (int x = 60; x <= 196; x += 34) {
+      Correspondence c;
+      c.source_px = {x + 0.5f, y + 0.5f};
+      c.target_px = moved(s, c.source_px);
+      s.seeds.push_back(c);
+    }
+  return s;
+}
+
+TEST(GuidedMatching, DensifiesSeedsIntoManyMatchesWhereTheLocalMapSendsThem) {
+  const Scene s = make_scene();
+  const auto added = guided_matches(s.source, s.target, s.target_mask, {}, s.seeds);
+  ASSERT_GT(added.size(), 10 * s.seeds.size());
+  int within_half_px = 0;
+  for (const Correspondence& c : added) {
+    const float error = (moved(s, c.source_px) - c.target_px).norm();
+    EXPECT_LT(error, 1.0f) << c.source_px.transpose();
+    within_half_px += error < 0.5f;
+    EXPECT_GE(c.confidence, GuidedMatchingOptions{}.min_ncc);
+    EXPECT_LE(c.confidence, 1.0f);
+  }
+  // Sub-pixel peaks: most land within half a pixel.
+  EXPECT_GT(within_half_px, static_cast<int>(0.9 * added.size()));
+  // Seeds' own pixels are not matched again.
+  for (const Correspondence& c : added)
+    for (const Correspondence& seed : s.seeds) EXPECT_GT((c.source_px - seed.source_px).norm(), 0.9f);
+}
+
+TEST(GuidedMatching, IsDeterministic) {
+  const Scene s = make_scene();
+  const auto a = guided_matches(s.source, s.target, s.target_mask, {}, s.seeds);
+  const auto b = guided_matches(s.source, s.target, s.target_mask, {}, s.seeds);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_EQ(a[i].target_px, b[i].target_px);
+}
+
+TEST(GuidedMatching, ATargetWithoutTheTextureGivesNoMatches) {
+  // The same seeds over an unrelated texture: the correlation never reaches the threshold, so
+  // the seeds' map alone does not invent matches.
+  const Scene s = make_scene();
+  const auto added = guided_matches(s.source, smooth_texture(12), s.target_mask, {}, s.seeds);
+  EXPECT_LT(added.size(), 5u) << added.size();
+}
+
+TEST(GuidedMatching, TooFewSeedsOrRoundsOffGiveNothing) {
+  const Scene s = make_scene();
+  const std::vector<Correspondence> three(s.seeds.begin(), s.seeds.begin() + 3);
+  EXPECT_TRUE(guided_matches(s.source, s.target, s.target_mask, {}, three).empty());
+  GuidedMatchingOptions off;
+  off.rounds = 0;
+  EXPECT_TRUE(guided_matches(s.source, s.target, s.target_mask, {}, s.seeds, off).empty());
+}
+
+TEST(GuidedMatching, BadInputIsRejectedWithTheProblemNamed) {
+  const Scene s = make_scene();
+  const auto expect_error = [&](const cv::Mat& image, const cv::Mat& mask, const GuidedMatchingOptions& o,
+                                const char* what) {
+    try {
+      guided_matches(s.source, image, mask, {}, s.seeds, o);
+      ADD_FAILURE() << "no error for " << what;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+  };
+  cv::Mat small;
+  cv::resize(s.target, small, cv::Size(128, 128));
+  expect_error(small, s.target_mask, {}, "target image 128x128");
+  GuidedMatchingOptions o;
+  o.min_ncc = 1.5f;
+  expect_error(s.target, s.target_mask, o, "min NCC");
+  o = {};
+  o.patch_radius_px = 0;
+  expect_error(s.target, s.target_mask, o, "patch radius");
+  o = {};
+  o.rounds = -1;
+  expect_error(s.target, s.target_mask, o, "rounds");
+}
+
+}  // namespace
+}  // namespace a3d::keypoints
