@@ -1,5 +1,6 @@
 #include "diffusion/attention.h"
 
+#include <algorithm>
 #include <sstream>
 
 #include "core/error.h"
@@ -11,6 +12,18 @@ namespace {
 bool reduced_precision(at::ScalarType type) {
   return type == at::kBFloat16 || type == at::kHalf;
 }
+
+// The scores of one query tile of one (batch·head) row are kept this small so that q·kᵀ, the
+// softmax and p·v of the tile run in the last-level cache. Batching all rows of a memory-budget
+// chunk instead (a [10, 409, 16384] f32 score block, 268 MB) streamed every score through DRAM
+// about six times and allocated fresh pages per chunk: 3.5× slower at the 32×32 level here
+// (benchmarks/diffusion/REPORT.md, "attention tiling").
+constexpr int64_t kScoreTileBytes = int64_t{16} << 20;
+
+// ATen sends a bf16 GEMM to oneDNN (f32 accumulation) only above 16³ multiply-adds; smaller ones
+// go to a fallback that accumulates in bf16 (measured here: 6–12× the error of rounding the f32
+// result once). A remainder tile that small runs p·v in f32 instead; it costs nothing.
+constexpr int64_t kMinOneDnnGemm = 16 * 16 * 16;
 
 }  // namespace
 
@@ -25,22 +38,38 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
            << k.scalar_type() << ", v " << v.sizes() << " " << v.scalar_type();
     invalid_argument("attention: incompatible shapes or dtypes {}", shapes.str());
   }
-  const int64_t t = q.size(1);
+  const int64_t batch = q.size(0), t = q.size(1), keys = k.size(1);
   const int64_t chunk = query_chunk <= 0 ? t : std::min(query_chunk, t);
+  const int64_t tile = std::clamp<int64_t>(kScoreTileBytes / std::max<int64_t>(1, keys * 4), 1, std::max<int64_t>(chunk, 1));
   const bool widen = reduced_precision(q.scalar_type());
   // Scores and softmax in f32 for reduced-precision inputs; the probabilities go back to v's dtype
   // for p·v (a convex combination of v rows loses nothing that v's own rounding did not).
-  const at::Tensor kt = (widen ? k.to(at::kFloat) : k).transpose(1, 2);
-  auto rows = [&](const at::Tensor& q_rows) {
-    at::Tensor scores = at::matmul(widen ? q_rows.to(at::kFloat) : q_rows, kt).mul_(scale);
-    at::Tensor p = at::softmax(scores, -1);
-    return at::matmul(widen ? p.to(v.scalar_type()) : p, v);
-  };
-  if (chunk == t) return rows(q);
-  at::Tensor out = at::empty({q.size(0), t, v.size(2)}, v.options());
-  for (int64_t start = 0; start < t; start += chunk) {
-    const int64_t len = std::min(chunk, t - start);
-    out.narrow(1, start, len).copy_(rows(q.narrow(1, start, len)));
+  const at::Tensor kf = widen ? k.to(at::kFloat) : k;
+  const auto f32 = q.options().dtype(at::kFloat);
+  // Reused by every tile, so the loop allocates nothing.
+  at::Tensor scores = at::empty({tile, keys}, f32), probs = at::empty({tile, keys}, f32);
+  at::Tensor probs_v = widen ? at::empty({tile, keys}, v.options()) : probs;
+  at::Tensor out = at::empty({batch, t, v.size(2)}, v.options());
+  for (int64_t b = 0; b < batch; ++b) {
+    const at::Tensor qb = widen ? q[b].to(at::kFloat) : q[b], kt = kf[b].t(), vb = v[b];
+    at::Tensor ob = out[b];
+    for (int64_t start = 0; start < t; start += tile) {
+      const int64_t len = std::min(tile, t - start);
+      at::Tensor s = scores.narrow(0, 0, len), p = probs.narrow(0, 0, len);
+      at::mm_out(s, qb.narrow(0, start, len), kt);
+      s.mul_(scale);
+      at::_softmax_out(p, s, -1, false);
+      at::Tensor o = ob.narrow(0, start, len);
+      if (!widen) {
+        at::mm_out(o, p, vb);
+      } else if (len * keys * vb.size(1) > kMinOneDnnGemm) {
+        at::Tensor pv = probs_v.narrow(0, 0, len);
+        pv.copy_(p);
+        at::mm_out(o, pv, vb);
+      } else {
+        o.copy_(at::mm(p, vb.to(at::kFloat)));
+      }
+    }
   }
   return out;
 }

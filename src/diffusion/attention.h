@@ -11,10 +11,11 @@
 
 namespace a3d::diffusion {
 
-// softmax(q·kᵀ·scale)·v with q [B, T, D], k and v [B, S, D] → [B, T, D] in v's dtype. Queries are
-// processed `query_chunk` rows at a time (0 = all at once); rows of softmax attention are
-// independent, so the result does not depend on the chunk size beyond floating-point reduction
-// order. Reduced-precision inputs (bf16, f16) get their scores and softmax in f32, as the
+// softmax(q·kᵀ·scale)·v with q [B, T, D], k and v [B, S, D] → [B, T, D] in v's dtype. Each of the
+// B rows is processed in query tiles of at most `query_chunk` queries (0 = no limit) whose scores
+// fit the last-level cache (16 MB of f32 scores), so no score matrix larger than one tile is ever
+// materialised; rows of softmax attention are independent, so the result does not depend on the
+// tiling beyond floating-point reduction order. Reduced-precision inputs (bf16, f16) get their scores and softmax in f32, as the
 // reference computes q·kᵀ in f32: a bf16 score keeps 8 bits, which flattens a softmax over logits
 // of a few hundred.
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, double scale,
