@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include "core/error.h"
+#include "diffusion/rsactrl_schedule.h"
 #include "diffusion/unet.h"
 
 namespace a3d::diffusion {
@@ -107,14 +108,8 @@ NamedTensors schedule_buffers(const NoiseSchedule& s) {
 }
 
 DdimSchedule DdimSchedule::make(const NoiseSchedule& schedule, int steps, double eta) {
-  const int64_t total = schedule.alphas_cumprod.size(0);
-  if (steps < 1 || steps > total) invalid_argument("ddim: steps {} must be in [1, {}]", steps, total);
-  const int64_t c = total / steps;
   DdimSchedule d;
-  for (int64_t t = 0; t < total; t += c) d.timesteps.push_back(t + 1);
-  if (d.timesteps.back() >= total)
-    invalid_argument("ddim: {} steps give timestep {} beyond the schedule's {} (use fewer steps)", steps,
-                     d.timesteps.back(), total);
+  d.timesteps = uniform_ddim_timesteps(schedule.alphas_cumprod.size(0), steps);
   const float* ac = schedule.alphas_cumprod.data_ptr<float>();
   for (size_t k = 0; k < d.timesteps.size(); ++k) {
     const float a = ac[d.timesteps[k]];

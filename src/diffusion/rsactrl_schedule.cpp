@@ -9,29 +9,16 @@
 
 namespace a3d::diffusion {
 
-std::vector<double> linear_alphas_cumprod(double linear_start, double linear_end,
-                                          int64_t timesteps) {
-  if (timesteps < 2 || !(linear_start > 0) || !(linear_end >= linear_start) || linear_end >= 1)
-    invalid_argument("schedule: linear_start {} / linear_end {} / timesteps {} are not usable",
-                     linear_start, linear_end, timesteps);
-  std::vector<double> ac(timesteps);
-  const double lo = std::sqrt(linear_start), hi = std::sqrt(linear_end);
-  double product = 1.0;
-  for (int64_t t = 0; t < timesteps; ++t) {
-    const double root = lo + (hi - lo) * static_cast<double>(t) / static_cast<double>(timesteps - 1);
-    product *= 1.0 - root * root;
-    ac[t] = static_cast<double>(static_cast<float>(product));
-  }
-  return ac;
-}
-
 std::vector<int64_t> uniform_ddim_timesteps(int64_t train_timesteps, int steps) {
   if (steps < 1 || steps > train_timesteps)
     invalid_argument("DDIM steps {} outside [1, {}]", steps, train_timesteps);
   const int64_t c = train_timesteps / steps;
   std::vector<int64_t> tau;
   for (int64_t t = 0; t < train_timesteps; t += c) tau.push_back(t + 1);
-  if (tau.back() >= train_timesteps) tau.pop_back();
+  // The reference indexes ā with τ, so a last τ = T is out of its table: refuse, as it fails.
+  if (tau.back() >= train_timesteps)
+    invalid_argument("DDIM: {} steps give timestep {} beyond the schedule's {} (use fewer steps)", steps, tau.back(),
+                     train_timesteps);
   return tau;
 }
 

@@ -20,11 +20,9 @@ enum class InversionMode {
   kStandard,
 };
 
-// ā[t] = Π_{s≤t}(1 − β_s), β linear in sqrt between linear_start and linear_end (mvdream-spec
-// §5.1), accumulated in double and rounded to float like the reference's buffer.
-std::vector<double> linear_alphas_cumprod(double linear_start, double linear_end,
-                                          int64_t timesteps);
-// "uniform" DDIM timesteps (mvdream-spec §5.2): c = T / S, τ = 1, c + 1, 2c + 1, … (< T before +1).
+// "uniform" DDIM timesteps (mvdream-spec §5.2): c = T / S, τ = 1, c + 1, 2c + 1, … (< T before
+// +1); kInvalidArgument when the last τ reaches T (the reference's table has no entry there). The
+// one definition of τ: DdimSchedule::make uses it too.
 std::vector<int64_t> uniform_ddim_timesteps(int64_t train_timesteps, int steps);
 
 std::string to_string(InversionMode mode);

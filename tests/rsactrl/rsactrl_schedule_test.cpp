@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "diffusion/ddim.h"
 #include "diffusion/rsactrl.h"
 #include "diffusion/rsactrl_schedule.h"
 #include "diffusion/safetensors.h"
@@ -32,12 +33,15 @@ ReferenceSchedule reference_schedule() {
 
 TEST(RsactrlSchedule, TablesMatchTheReferenceBuffers) {
   const ReferenceSchedule s = reference_schedule();
-  const std::vector<double> ac = linear_alphas_cumprod(0.00085, 0.012, 1000);
+  const at::Tensor table = NoiseSchedule::make(ScheduleConfig{}).alphas_cumprod.to(at::kDouble).contiguous();
+  const std::vector<double> ac(table.data_ptr<double>(), table.data_ptr<double>() + table.numel());
   ASSERT_EQ(ac.size(), s.alphas_cumprod.size());
   for (size_t t = 0; t < ac.size(); ++t) EXPECT_NEAR(ac[t], s.alphas_cumprod[t], 1e-6) << t;
   EXPECT_EQ(uniform_ddim_timesteps(1000, 50), s.timesteps);
   EXPECT_EQ(uniform_ddim_timesteps(1000, 30).size(), 31u);  // the reference's overshoot, kept
   EXPECT_THROW(uniform_ddim_timesteps(1000, 0), Error);
+  EXPECT_THROW(uniform_ddim_timesteps(1000, 999), Error);  // c = 1 reaches τ = 1000
+  EXPECT_EQ(DdimSchedule::make(NoiseSchedule::make(ScheduleConfig{}), 50).timesteps, s.timesteps);
 }
 
 TEST(RsactrlSchedule, AuthorsInversionUsesNegativeIndexPairs) {
