@@ -356,11 +356,32 @@ at::Tensor MultiViewUNet::forward_features(const at::Tensor& x, const at::Tensor
                                            const std::optional<at::Tensor>& camera, int64_t num_frames,
                                            const std::vector<int>& feature_blocks, std::vector<at::Tensor>& features,
                                            const SelfAttentionHook& hook, const CancellationToken* cancel) const {
+  return run(x, timesteps, context, camera, num_frames, feature_blocks, features, hook, cancel, false);
+}
+
+std::vector<at::Tensor> MultiViewUNet::decoder_features(const at::Tensor& x, const at::Tensor& timesteps,
+                                                        const at::Tensor& context,
+                                                        const std::optional<at::Tensor>& camera, int64_t num_frames,
+                                                        const std::vector<int>& feature_blocks,
+                                                        const CancellationToken* cancel) const {
+  if (feature_blocks.empty()) invalid_argument("unet: decoder_features needs at least one feature block");
+  std::vector<at::Tensor> features;
+  run(x, timesteps, context, camera, num_frames, feature_blocks, features, nullptr, cancel, true);
+  return features;
+}
+
+at::Tensor MultiViewUNet::run(const at::Tensor& x, const at::Tensor& timesteps, const at::Tensor& context,
+                              const std::optional<at::Tensor>& camera, int64_t num_frames,
+                              const std::vector<int>& feature_blocks, std::vector<at::Tensor>& features,
+                              const SelfAttentionHook& hook, const CancellationToken* cancel,
+                              bool stop_after_features) const {
   const Impl& m = *impl_;
   for (const int k : feature_blocks)
     if (k < 0 || k >= num_output_blocks())
       invalid_argument("unet: feature block {} is not an output block (0..{})", k, num_output_blocks() - 1);
   features.assign(feature_blocks.size(), at::Tensor());
+  const int last_feature_block =
+      feature_blocks.empty() ? -1 : *std::max_element(feature_blocks.begin(), feature_blocks.end());
   const UNetConfig& c = m.config;
   if (x.dim() != 4 || x.size(1) != c.in_channels)
     invalid_argument("unet: x must be [N, {}, H, W], got {}", c.in_channels, shape_of(x));
@@ -408,6 +429,7 @@ at::Tensor MultiViewUNet::forward_features(const at::Tensor& x, const at::Tensor
     h = run_block(m.output_blocks[k], h, emb_silu, ctx, state);
     for (size_t i = 0; i < feature_blocks.size(); ++i)
       if (feature_blocks[i] == static_cast<int>(k)) features[i] = h.to(at::kFloat).contiguous();
+    if (stop_after_features && static_cast<int>(k) == last_feature_block) return at::Tensor();
   }
   return m.out_conv(m.out_norm.silu(h)).to(at::kFloat).contiguous();
 }

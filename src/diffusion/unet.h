@@ -59,6 +59,13 @@ class MultiViewUNet {
                               const CancellationToken* cancel = nullptr) const;
   int num_output_blocks() const;
 
+  // The decoder feature maps alone (as forward_features returns them): the pass stops after the
+  // last requested block, so the later decoder blocks and out_conv do not run.
+  std::vector<at::Tensor> decoder_features(const at::Tensor& x, const at::Tensor& timesteps, const at::Tensor& context,
+                                           const std::optional<at::Tensor>& camera, int64_t num_frames,
+                                           const std::vector<int>& feature_blocks,
+                                           const CancellationToken* cancel = nullptr) const;
+
   // time_embed(timestep_embedding(t)) (+ camera_embed(camera)): [N, time_embed_dim].
   at::Tensor embedding(const at::Tensor& timesteps, const std::optional<at::Tensor>& camera) const;
 
@@ -68,6 +75,13 @@ class MultiViewUNet {
   const AttentionOptions& attention_options() const;
 
  private:
+  // The pass behind forward, forward_features and decoder_features; with stop_after_features it
+  // returns an undefined eps once the last feature block has run.
+  at::Tensor run(const at::Tensor& x, const at::Tensor& timesteps, const at::Tensor& context,
+                 const std::optional<at::Tensor>& camera, int64_t num_frames, const std::vector<int>& feature_blocks,
+                 std::vector<at::Tensor>& features, const SelfAttentionHook& hook, const CancellationToken* cancel,
+                 bool stop_after_features) const;
+
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

@@ -1,11 +1,9 @@
 // The network side of the feature path: the second of the two keypoint TUs that include libtorch.
 #include "keypoints/features_torch.h"
 
-#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <map>
 #include <mutex>
 
 #include <c10/core/InferenceMode.h>
@@ -15,7 +13,6 @@
 #include <torch/script.h>
 
 #include "core/error.h"
-#include "diffusion/attention.h"
 #include "diffusion/ddim.h"
 #include "keypoints/masks.h"
 
@@ -84,17 +81,11 @@ DiffusionFeatureExtractor::DiffusionFeatureExtractor(const diffusion::MultiViewU
   if (context_.dim() != 3 || context_.size(0) != 1 || context_.size(2) != cfg.context_dim)
     invalid_argument("diffusion features: context must be [1, T, {}], got {}", cfg.context_dim,
                      fmt::format("{}", fmt::join(context_.sizes().vec(), "x")));
-  if (options_.layers.empty() && options_.output_blocks.empty())
-    invalid_argument("diffusion features: no decoder blocks or layers to tap");
-  if (options_.layers.empty())
-    for (int block : options_.output_blocks)
-      if (block < 0 || block >= unet_.num_output_blocks())
-        invalid_argument("diffusion features: output block {} outside the UNet's {} decoder blocks", block,
-                         unet_.num_output_blocks());
-  for (int layer : options_.layers)
-    if (layer < 0 || layer >= unet_.num_self_attention_layers())
-      invalid_argument("diffusion features: layer {} outside the UNet's {} self-attention layers", layer,
-                       unet_.num_self_attention_layers());
+  if (options_.output_blocks.empty()) invalid_argument("diffusion features: no decoder blocks to tap");
+  for (int block : options_.output_blocks)
+    if (block < 0 || block >= unet_.num_output_blocks())
+      invalid_argument("diffusion features: output block {} outside the UNet's {} decoder blocks", block,
+                       unet_.num_output_blocks());
   if (options_.timestep < 0 || options_.timestep >= schedule.timesteps)
     invalid_argument("diffusion features: timestep {} outside 0..{}", options_.timestep, schedule.timesteps - 1);
   const int64_t multiple = vae_.downsample_factor() * (int64_t{1} << (cfg.channel_mult.size() - 1));
@@ -105,10 +96,7 @@ DiffusionFeatureExtractor::DiffusionFeatureExtractor(const diffusion::MultiViewU
 }
 
 std::string DiffusionFeatureExtractor::describe() const {
-  if (options_.layers.empty())
-    return fmt::format("MVDream UNet output_blocks [{}], t={}, {} px, grid {}", fmt::join(options_.output_blocks, ","),
-                       options_.timestep, options_.input_size, options_.grid);
-  return fmt::format("MVDream UNet self-attention layers [{}], t={}, {} px, grid {}", fmt::join(options_.layers, ","),
+  return fmt::format("MVDream UNet output_blocks [{}], t={}, {} px, grid {}", fmt::join(options_.output_blocks, ","),
                      options_.timestep, options_.input_size, options_.grid);
 }
 
@@ -139,54 +127,14 @@ std::vector<FeatureMap> DiffusionFeatureExtractor::extract(const std::vector<cv:
     camera = c;
   }
 
+  // The pass stops after the last tapped block: the rest of the decoder is not computed.
+  const std::vector<at::Tensor> maps = unet_.decoder_features(xt, t, context, camera, frames, options_.output_blocks);
+  if (maps.size() != options_.output_blocks.size())
+    internal_error("diffusion features: got {} of {} decoder maps", maps.size(), options_.output_blocks.size());
+  const double weight = 1.0 / std::sqrt(static_cast<double>(maps.size()));
   std::vector<at::Tensor> parts;
-  if (options_.layers.empty()) {
-    std::vector<at::Tensor> maps;
-    unet_.forward_features(xt, t, context, camera, frames, options_.output_blocks, maps);
-    if (maps.size() != options_.output_blocks.size())
-      internal_error("diffusion features: got {} of {} decoder maps", maps.size(), options_.output_blocks.size());
-    const double weight = 1.0 / std::sqrt(static_cast<double>(maps.size()));
-    for (const at::Tensor& map : maps) {
-      at::Tensor f = l2_normalise_channels(map.to(at::kFloat));
-      f = at::upsample_bilinear2d(f, {options_.grid, options_.grid}, /*align_corners=*/false);
-      parts.push_back(l2_normalise_channels(f) * weight);
-    }
-    return to_feature_maps(at::cat(parts, 1), images);
-  }
-
-  // Capture the tapped layers' attention outputs; stop the pass after the last one (the UNet polls
-  // its cancellation token between blocks), so the rest of the decoder is not computed.
-  const int last = *std::max_element(options_.layers.begin(), options_.layers.end());
-  std::map<int, at::Tensor> captured;
-  CancellationToken stop;
-  const diffusion::SelfAttentionHook hook = [&](const at::Tensor& q, const at::Tensor& k, const at::Tensor& v,
-                                                const diffusion::SelfAttentionSite& site) {
-    at::Tensor out = diffusion::attention(q, k, v, 1.0 / std::sqrt(static_cast<double>(q.size(-1))), site.query_chunk);
-    if (std::find(options_.layers.begin(), options_.layers.end(), site.layer) != options_.layers.end()) {
-      // [G·heads, F·L, d] (group-major, then head; token f·L + l) → [G·F, L, heads·d].
-      const int64_t groups = q.size(0) / site.heads, d = q.size(2);
-      captured[site.layer] = out.view({groups, site.heads, site.num_frames, site.tokens_per_view, d})
-                                 .permute({0, 2, 3, 1, 4})
-                                 .reshape({groups * site.num_frames, site.tokens_per_view, site.heads * d});
-    }
-    if (site.layer == last) stop.cancel();
-    return out;
-  };
-  try {
-    unet_.forward(xt, t, context, camera, frames, hook, &stop);
-  } catch (const Error& e) {
-    if (e.code() != ErrorCode::kCancelled || captured.size() != options_.layers.size()) throw;
-  }
-  if (captured.size() != options_.layers.size())
-    internal_error("diffusion features: captured {} of {} layers", captured.size(), options_.layers.size());
-
-  const double weight = 1.0 / std::sqrt(static_cast<double>(options_.layers.size()));
-  for (int layer : options_.layers) {
-    const at::Tensor tokens = captured.at(layer);  // [N, L, C]
-    const int64_t side = static_cast<int64_t>(std::lround(std::sqrt(static_cast<double>(tokens.size(1)))));
-    if (side * side != tokens.size(1)) internal_error("diffusion features: layer {} has {} tokens, not a square", layer, tokens.size(1));
-    at::Tensor f = tokens.permute({0, 2, 1}).reshape({n, tokens.size(2), side, side});
-    f = l2_normalise_channels(f);
+  for (const at::Tensor& map : maps) {
+    at::Tensor f = l2_normalise_channels(map.to(at::kFloat));
     f = at::upsample_bilinear2d(f, {options_.grid, options_.grid}, /*align_corners=*/false);
     parts.push_back(l2_normalise_channels(f) * weight);
   }

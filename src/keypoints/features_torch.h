@@ -23,12 +23,8 @@ struct DiffusionFeatureOptions {
   // Decoder blocks whose outputs are the features (spec §3.4): output_blocks[k] after its
   // upsample, read through MultiViewUNet::forward_features. 5 is DIFT's block (stride 16 after
   // its upsample at 256 px); sd-dino uses 4 and 7.
+  // The pass stops after the last of them (MultiViewUNet::decoder_features).
   std::vector<int> output_blocks{5};
-  // The earlier tap, kept for callers that set it: when non-empty, the outputs of these
-  // self-attention layers (diffusion::SelfAttentionSite::layer, call order; MVDream's 9 is the
-  // transformer inside output_blocks[5]) are the features instead, captured through the attention
-  // hook, and the pass stops after the last one.
-  std::vector<int> layers;
   int grid = 64;             // features are upsampled bilinearly to grid × grid, then normalised
   uint64_t noise_seed = 42;  // one fixed noise tensor, so results are reproducible (spec §5)
   int64_t num_frames = 0;    // views per multi-view attention group; 0 = all images of a call
@@ -36,7 +32,7 @@ struct DiffusionFeatureOptions {
 
 // MVDream-UNet features: VAE posterior mean × scale factor, noised to `timestep` with a fixed
 // noise tensor, one UNet pass with the views' cameras and a fixed text context, the outputs of the
-// chosen decoder blocks (or self-attention layers, see `layers`). Each tapped map is
+// chosen decoder blocks. Each tapped map is
 // L2-normalised, upsampled, normalised again and the maps concatenated with equal weight.
 class DiffusionFeatureExtractor : public FeatureExtractor {
  public:

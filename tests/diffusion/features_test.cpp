@@ -49,5 +49,29 @@ TEST(UNetFeatures, ShapesFollowTheDecoderAndEpsIsUnchanged) {
                Error);
 }
 
+// decoder_features stops after the last requested block; what it returns must be exactly what the
+// whole pass computes for those blocks (the early stop changes nothing before it).
+TEST(UNetFeatures, EarlyStopGivesTheSameMapsAsTheWholePass) {
+  const ModelConfig config = load_model_config(test::tiny_dir() + "/model.json");
+  Weights weights = Weights::from_file(test::tiny_dir() + "/weights.safetensors");
+  const MultiViewUNet unet(config.unet, weights);
+  const auto g = test::golden("tiny/unet_f4");
+  const at::Tensor x = g.tensor("x");
+  const int64_t frames = g.tensor("num_frames").item<int64_t>();
+  const std::vector<int> wanted{3, 1};
+  std::vector<at::Tensor> whole;
+  unet.forward_features(x, g.tensor("timesteps"), g.tensor("context"), g.tensor("camera"), frames, wanted, whole);
+  const std::vector<at::Tensor> early =
+      unet.decoder_features(x, g.tensor("timesteps"), g.tensor("context"), g.tensor("camera"), frames, wanted);
+  ASSERT_EQ(early.size(), wanted.size());
+  for (size_t i = 0; i < wanted.size(); ++i) EXPECT_TRUE(at::equal(early[i], whole[i])) << "block " << wanted[i];
+
+  EXPECT_THROW(unet.decoder_features(x, g.tensor("timesteps"), g.tensor("context"), g.tensor("camera"), frames, {}),
+               Error);
+  EXPECT_THROW(unet.decoder_features(x, g.tensor("timesteps"), g.tensor("context"), g.tensor("camera"), frames,
+                                     {unet.num_output_blocks()}),
+               Error);
+}
+
 }  // namespace
 }  // namespace a3d::diffusion

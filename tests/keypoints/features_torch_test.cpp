@@ -45,8 +45,9 @@ DiffusionFeatureOptions tiny_options() {
   DiffusionFeatureOptions o;
   o.input_size = 64;
   o.grid = 16;
-  const int n = tiny().unet.num_self_attention_layers();
-  o.layers = {n - 4, n - 1};  // a stride-2 and a stride-1 decoder layer of the tiny UNet
+  const int blocks = tiny().unet.num_output_blocks();
+  // The middle level's middle block (64 channels, stride 2) and the last block (32, stride 1).
+  o.output_blocks = {blocks - 5, blocks - 1};
   return o;
 }
 
@@ -59,7 +60,7 @@ TEST(DiffusionFeatures, ShapesAreOneUnitNormGridPerImage) {
     EXPECT_EQ(m.height, 16);
     EXPECT_EQ(m.width, 16);
     EXPECT_EQ(m.image_width, 96);
-    // Channels: the two tapped layers' widths (tiny: 64 at stride 2, 32 at stride 1).
+    // Channels: the two tapped blocks' widths (tiny: 64 at stride 2, 32 at stride 1).
     EXPECT_EQ(m.channels, 64 + 32);
     for (int i = 0; i < 16 * 16; ++i) {
       double norm = 0;
@@ -159,7 +160,9 @@ TEST(DiffusionFeatures, IdenticalSourceAndTargetMatchThemselves) {
 
 TEST(DiffusionFeatures, BadConfigurationIsRejected) {
   auto o = tiny_options();
-  o.layers = {tiny().unet.num_self_attention_layers()};
+  o.output_blocks = {tiny().unet.num_output_blocks()};
+  EXPECT_THROW(DiffusionFeatureExtractor(tiny().unet, tiny().vae, tiny().config.schedule, tiny().context, o), Error);
+  o.output_blocks = {};
   EXPECT_THROW(DiffusionFeatureExtractor(tiny().unet, tiny().vae, tiny().config.schedule, tiny().context, o), Error);
   o = tiny_options();
   o.input_size = 48;  // not a multiple of 32 (VAE 8 × UNet 4)
