@@ -22,12 +22,14 @@
 #include "diffusion/rsactrl.h"
 #include "diffusion/rsactrl_attention.h"
 #include "diffusion/unet.h"
+#include "random_attn1.h"
 
 using namespace a3d::diffusion;
 
 namespace {
 
 using a3d::process_cpu_seconds;
+using a3d::test::RandomAttn1;
 using a3d::wall_seconds;
 
 double peak_rss_gb() {
@@ -45,34 +47,6 @@ struct Level {
 
 struct Timing {
   double wall = 0, cpu = 0;
-};
-
-// One attn1 module of a level with seeded random weights: LayerNorm, bias-free q/k/v, biased out,
-// heads of 64 (the UNet's ops, built from the same ATen calls).
-struct Attn1 {
-  int64_t channels, heads;
-  at::Tensor norm_w, norm_b, wq, wk, wv, wo, bo;
-  explicit Attn1(int64_t c)
-      : channels(c), heads(c / 64), norm_w(at::ones({c})), norm_b(at::zeros({c})),
-        wq(at::randn({c, c}) * 0.05), wk(at::randn({c, c}) * 0.05), wv(at::randn({c, c}) * 0.05),
-        wo(at::randn({c, c}) * 0.05), bo(at::zeros({c})) {}
-  at::Tensor split(const at::Tensor& x) const {
-    return x.view({x.size(0), x.size(1), heads, 64}).permute({0, 2, 1, 3})
-        .reshape({x.size(0) * heads, x.size(1), 64});
-  }
-  at::Tensor merge(const at::Tensor& o) const {
-    return o.view({o.size(0) / heads, heads, o.size(1), 64}).permute({0, 2, 1, 3})
-        .reshape({o.size(0) / heads, o.size(1), channels});
-  }
-  SelfAttentionOps ops() const {
-    SelfAttentionOps ops;
-    ops.norm = [this](const at::Tensor& x) { return at::layer_norm(x, {channels}, norm_w, norm_b); };
-    ops.query = [this](const at::Tensor& x) { return split(at::linear(x, wq)); };
-    ops.key = [this](const at::Tensor& x) { return split(at::linear(x, wk)); };
-    ops.value = [this](const at::Tensor& x) { return split(at::linear(x, wv)); };
-    ops.output = [this](const at::Tensor& o) { return at::linear(merge(o), wo, bo); };
-    return ops;
-  }
 };
 
 }  // namespace
@@ -106,14 +80,15 @@ int main(int argc, char** argv) {
   // the UNet would pick.
   const std::vector<Level> levels = {{"32x32", 1024, 320, 6}, {"16x16", 256, 640, 5},
                                      {"8x8", 64, 1280, 4}, {"4x4", 16, 1280, 1}};
-  Timing eff_total, ref_total, plain_total;
+  Timing eff_total, ref_total, plain_total, core_eff_total, core_ref_total, core_src_total;
+  std::vector<std::string> core_rows;
   fmt::print("| level | layers | hidden per call | efficient s/layer (cpu) | straightforward s/layer "
              "(cpu) | plain 2V-frame s/layer (cpu) | ratio wall | ratio cpu |\n"
              "|---|---|---|---|---|---|---|---|\n");
   at::manual_seed(0);
   for (const Level& lv : levels) {
     const int64_t T = N * lv.tokens;
-    const Attn1 attn1(lv.channels);
+    const RandomAttn1 attn1(lv.channels, lv.channels / 64);
     const SelfAttentionOps ops = attn1.ops();
     const at::Tensor hidden = at::randn({timed_groups, T, lv.channels});
     // The chunk the UNet picks for the full call (same score-matrix budget).
@@ -136,6 +111,32 @@ int main(int argc, char** argv) {
       const at::Tensor x = ops.norm(hidden);
       return ops.output(attention(ops.query(x), ops.key(x), ops.value(x), 0.125, chunk));
     });
+    // The attention core alone (q, k, v already projected), split into the part both forms share
+    // (source frames attending to the source frames) and the rewired articulation part.
+    const at::Tensor q = at::randn({timed_groups * attn1.heads, T, 64}), k = at::randn_like(q),
+                     v = at::randn_like(q);
+    auto source_rows = [&](const at::Tensor& x) {
+      return x.view({x.size(0), V, 2, lv.tokens, 64}).select(2, 0).reshape({x.size(0), V * lv.tokens, 64});
+    };
+    const at::Tensor qs = source_rows(q), ks = source_rows(k), vs = source_rows(v);
+    const Timing core_eff = time_it([&] {
+      return rsactrl_self_attention(q, k, v, V, lv.tokens, true, RewireForm::kEfficient, chunk);
+    });
+    const Timing core_ref = time_it([&] {
+      return rsactrl_self_attention(q, k, v, V, lv.tokens, true, RewireForm::kStraightforward, chunk);
+    });
+    const Timing core_src = time_it([&] { return attention(qs, ks, vs, 0.125, chunk); });
+    const Timing art_eff{core_eff.wall - core_src.wall, core_eff.cpu - core_src.cpu};
+    const Timing art_ref{core_ref.wall - core_src.wall, core_ref.cpu - core_src.cpu};
+    core_rows.push_back(fmt::format(
+        "| {} | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.2f}x | {:.2f}x | {:.2f}x |",
+        lv.name, core_eff.wall, core_eff.cpu, core_ref.wall, core_ref.cpu, core_src.wall, core_src.cpu,
+        core_ref.cpu / core_eff.cpu, art_ref.wall / art_eff.wall, art_ref.cpu / art_eff.cpu));
+    for (auto [total, t] : {std::pair{&core_eff_total, core_eff}, {&core_ref_total, core_ref},
+                            {&core_src_total, core_src}}) {
+      total->wall += t.wall * lv.layers;
+      total->cpu += t.cpu * lv.layers;
+    }
     for (auto [total, t] : {std::pair{&eff_total, eff}, {&ref_total, ref}, {&plain_total, plain}}) {
       total->wall += t.wall * lv.layers;
       total->cpu += t.cpu * lv.layers;
@@ -149,6 +150,20 @@ int main(int argc, char** argv) {
              "{:.2f} s (cpu {:.2f}); ratio {:.2f}x wall, {:.2f}x cpu; plain 2V-frame attn1 {:.2f} s (cpu {:.2f})\n",
              eff_total.wall, eff_total.cpu, ref_total.wall, ref_total.cpu, ref_total.wall / eff_total.wall,
              ref_total.cpu / eff_total.cpu, plain_total.wall, plain_total.cpu);
+  fmt::print("\nAttention core only (q, k, v projected), s/layer (cpu); the source part is the same in both "
+             "forms, the articulation part is what the rewiring changes:\n\n"
+             "| level | efficient | straightforward | source part | ratio cpu | articulation part ratio wall | "
+             "articulation part ratio cpu |\n|---|---|---|---|---|---|---|\n");
+  for (const std::string& row : core_rows) fmt::print("{}\n", row);
+  const double art_eff_cpu = core_eff_total.cpu - core_src_total.cpu, art_ref_cpu = core_ref_total.cpu - core_src_total.cpu;
+  const double art_eff_wall = core_eff_total.wall - core_src_total.wall,
+               art_ref_wall = core_ref_total.wall - core_src_total.wall;
+  fmt::print("\nattention core per articulation UNet call: efficient {:.2f} s (cpu {:.2f}), straightforward {:.2f} s "
+             "(cpu {:.2f}), source part {:.2f} s (cpu {:.2f}); whole core ratio {:.2f}x cpu; rewired articulation "
+             "attention ratio {:.2f}x wall, {:.2f}x cpu (FLOP ratio V = {})\n",
+             core_eff_total.wall, core_eff_total.cpu, core_ref_total.wall, core_ref_total.cpu, core_src_total.wall,
+             core_src_total.cpu, core_ref_total.cpu / core_eff_total.cpu, art_ref_wall / art_eff_wall,
+             art_ref_cpu / art_eff_cpu, V);
   fmt::print("peak RSS after attention: {:.2f} GB\n\n", peak_rss_gb());
   std::fflush(stdout);
   if (skip_steps) return 0;

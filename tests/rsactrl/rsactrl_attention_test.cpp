@@ -6,9 +6,12 @@
 
 #include "core/error.h"
 #include "diffusion/rsactrl_attention.h"
+#include "random_attn1.h"
 
 namespace a3d::diffusion {
 namespace {
+
+using a3d::test::RandomAttn1;
 
 // Key frames (indices 2v + f inside one group) that frame (view, frame) attends to, written out
 // from the spec's sentences rather than from the implementation's block swapping.
@@ -46,36 +49,6 @@ at::Tensor explicit_rsactrl(const at::Tensor& q, const at::Tensor& k, const at::
 
 struct Case {
   int64_t views, tokens, chunk;
-};
-
-// An attn1 module with random weights (LayerNorm with affine terms, bias-free q/k/v, biased out),
-// heads of size C / heads, exposed as the ops the UNet hands to a whole-call hook.
-struct RandomAttn1 {
-  int64_t channels, heads;
-  at::Tensor norm_w, norm_b, wq, wk, wv, wo, bo;
-  RandomAttn1(int64_t c, int64_t h)
-      : channels(c), heads(h), norm_w(at::randn({c}) * 0.5 + 1), norm_b(at::randn({c}) * 0.1),
-        wq(at::randn({c, c}) * 0.7), wk(at::randn({c, c}) * 0.7), wv(at::randn({c, c}) * 0.5),
-        wo(at::randn({c, c}) * 0.5), bo(at::randn({c}) * 0.1) {}
-  at::Tensor split(const at::Tensor& x) const {
-    return x.view({x.size(0), x.size(1), heads, channels / heads})
-        .permute({0, 2, 1, 3})
-        .reshape({x.size(0) * heads, x.size(1), channels / heads});
-  }
-  at::Tensor merge(const at::Tensor& o) const {
-    return o.view({o.size(0) / heads, heads, o.size(1), o.size(2)})
-        .permute({0, 2, 1, 3})
-        .reshape({o.size(0) / heads, o.size(1), channels});
-  }
-  SelfAttentionOps ops() const {
-    SelfAttentionOps ops;
-    ops.norm = [this](const at::Tensor& x) { return at::layer_norm(x, {channels}, norm_w, norm_b); };
-    ops.query = [this](const at::Tensor& x) { return split(at::linear(x, wq)); };
-    ops.key = [this](const at::Tensor& x) { return split(at::linear(x, wk)); };
-    ops.value = [this](const at::Tensor& x) { return split(at::linear(x, wv)); };
-    ops.output = [this](const at::Tensor& o) { return at::linear(merge(o), wo, bo); };
-    return ops;
-  }
 };
 
 // The whole attn1 call of both forms (the efficient one projecting once, the authors' one
