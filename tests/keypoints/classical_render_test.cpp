@@ -257,5 +257,41 @@ TEST_F(ClassicalOnRenders, BadViewsAreRejectedWithTheProblemNamed) {
   }
 }
 
+
+TEST_F(ClassicalOnRenders, AkazeMatchesThatDoNotLiftAreTheSpecsDegenerateAnchors) {
+  // Why about one AKAZE match in ten does not lift (the SIFT pin above): no keypoint falls off the
+  // silhouette; the ones dropped sit on triangles the spec rejects as anchors (§4.2 step 4: under
+  // 0.5 px² on screen or seen grazing), which AKAZE's small-scale detections near folds hit more.
+  const auto p = pair(asset::make_sample_asset(), "walk", 0.25f);
+  LiftOptions accept_degenerate;
+  accept_degenerate.min_screen_area_px2 = 0;
+  accept_degenerate.min_facing = 0;
+  size_t total = 0, lifted_total = 0;
+  for (size_t v = 0; v < p.sources.size(); ++v) {
+    const auto matches =
+        match_images(p.sources[v].colour, p.sources[v].mask, p.targets[v].image, p.targets[v].mask, {});
+    for (const ImageMatch& m : matches) {
+      ++total;
+      if (lift_to_surface(p.sources[v], p.geometry, m.source_px)) {
+        ++lifted_total;
+        continue;
+      }
+      const auto anyway = lift_to_surface(p.sources[v], p.geometry, m.source_px, accept_degenerate);
+      ASSERT_TRUE(anyway) << "view " << v << ": a match at " << m.source_px.transpose() << " is off the surface";
+      EXPECT_EQ(anyway->snap_distance_px, 0.0f);
+      const render::Camera& camera = p.cameras[v];
+      const uint32_t* tri = &p.geometry.indices[3 * anyway->surface.triangle];
+      const Eigen::Vector3f a = p.geometry.vertices[tri[0]], b = p.geometry.vertices[tri[1]], c = p.geometry.vertices[tri[2]];
+      const Eigen::Vector2f pa = camera.project(a), pb = camera.project(b), pc = camera.project(c);
+      const float area = 0.5f * std::abs((pb - pa).x() * (pc - pa).y() - (pb - pa).y() * (pc - pa).x());
+      const Eigen::Vector3f normal = (b - a).cross(c - a).normalized();
+      const Eigen::Vector3f ray = (surface_position(p.geometry, anyway->surface) - camera.position()).normalized();
+      EXPECT_TRUE(area < 0.5f || std::abs(normal.dot(ray)) < 0.1f)
+          << "view " << v << ": area " << area << " px², facing " << std::abs(normal.dot(ray));
+    }
+  }
+  EXPECT_GT(lifted_total, 0.9 * total) << lifted_total << " of " << total;
+}
+
 }  // namespace
 }  // namespace a3d::keypoints
