@@ -51,6 +51,9 @@ constexpr PairSpec kPairs[] = {
     {"CesiumMan 1.2", "khronos/CesiumMan.glb", "", 1.2f},
     {"quaternius Sheep Walk 0.5", "quaternius/Sheep.glb", "Walk", 0.5f},
     {"phoenix 1.0", "sketchfab/phoenix_bird.glb", "Take 001", 1.0f},
+    {"khronos Fox Walk 0.6", "khronos/Fox.glb", "Walk", 0.6f},
+    {"khronos Fox Survey 3.0", "khronos/Fox.glb", "Survey", 3.0f},
+    {"CesiumMan 1.8", "khronos/CesiumMan.glb", "", 1.8f},
 };
 
 const test::RenderPair& textured_pair(size_t index) {

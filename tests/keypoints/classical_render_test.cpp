@@ -69,7 +69,7 @@ TEST_F(ClassicalOnRenders, KhronosFoxWalkFrameGivesManyAccurateMatchesPerView) {
 }
 
 TEST_F(ClassicalOnRenders, CesiumManFramesGiveManyAccurateMatchesPerView) {
-  for (const float time : {0.6f, 1.2f}) {
+  for (const float time : {0.6f, 1.2f, 1.8f}) {
     SCOPED_TRACE(time);
     const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/CesiumMan.glb")), "", time);
     const auto views = match_classical(p.sources, p.targets, p.geometry);
