@@ -7,6 +7,8 @@
 //                        [--assets all|sample|<relative path>,...]   (A3D_SHARED_DIR overrides ../shared)
 //                        [--targets representable|clip] [--cases per-case.csv]
 //                        [--prior W] [--translation-prior W] [--adapt 1|0]   (default: SolveOptions')
+//                        [--linear-solver sparse|dense|qr] [--start rest|truth]   (truth: a diagnostic)
+//                        [--solver-runs 7]   (runs per linear solver on Horse; 0 skips that table)
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -27,6 +29,7 @@
 #include "asset/gltf_io.h"
 #include "asset/pose.h"
 #include "asset/sample.h"
+#include "core/clock.h"
 #include "render/camera.h"
 #include "solve/adam_baseline.h"
 #include "solve/recovery.h"
@@ -87,6 +90,12 @@ struct Tuning {
   double prior_weight = solve::SolveOptions{}.prior_weight;
   double translation_prior_weight = solve::SolveOptions{}.translation_prior_weight;
   bool adapt = solve::SolveOptions{}.adapt_prior_to_noise;
+  solve::LinearSolver linear_solver = solve::SolveOptions{}.linear_solver;
+  // Diagnostic: "truth" starts every solve from the target pose, which separates local minima
+  // (fixed by that start) from the estimator's own error (not fixed by it).
+  bool start_at_truth = false;
+  double first_stage_prior_scale = solve::SolveOptions{}.first_stage_prior_scale;
+  double attachment_prior_weight = solve::SolveOptions{}.attachment_prior_weight;
 };
 
 solve::SolveOptions recovery_options(const Tuning& tuning) {
@@ -94,6 +103,9 @@ solve::SolveOptions recovery_options(const Tuning& tuning) {
   o.prior_weight = tuning.prior_weight;
   o.translation_prior_weight = tuning.translation_prior_weight;
   o.adapt_prior_to_noise = tuning.adapt;
+  o.linear_solver = tuning.linear_solver;
+  o.first_stage_prior_scale = tuning.first_stage_prior_scale;
+  o.attachment_prior_weight = tuning.attachment_prior_weight;
   o.free_joints = {"all"};
   o.solve_translation = true;
   return o;
@@ -105,6 +117,9 @@ double thread_cpu_ms() {
   clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
   return 1e3 * ts.tv_sec + 1e-6 * ts.tv_nsec;
 }
+
+// Adam's side is timed in process CPU (core/clock.h), so the Ceres side of its ratio is too.
+double process_cpu_ms() { return 1e3 * a3d::process_cpu_seconds(); }
 
 double percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0;
@@ -131,12 +146,23 @@ int main(int argc, char** argv) {
   tuning.prior_weight = std::stod(arg(argc, argv, "prior", std::to_string(tuning.prior_weight)));
   tuning.translation_prior_weight = std::stod(arg(argc, argv, "translation-prior", std::to_string(tuning.translation_prior_weight)));
   tuning.adapt = arg(argc, argv, "adapt", tuning.adapt ? "1" : "0") == "1";
+  tuning.start_at_truth = arg(argc, argv, "start", "rest") == "truth";
+  tuning.attachment_prior_weight = std::stod(arg(argc, argv, "attachment-prior", std::to_string(tuning.attachment_prior_weight)));
+  tuning.first_stage_prior_scale = std::stod(arg(argc, argv, "first-stage-prior", std::to_string(tuning.first_stage_prior_scale)));
+  {
+    const std::string ls = arg(argc, argv, "linear-solver", "");
+    if (ls == "sparse") tuning.linear_solver = solve::LinearSolver::kSparseNormalCholesky;
+    else if (ls == "dense") tuning.linear_solver = solve::LinearSolver::kDenseNormalCholesky;
+    else if (ls == "qr") tuning.linear_solver = solve::LinearSolver::kDenseQr;
+    else if (!ls.empty()) { std::fprintf(stderr, "--linear-solver: sparse, dense or qr\n"); return 2; }
+  }
   const std::string target_mode = arg(argc, argv, "targets", "representable");
   const std::string cases_path = arg(argc, argv, "cases", "");
+  const int solver_runs = std::stoi(arg(argc, argv, "solver-runs", "7"));  // 0 skips the linear-solver table
   std::ofstream cases_csv;
   if (!cases_path.empty()) {
     cases_csv.open(cases_path);
-    cases_csv << "asset,clip,t,condition,mpjpe_pct,mpjpe_observed_pct,joints,observed_joints,max_joint_pct,floor_mpjpe_pct,rms_px,median_px,iterations,ms,cpu_ms,noise_px,prior_scale,worst_joint,worst_joint_points,termination\n";
+    cases_csv << "asset,clip,t,condition,mpjpe_pct,mpjpe_observed_pct,joints,observed_joints,max_joint_pct,floor_mpjpe_pct,rms_px,median_px,iterations,ms,cpu_ms,noise_px,prior_scale,worst_joint,worst_joint_points,termination,setup_ms,stage1_ms,stage2_ms\n";
   }
 
   std::vector<std::string> names;
@@ -151,7 +177,7 @@ int main(int argc, char** argv) {
   const auto cams = render::reference_views(8, 256);
   std::vector<Case> cases;
   std::ostringstream adam_rows, solver_rows, timing_rows;
-  struct AdamRow { double ceres_ms, adam_ms; bool reached; };
+  struct AdamRow { double ceres_ms, adam_ms, ceres_cpu_ms, adam_cpu_ms; bool reached; };
   std::vector<AdamRow> adam_summary;
 
   for (const std::string& name : names) {
@@ -182,7 +208,7 @@ int main(int argc, char** argv) {
           so.outlier_fraction = kConditions[k].outliers;
           so.seed = static_cast<uint32_t>(1000 * ci + 10 * f + k + 1);
           const auto views = solve::synthesize_correspondences(a, framing, cams, rest, target, so);
-          solve::SolveInput in{&a, framing, views, nullptr};
+          solve::SolveInput in{&a, framing, views, tuning.start_at_truth ? &target : nullptr};
           Case c;
           c.asset = name;
           c.clip = clip->name;
@@ -223,19 +249,22 @@ int main(int argc, char** argv) {
                 }
                 points += hit;
               }
-            cases_csv << fmt::format("{},{},{:.3f},{},{:.3f},{:.3f},{},{},{:.3f},{:.3f},{:.3f},{:.3f},{},{:.1f},{:.1f},{:.3f},{:.4g},{},{},\"{}\"\n", name, clip->name, t,
+            cases_csv << fmt::format("{},{},{:.3f},{},{:.3f},{:.3f},{},{},{:.3f},{:.3f},{:.3f},{:.3f},{},{:.1f},{:.1f},{:.3f},{:.4g},{},{},\"{}\",{:.2f},{:.2f},{:.2f}\n", name, clip->name, t,
                                      k, c.error.mpjpe_pct, c.error.mpjpe_observed_pct, c.error.joints, c.error.observed_joints,
                                      c.error.max_joint_pct, floor_pct, c.result.after.rms_px,
                                      c.result.after.median_px, c.result.iterations, 1e3 * c.result.time_s, c.cpu_ms,
                                      c.result.estimated_noise_px, c.result.prior_scale,
-                                     a.skeleton.joints[worst].name, points, c.result.termination.substr(0, 40));
+                                     a.skeleton.joints[worst].name, points, c.result.termination.substr(0, 40),
+                                     1e3 * c.result.setup_s, 1e3 * c.result.stage_s[0], 1e3 * c.result.stage_s[1]);
           }
 
           // Adam on the first frame of the first clips, noisy correspondences (both optimisers
           // can reach the same least-squares-level error there).
           if (static_cast<int>(ci) < adam_clips && f == 0 && k != 2) {
             const double threshold = std::max(c.result.after.rms_px, k == 0 ? 0.1 : 0.0);
-            double best_ms = -1, best_lr = 0, best_rms = 0;
+            // The learning rate that reaches the target first in CPU time (the steadier clock);
+            // its wall time is reported beside.
+            double best_ms = -1, best_cpu_ms = -1, best_lr = 0, best_rms = 0;
             bool reached = false;
             for (double lr : {1e-2, 3e-2}) {
               solve::AdamOptions ao;
@@ -247,18 +276,27 @@ int main(int argc, char** argv) {
               ao.stop_at_rms_px = threshold;
               const auto ar = solve::adam_baseline(in, ao);
               const double ms = 1e3 * (ar.reached_target ? ar.time_to_target_s : ar.time_s);
-              if ((ar.reached_target && (!reached || ms < best_ms)) || (!reached && best_ms < 0)) {
-                best_ms = ms, best_lr = lr, best_rms = ar.best_rms_px, reached = ar.reached_target;
-              } else if (!reached && !ar.reached_target && ar.best_rms_px < best_rms) {
-                best_ms = ms, best_lr = lr, best_rms = ar.best_rms_px;
-              }
+              const double cpu_ms = 1e3 * (ar.reached_target ? ar.cpu_time_to_target_s : ar.cpu_time_s);
+              const bool better = (ar.reached_target && (!reached || cpu_ms < best_cpu_ms)) || best_cpu_ms < 0 ||
+                                  (!reached && !ar.reached_target && ar.best_rms_px < best_rms);
+              if (better) best_ms = ms, best_cpu_ms = cpu_ms, best_lr = lr, best_rms = ar.best_rms_px, reached = ar.reached_target;
             }
-            const double ceres_ms = 1e3 * c.result.time_s;
-            adam_rows << fmt::format("| {} | {} | {:.2f} | {} | {:.3f} | {:.1f} | {} | {} {:.1f} | {:.3f} | {}{:.0f}× |\n",
-                                     name, clip->name, t, kConditions[k].name, threshold, ceres_ms,
-                                     fmt::format("{:g}", best_lr), reached ? "" : "not reached in", best_ms,
-                                     best_rms, reached ? "" : "> ", best_ms / ceres_ms);
-            adam_summary.push_back({ceres_ms, best_ms, reached});
+            // The solve is deterministic and takes milliseconds, so one run is at the mercy of a
+            // single scheduler tick on a loaded machine: the median of 5 runs, wall and CPU.
+            std::vector<double> ceres_wall, ceres_cpu;
+            for (int rep = 0; rep < 5; ++rep) {
+              const double cpu0 = process_cpu_ms();
+              const auto r = solve::solve_pose(in, recovery_options(tuning));
+              ceres_cpu.push_back(process_cpu_ms() - cpu0);
+              ceres_wall.push_back(1e3 * r.time_s);
+            }
+            const double ceres_ms = percentile(ceres_wall, 0.5), ceres_cpu_ms = percentile(ceres_cpu, 0.5);
+            adam_rows << fmt::format("| {} | {} | {:.2f} | {} | {:.3f} | {:.1f} | {:.1f} | {} | {} {:.1f} | {:.1f} | {:.3f} | {}{:.0f}× | {}{:.0f}× |\n",
+                                     name, clip->name, t, kConditions[k].name, threshold, ceres_ms, ceres_cpu_ms,
+                                     fmt::format("{:g}", best_lr), reached ? "" : "not reached in", best_ms, best_cpu_ms,
+                                     best_rms, reached ? "" : "> ", best_ms / ceres_ms, reached ? "" : "> ",
+                                     best_cpu_ms / ceres_cpu_ms);
+            adam_summary.push_back({ceres_ms, best_ms, ceres_cpu_ms, best_cpu_ms, reached});
           }
           cases.push_back(std::move(c));
         }
@@ -267,7 +305,7 @@ int main(int argc, char** argv) {
   }
 
   // Linear-solver choice on the largest rig (50 joints, 8 views, 50 correspondences per view).
-  try {
+  if (solver_runs > 0) try {
     const asset::Asset horse = asset::load_asset_file(shared("assets/quaternius/Horse.glb"));
     const asset::Pose rest = asset::rest_pose(horse.tree);
     const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(horse, rest)));
@@ -284,7 +322,7 @@ int main(int argc, char** argv) {
     for (const auto& [label, ls] : solvers) {
       std::vector<double> ms, cpu;
       solve::SolveResult r;
-      for (int rep = 0; rep < 7; ++rep) {
+      for (int rep = 0; rep < solver_runs; ++rep) {
         solve::SolveOptions o = recovery_options(tuning);
         o.linear_solver = ls;
         const double cpu0 = thread_cpu_ms();
@@ -376,21 +414,27 @@ int main(int argc, char** argv) {
   }
   md << "\n## Adam baseline (reference optimiser) to the same reprojection error, same run\n\n"
         "Adam on the mean squared pixel error through the same skinning, identity quaternions, libtorch autograd, "
-        "1 thread, best of learning rates {1e-2, 3e-2} (3e-3 was slower in trial runs), ≤ 3000 iterations / 8 s. Target = Ceres' final rms "
-        "(perfect case: at least 0.1 px, since Ceres reaches ~0). Target ≥ 20× faster.\n\n"
-        "| asset | clip | t | condition | target rms px | Ceres ms | Adam lr | Adam ms | Adam best rms px | Adam/Ceres |\n"
-        "|---|---|---|---|---|---|---|---|---|---|\n"
+        "1 thread, best of learning rates {1e-2, 3e-2} by CPU time to the target (3e-3 was slower in trial runs), ≤ 3000 iterations / 8 s. Target = Ceres' final rms "
+        "(perfect case: at least 0.1 px, since Ceres reaches ~0). Ceres times: median of 5 runs of the same solve. CPU = process CPU time. Target ≥ 20× faster.\n\n"
+        "| asset | clip | t | condition | target rms px | Ceres wall ms | Ceres CPU ms | Adam lr | Adam wall ms | Adam CPU ms | Adam best rms px | Adam/Ceres wall | Adam/Ceres CPU |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
      << adam_rows.str();
   if (!adam_summary.empty()) {
-    std::vector<double> ratios;
-    int reached = 0;
-    for (const auto& r : adam_summary) ratios.push_back(r.adam_ms / r.ceres_ms), reached += r.reached;
-    md << fmt::format("\nAdam reached the target in {} of {} cases; median Adam/Ceres time ratio {:.0f}× "
-                      "(a lower bound where Adam did not reach it), minimum {:.0f}×.\n",
-                      reached, adam_summary.size(), percentile(ratios, 0.5), *std::min_element(ratios.begin(), ratios.end()));
+    std::vector<double> ratios, cpu_ratios;
+    int reached = 0, wall_20 = 0, cpu_20 = 0;
+    for (const auto& r : adam_summary) {
+      ratios.push_back(r.adam_ms / r.ceres_ms), cpu_ratios.push_back(r.adam_cpu_ms / r.ceres_cpu_ms), reached += r.reached;
+      wall_20 += ratios.back() >= 20, cpu_20 += cpu_ratios.back() >= 20;
+    }
+    md << fmt::format("\nAdam reached the target in {} of {} cases (a ratio is a lower bound where it did not). "
+                      "Wall time: median Adam/Ceres {:.0f}×, minimum {:.0f}×, ≥ 20× in {} of {}. "
+                      "CPU time: median {:.0f}×, minimum {:.0f}×, ≥ 20× in {} of {}.\n",
+                      reached, adam_summary.size(), percentile(ratios, 0.5), *std::min_element(ratios.begin(), ratios.end()),
+                      wall_20, ratios.size(), percentile(cpu_ratios, 0.5),
+                      *std::min_element(cpu_ratios.begin(), cpu_ratios.end()), cpu_20, cpu_ratios.size());
   }
   md << "\n## Linear solver (Horse.glb: 50 joints, 8 views, 50 correspondences/view, 2 px noise)\n\n"
-        "| linear solver | median wall ms (7 runs) | min wall ms | median CPU ms | iterations | final rms px |\n|---|---|---|---|---|---|\n"
+        "| linear solver | median wall ms (" << solver_runs << " runs) | min wall ms | median CPU ms | iterations | final rms px |\n|---|---|---|---|---|---|\n"
      << solver_rows.str();
   const std::string text = md.str();
   std::fputs(text.c_str(), stdout);

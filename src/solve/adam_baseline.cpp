@@ -8,6 +8,7 @@
 #include <torch/torch.h>
 
 #include "asset/pose.h"
+#include "core/clock.h"
 #include "core/error.h"
 #include "solve/joint_selection.h"
 #include "solve/reprojection_cost.h"
@@ -150,6 +151,7 @@ AdamResult adam_baseline(const SolveInput& in, const AdamOptions& o) {
 
   AdamResult r;
   const auto t0 = Clock::now();
+  const double cpu0 = process_cpu_seconds();
   {
     torch::AutoGradMode grad(true);
     double best = std::numeric_limits<double>::infinity();
@@ -172,6 +174,7 @@ AdamResult adam_baseline(const SolveInput& in, const AdamOptions& o) {
       if (o.stop_at_rms_px > 0 && rms <= o.stop_at_rms_px) {
         r.reached_target = true;
         r.time_to_target_s = elapsed;
+        r.cpu_time_to_target_s = process_cpu_seconds() - cpu0;
         break;
       }
       if (elapsed > o.max_time_s) break;
@@ -188,6 +191,7 @@ AdamResult adam_baseline(const SolveInput& in, const AdamOptions& o) {
     r.pose = rig.pose(q, t);
   }
   r.time_s = std::chrono::duration<double>(Clock::now() - t0).count();
+  r.cpu_time_s = process_cpu_seconds() - cpu0;
   spdlog::info("adam baseline: {} iterations, rms {:.3f} → {:.3f} px (best {:.3f}), {:.1f} ms{}", r.iterations,
                r.initial_rms_px, r.final_rms_px, r.best_rms_px, 1e3 * r.time_s,
                r.reached_target ? fmt::format(", target reached at {:.1f} ms", 1e3 * r.time_to_target_s) : "");

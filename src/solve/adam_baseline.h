@@ -31,6 +31,8 @@ struct AdamResult {
   double initial_rms_px = 0, final_rms_px = 0, best_rms_px = 0;
   bool reached_target = false;      // stop_at_rms_px was reached
   double time_to_target_s = -1;     // when it was reached
+  // The same two in process CPU seconds (steadier than wall time on a loaded machine).
+  double cpu_time_s = 0, cpu_time_to_target_s = -1;
 };
 
 AdamResult adam_baseline(const SolveInput& input, const AdamOptions& options);

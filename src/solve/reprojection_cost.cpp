@@ -1,5 +1,6 @@
 #include "solve/reprojection_cost.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace a3d::solve {
@@ -11,15 +12,6 @@ Eigen::Matrix3d skew(const Eigen::Vector3d& v) {
   Eigen::Matrix3d m;
   m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
   return m;
-}
-
-// d q' / d ω of q' = Exp(ω)⊗q at ω = 0, rows in Eigen coefficient order (x, y, z, w). Its
-// columns are orthogonal to q with norm 1/2, so J_ω·4·Pᵀ is the ambient gradient of f(q/|q|).
-Eigen::Matrix<double, 4, 3> left_plus_jacobian(const Eigen::Quaterniond& q) {
-  Eigen::Matrix<double, 4, 3> p;
-  p.topRows<3>() = 0.5 * (q.w() * Eigen::Matrix3d::Identity() - skew(q.vec()));
-  p.row(3) = -0.5 * q.vec().transpose();
-  return p;
 }
 
 }  // namespace
@@ -85,14 +77,16 @@ bool ViewProjection::project(const Eigen::Vector3d& p, const double* theta, Eige
 
 ReprojectionCost::ReprojectionCost(const SolveRig* rig, PointModel point, const ViewProjection* view,
                                    Eigen::Vector2d target, double sqrt_weight,
-                                   bool with_view_rotation, bool with_translation)
+                                   bool with_view_rotation, bool with_translation,
+                                   const JointFrames* shared_frames)
     : rig_(rig),
       point_(std::move(point)),
       view_(view),
       target_(target),
       sqrt_weight_(sqrt_weight),
       with_view_rotation_(with_view_rotation),
-      with_translation_(with_translation) {
+      with_translation_(with_translation),
+      shared_frames_(shared_frames) {
   set_num_residuals(2);
   auto* sizes = mutable_parameter_block_sizes();
   sizes->assign(point_.chain.size(), 4);
@@ -104,15 +98,18 @@ ReprojectionCost::ReprojectionCost(const SolveRig* rig, PointModel point, const 
 bool ReprojectionCost::Evaluate(double const* const* parameters, double* residuals,
                                 double** jacobians) const {
   const size_t n = point_.chain.size();
-  for (size_t k = 0; k < n; ++k) {
-    const double* q = parameters[k];
-    rotations_[k] = Eigen::Quaterniond(q[3], q[0], q[1], q[2]).normalized();
+  if (!shared_frames_) {
+    for (size_t k = 0; k < n; ++k) {
+      const double* q = parameters[k];
+      rotations_[k] = Eigen::Quaterniond(q[3], q[0], q[1], q[2]).normalized();
+    }
   }
   size_t next = n;
   const double* theta = with_view_rotation_ ? parameters[next++] : nullptr;
   const size_t first_translation = next;
   const bool want = jacobians != nullptr;
-  Eigen::Vector3d x = evaluate_point(point_, *rig_, rotations_.data(), want, scratch_);
+  Eigen::Vector3d x = shared_frames_ ? evaluate_point(point_, *shared_frames_, want, scratch_)
+                                     : evaluate_point(point_, *rig_, rotations_.data(), want, scratch_);
   if (with_translation_) {
     for (size_t r = 0; r < point_.root_weights.size(); ++r)
       x += point_.root_weights[r].second * Eigen::Map<const Eigen::Vector3d>(parameters[first_translation + r]);
@@ -129,7 +126,10 @@ bool ReprojectionCost::Evaluate(double const* const* parameters, double* residua
   for (size_t k = 0; k < n; ++k) {
     if (!jacobians[k]) continue;
     Eigen::Map<Eigen::Matrix<double, 2, 4, Eigen::RowMajor>> j(jacobians[k]);
-    j = (d_scaled * scratch_.jac[k]) * 4.0 * left_plus_jacobian(rotations_[k]).transpose();
+    if (shared_frames_)
+      j = (d_scaled * scratch_.jac[k]) * shared_frames_->tangent[point_.chain[k]];
+    else
+      j = (d_scaled * scratch_.jac[k]) * 4.0 * left_plus_jacobian(rotations_[k]).transpose();
   }
   next = n;
   if (theta) {
@@ -174,6 +174,69 @@ bool VectorPriorCost::Evaluate(double const* const* parameters, double* residual
     Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> j(jacobians[0]);
     j = sqrt_weight_ * Eigen::Matrix3d::Identity();
   }
+  return true;
+}
+
+AttachmentCost::AttachmentCost(const SolveRig::RootAttachment& a, const JointFrames* frames, double scale,
+                               double sqrt_weight, bool with_translation)
+    : limb_(a.on_limb), root_(a.on_root), frames_(frames), scale_(scale), sqrt_weight_(sqrt_weight),
+      with_translation_(with_translation) {
+  auto index_of = [](std::vector<int>& list, int value) {
+    auto it = std::find(list.begin(), list.end(), value);
+    if (it != list.end()) return static_cast<int>(it - list.begin());
+    list.push_back(value);
+    return static_cast<int>(list.size()) - 1;
+  };
+  for (int c : limb_.chain) limb_block_.push_back(index_of(quaternions_, c));
+  for (int c : root_.chain) root_block_.push_back(index_of(quaternions_, c));
+  if (with_translation_) {
+    for (const auto& [r, w] : limb_.root_weights) index_of(translations_, r);
+    for (const auto& [r, w] : root_.root_weights) index_of(translations_, r);
+  }
+  set_num_residuals(3);
+  auto* sizes = mutable_parameter_block_sizes();
+  sizes->assign(quaternions_.size(), 4);
+  sizes->insert(sizes->end(), translations_.size(), 3);
+}
+
+bool AttachmentCost::Evaluate(double const* const* parameters, double* residuals, double** jacobians) const {
+  const bool want = jacobians != nullptr;
+  const size_t nq = quaternions_.size();
+  auto translation_of = [&](int root) {
+    const size_t i = std::find(translations_.begin(), translations_.end(), root) - translations_.begin();
+    return Eigen::Map<const Eigen::Vector3d>(parameters[nq + i]);
+  };
+  // Both points in turn: +limb, −root.
+  Eigen::Vector3d gap = Eigen::Vector3d::Zero();
+  if (want)
+    for (size_t b = 0; b < nq + translations_.size(); ++b)
+      if (jacobians[b]) Eigen::Map<Eigen::VectorXd>(jacobians[b], 3 * (b < nq ? 4 : 3)).setZero();
+  const double k = sqrt_weight_ * scale_;
+  for (int side = 0; side < 2; ++side) {
+    const PointModel& pm = side == 0 ? limb_ : root_;
+    const std::vector<int>& blocks = side == 0 ? limb_block_ : root_block_;
+    const double sign = side == 0 ? 1.0 : -1.0;
+    Eigen::Vector3d x = evaluate_point(pm, *frames_, want, scratch_);
+    if (with_translation_)
+      for (const auto& [r, w] : pm.root_weights) x += w * translation_of(r);
+    gap += sign * x;
+    if (!want) continue;
+    for (size_t e = 0; e < pm.chain.size(); ++e) {
+      double* jac = jacobians[blocks[e]];
+      if (!jac) continue;
+      Eigen::Map<Eigen::Matrix<double, 3, 4, Eigen::RowMajor>> j(jac);
+      j += sign * k * scratch_.jac[e] * frames_->tangent[pm.chain[e]];
+    }
+    if (with_translation_)
+      for (const auto& [r, w] : pm.root_weights) {
+        const size_t i = std::find(translations_.begin(), translations_.end(), r) - translations_.begin();
+        if (!jacobians[nq + i]) continue;
+        Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> j(jacobians[nq + i]);
+        j += sign * k * w * Eigen::Matrix3d::Identity();
+      }
+  }
+  Eigen::Map<Eigen::Vector3d> residual(residuals);
+  residual = k * gap;
   return true;
 }
 

@@ -41,11 +41,14 @@ struct ViewProjection {
 // Residual (2): sqrt(weight)·(pixel − target). Parameter blocks, in order: one quaternion (4) per
 // chain entry of the point model, then θ (3) if `with_view_rotation`, then, if
 // `with_translation`, one world translation (3) per entry of the point's root_weights.
+// With `shared_frames`, the chain's frames are read from there instead of being recomputed from
+// the quaternion parameters: the caller keeps them current for the parameters being evaluated
+// (the solve does so in a ceres::EvaluationCallback).
 class ReprojectionCost final : public ceres::CostFunction {
  public:
   ReprojectionCost(const SolveRig* rig, PointModel point, const ViewProjection* view,
                    Eigen::Vector2d target, double sqrt_weight, bool with_view_rotation,
-                   bool with_translation);
+                   bool with_translation, const JointFrames* shared_frames = nullptr);
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override;
   const PointModel& point() const { return point_; }
@@ -57,6 +60,7 @@ class ReprojectionCost final : public ceres::CostFunction {
   Eigen::Vector2d target_;
   double sqrt_weight_;
   bool with_view_rotation_, with_translation_;
+  const JointFrames* shared_frames_;
   mutable PointScratch scratch_;  // a residual block is never evaluated twice at once
   mutable std::vector<Eigen::Quaterniond> rotations_;
 };
@@ -88,6 +92,32 @@ class VectorPriorCost final : public ceres::SizedCostFunction<3, 3> {
 
  private:
   double sqrt_weight_;
+};
+
+// Residual (3): sqrt(weight)·scale·(x_limb − x_root), the world gap between a secondary root and
+// the end of the limb it hangs from (SolveRig::RootAttachment), `scale` taking world units to
+// framed ones. Parameter blocks, in order: quaternions of quaternion_blocks() (free-joint
+// indices: the union of both points' chains), then, if `with_translation`, the translations of
+// translation_blocks() (root indices). Frames are read from `frames` (kept current by the solve).
+class AttachmentCost final : public ceres::CostFunction {
+ public:
+  AttachmentCost(const SolveRig::RootAttachment& attachment, const JointFrames* frames, double scale,
+                 double sqrt_weight, bool with_translation);
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override;
+  const std::vector<int>& quaternion_blocks() const { return quaternions_; }
+  const std::vector<int>& translation_blocks() const { return translations_; }
+  void set_sqrt_weight(double sqrt_weight) { sqrt_weight_ = sqrt_weight; }
+  double sqrt_weight() const { return sqrt_weight_; }
+
+ private:
+  PointModel limb_, root_;
+  const JointFrames* frames_;
+  double scale_, sqrt_weight_;
+  bool with_translation_;
+  std::vector<int> quaternions_, translations_;
+  std::vector<int> limb_block_, root_block_;  // per chain entry: index into quaternions_
+  mutable PointScratch scratch_;
 };
 
 // Rotation matrix of rotation vector φ and the left Jacobian J_l(φ): Exp(φ + δ) ≈ Exp(J_l·δ)·Exp(φ).

@@ -83,8 +83,12 @@ std::unique_ptr<ceres::LossFunction> make_loss(const SolveOptions& o) {
   return nullptr;
 }
 
-ceres::LinearSolverType linear_solver(LinearSolver s) {
+ceres::LinearSolverType linear_solver(LinearSolver s, int unknowns) {
   switch (s) {
+    case LinearSolver::kAuto:
+      return linear_solver(unknowns <= kAutoDenseMaxUnknowns ? LinearSolver::kDenseNormalCholesky
+                                                             : LinearSolver::kSparseNormalCholesky,
+                           unknowns);
     case LinearSolver::kDenseNormalCholesky: return ceres::DENSE_NORMAL_CHOLESKY;
     case LinearSolver::kDenseQr: return ceres::DENSE_QR;
     case LinearSolver::kSparseNormalCholesky:
@@ -126,6 +130,23 @@ class IterationReporter final : public ceres::IterationCallback {
   int offset_ = 0;
   bool verbose_;
   StageClock clock_;
+};
+
+// Keeps the shared joint frames current: Ceres calls this before it evaluates residuals at a new
+// point, with the candidate already written into the parameter blocks.
+class FrameUpdater final : public ceres::EvaluationCallback {
+ public:
+  FrameUpdater(const SolveRig& rig, JointFrames& frames, std::vector<const double*> quaternions)
+      : rig_(rig), frames_(frames), quaternions_(std::move(quaternions)) {}
+  void PrepareForEvaluation(bool /*evaluate_jacobians*/, bool new_evaluation_point) override {
+    if (new_evaluation_point) update();
+  }
+  void update() { frames_.update(rig_, quaternions_.data()); }
+
+ private:
+  const SolveRig& rig_;
+  JointFrames& frames_;
+  std::vector<const double*> quaternions_;
 };
 
 struct Block {
@@ -198,7 +219,14 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   for (const ViewObservations& v : in.views)
     projections.push_back(ViewProjection::from(v.camera, in.framing, o.root_rotation_scale));
 
+  JointFrames frames;
+  std::vector<const double*> quaternion_blocks;
+  for (const auto& q : quats) quaternion_blocks.push_back(q.data());
+  FrameUpdater frame_updater(rig, frames, std::move(quaternion_blocks));
+  frame_updater.update();
+
   ceres::Problem::Options po;
+  po.evaluation_callback = &frame_updater;
   po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   po.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   ceres::Problem problem(po);
@@ -220,7 +248,7 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
         for (const auto& [root, weight] : pm.root_weights) b.parameters.push_back(translations[root].data());
       b.cost = new ReprojectionCost(&rig, std::move(pm), &projections[v], c.target.cast<double>(),
                                     std::sqrt(static_cast<double>(c.confidence)),
-                                    o.per_view_root_rotation, o.solve_translation);
+                                    o.per_view_root_rotation, o.solve_translation, &frames);
       // Reject a start where a point cannot be projected: Ceres would only say "invalid".
       double r[2];
       if (!b.cost->Evaluate(b.parameters.data(), r, nullptr)) {
@@ -247,6 +275,24 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
     }
     ++rotation_blocks;
   }
+  std::vector<AttachmentCost*> attachments;  // owned by the problem
+  if (o.solve_translation && o.attachment_prior_weight > 0 && rig.roots().size() > 1) {
+    const double diagonal = asset::bounds(asset::posed_vertices(asset, base)).diagonal();
+    for (const SolveRig::RootAttachment& a : rig.root_attachments(o.attachment_max_distance * diagonal)) {
+      attachments.push_back(new AttachmentCost(a, &frames, in.framing.scale, std::sqrt(o.attachment_prior_weight), true));
+      std::vector<double*> blocks;
+      for (int c : attachments.back()->quaternion_blocks()) blocks.push_back(quats[c].data());
+      for (int r : attachments.back()->translation_blocks()) blocks.push_back(translations[r].data());
+      // A joint no correspondence moves has no other term: it keeps its start rotation. A root
+      // translation stays free (an unseen hoof is carried by its leg) under the translation
+      // prior added below.
+      std::vector<double*> unobserved;
+      for (int c : attachments.back()->quaternion_blocks())
+        if (!problem.HasParameterBlock(quats[c].data())) unobserved.push_back(quats[c].data());
+      problem.AddResidualBlock(attachments.back(), nullptr, blocks);
+      for (double* b : unobserved) problem.SetParameterBlockConstant(b);
+    }
+  }
   if (o.solve_translation && o.translation_prior_weight > 0) {
     const double sqrt_translation_prior = std::sqrt(o.translation_prior_weight) * in.framing.scale;
     for (auto& t : translations)
@@ -263,7 +309,9 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
       }
   }
 
+  // Outside a Ceres evaluation the frames may belong to the last candidate, not the solution.
   auto pixel_errors = [&](std::vector<std::vector<float>>* per_view) {
+    frame_updater.update();
     std::vector<double> errors;
     if (per_view) {
       per_view->assign(in.views.size(), {});
@@ -285,11 +333,17 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   };
 
   SolveResult result;
+  result.setup_s = std::chrono::duration<double>(Clock::now() - t0).count();
   result.free_joints = free_joints;
   result.before = summarize_errors(pixel_errors(nullptr));
 
   ceres::Solver::Options so;
-  so.linear_solver_type = linear_solver(o.linear_solver);
+  int unknowns = 0;
+  std::vector<double*> parameter_blocks;
+  problem.GetParameterBlocks(&parameter_blocks);
+  for (double* p : parameter_blocks) unknowns += problem.ParameterBlockTangentSize(p);
+  so.linear_solver_type = linear_solver(o.linear_solver, unknowns);
+  result.linear_solver = ceres::LinearSolverTypeToString(so.linear_solver_type);
   so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
   so.max_num_iterations = o.max_iterations;
   so.max_solver_time_in_seconds = o.max_time_s;
@@ -311,10 +365,23 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
       internal_error("pose solve failed: {}", summary->message);
   };
   ceres::Solver::Summary first, summary;
-  const bool two_stages = o.adapt_prior_to_noise && (!rotation_priors.empty() || !vector_priors.empty());
+  const bool two_stages = o.adapt_prior_to_noise && (!rotation_priors.empty() || !vector_priors.empty() || !attachments.empty());
+  std::vector<double> rotation_sqrt_weights, vector_sqrt_weights, attachment_sqrt_weights;  // the nominal ones
+  for (RotationPriorCost* p : rotation_priors) rotation_sqrt_weights.push_back(p->sqrt_weight());
+  for (VectorPriorCost* p : vector_priors) vector_sqrt_weights.push_back(p->sqrt_weight());
+  for (AttachmentCost* p : attachments) attachment_sqrt_weights.push_back(p->sqrt_weight());
+  auto scale_priors = [&](double scale) {
+    const double sqrt_scale = std::sqrt(scale);
+    for (size_t i = 0; i < rotation_priors.size(); ++i) rotation_priors[i]->set_sqrt_weight(sqrt_scale * rotation_sqrt_weights[i]);
+    for (size_t i = 0; i < vector_priors.size(); ++i) vector_priors[i]->set_sqrt_weight(sqrt_scale * vector_sqrt_weights[i]);
+    for (size_t i = 0; i < attachments.size(); ++i) attachments[i]->set_sqrt_weight(sqrt_scale * attachment_sqrt_weights[i]);
+  };
+  if (two_stages) scale_priors(o.first_stage_prior_scale);
   // The first stage only has to land in the right basin and measure the noise; the second polishes.
   if (two_stages) so.function_tolerance = 1e-4;
+  const auto stage1_start = Clock::now();
   run_stage(&first);
+  result.stage_s[0] = std::chrono::duration<double>(Clock::now() - stage1_start).count();
   so.function_tolerance = 1e-6;
   int iterations = static_cast<int>(first.iterations.size()) - 1;
   const double remaining_s = o.max_time_s - std::chrono::duration<double>(Clock::now() - t0).count();
@@ -324,12 +391,12 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
     result.estimated_noise_px = summarize_errors(pixel_errors(nullptr)).median_px / std::sqrt(2.0 * std::log(2.0));
     const double ratio = result.estimated_noise_px / o.nominal_noise_px;
     result.prior_scale = std::clamp(ratio * ratio, o.prior_scale_min, o.prior_scale_max);
-    const double sqrt_scale = std::sqrt(result.prior_scale);
-    for (RotationPriorCost* p : rotation_priors) p->set_sqrt_weight(sqrt_scale * p->sqrt_weight());
-    for (VectorPriorCost* p : vector_priors) p->set_sqrt_weight(sqrt_scale * p->sqrt_weight());
+    scale_priors(result.prior_scale);
     so.max_solver_time_in_seconds = remaining_s;
     reporter.set_offset(iterations);
+    const auto stage2_start = Clock::now();
     run_stage(&summary);
+    result.stage_s[1] = std::chrono::duration<double>(Clock::now() - stage2_start).count();
     iterations += static_cast<int>(summary.iterations.size()) - 1;
   } else {
     summary = first;
@@ -360,9 +427,9 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   result.converged = summary.termination_type == ceres::CONVERGENCE;
   result.time_s = std::chrono::duration<double>(Clock::now() - t0).count();
   spdlog::info("solve: {} free joints ({} observed), {} correspondences in {} views: rms {:.3f} → {:.3f} px, "
-               "noise σ̂ {:.2f} px → prior ×{:.3g}, {} iterations, {:.1f} ms ({})",
+               "noise σ̂ {:.2f} px → prior ×{:.3g}, {} iterations, {:.1f} ms ({}, {})",
                free.size(), rotation_blocks, blocks.size(), in.views.size(), result.before.rms_px,
-               result.after.rms_px, result.estimated_noise_px, result.prior_scale, result.iterations, 1e3 * result.time_s,
+               result.after.rms_px, result.estimated_noise_px, result.prior_scale, result.iterations, 1e3 * result.time_s, result.linear_solver,
                ceres::TerminationTypeToString(summary.termination_type));
   return result;
 }

@@ -35,9 +35,14 @@ struct ViewObservations {
 enum class RobustLoss { kNone, kHuber, kCauchy };
 
 // Each correspondence touches only the ~5–15 free joints above its triangle, so JᵀJ is mostly
-// empty: forming it block-sparsely costs a fraction of the dense product, and the factorisation
-// of a few hundred unknowns is cheap either way (benchmarks/solve/REPORT.md has the numbers).
-enum class LinearSolver { kSparseNormalCholesky, kDenseNormalCholesky, kDenseQr };
+// empty: on a big rig forming it block-sparsely costs a fraction of the dense product. On a small
+// one (a few dozen unknowns) the sparse solver's fixed cost per iteration (symbolic analysis,
+// supernode bookkeeping) outweighs the saving, so kAuto goes dense there
+// (benchmarks/solve/REPORT.md has the numbers).
+enum class LinearSolver { kAuto, kSparseNormalCholesky, kDenseNormalCholesky, kDenseQr };
+
+// kAuto's crossover: dense normal equations up to this many tangent-space unknowns.
+inline constexpr int kAutoDenseMaxUnknowns = 120;
 
 struct SolveOptions {
   // Joint names and groups: "all", "all_but_root" (the default when empty), "legs", "head",
@@ -61,6 +66,13 @@ struct SolveOptions {
   // foot with 2–3 correspondences, each in one view) can slide along the viewing rays unchecked.
   // At 1e3 a tenth of the cube costs 10 px², negligible for a root that many points pin down.
   double translation_prior_weight = 1e3;
+  // Pull of every secondary skeleton root (an IK controller) toward the end of the limb it hangs
+  // from (SolveRig::root_attachments: the nearest skinned joint of the main root's tree, within
+  // `attachment_max_distance` × the base pose's bounding-box diagonal): residual sqrt(w)·(framed
+  // gap). A hoof seen by a handful of points is otherwise placed by the translation prior alone,
+  // i.e. left at rest while its leg moves. Needs solve_translation; 0 turns it off.
+  double attachment_prior_weight = 1e4;
+  double attachment_max_distance = 0.25;
   // Noise-adaptive priors (MAP with the pixel noise estimated from the data): the priors above
   // are tuned for `nominal_noise_px` (σ per image coordinate). After a first solve, σ is estimated
   // robustly from the median residual, every prior weight is scaled by (σ̂/nominal)², clamped to
@@ -70,9 +82,11 @@ struct SolveOptions {
   bool adapt_prior_to_noise = true;
   double nominal_noise_px = 2.0;
   double prior_scale_min = 1e-3, prior_scale_max = 4.0;
+  // Factor on every prior weight in the first stage only (1 = nominal).
+  double first_stage_prior_scale = 1.0;
   int max_iterations = 100;  // per stage
   double max_time_s = 10.0;
-  LinearSolver linear_solver = LinearSolver::kSparseNormalCholesky;
+  LinearSolver linear_solver = LinearSolver::kAuto;
   int threads = 1;
   bool verbose_log = false;  // one spdlog line per iteration
 };
@@ -103,8 +117,11 @@ struct SolveResult {
   double estimated_noise_px = 0;     // σ̂ after the first stage (0 when not adapted)
   double prior_scale = 1;            // factor the second stage applied to every prior weight
   double time_s = 0;
+  double setup_s = 0;                // validation, point models, problem assembly
+  double stage_s[2] = {0, 0};        // Ceres time of each stage (second 0 when not run)
   double initial_cost = 0, final_cost = 0;
   std::string termination;           // Ceres' termination type and message
+  std::string linear_solver;         // the Ceres linear solver used (kAuto's choice)
   bool converged = false;
 };
 

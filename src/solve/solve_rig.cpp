@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <map>
 
+#include "asset/pose.h"
 #include "core/error.h"
 
 namespace a3d::solve {
@@ -97,6 +98,10 @@ PointModel SolveRig::point(const asset::SurfacePoint& p) const {
       it->second += w * pos;
     }
   }
+  return model(per_joint);
+}
+
+PointModel SolveRig::model(const std::map<int, Eigen::Vector4d>& per_joint) const {
   PointModel pm;
   std::map<int, Eigen::Vector4d> per_free;
   std::map<int, double> per_root;
@@ -131,6 +136,48 @@ PointModel SolveRig::point(const asset::SurfacePoint& p) const {
     if (it != per_free.end()) pm.z[k] = it->second;
   }
   return pm;
+}
+
+PointModel SolveRig::joint_point(int joint, const Eigen::Vector3d& world) const {
+  const auto& joints = asset_.skeleton.joints;
+  if (joint < 0 || joint >= static_cast<int>(joints.size()))
+    invalid_argument("skin joint {} is out of range ({} joints)", joint, joints.size());
+  const asset::Matrices globals = asset::global_transforms(asset_.tree, base_);
+  const Eigen::Matrix4d skinning =
+      globals[joints[joint].node].cast<double>() * joints[joint].inverse_bind.cast<double>();
+  const Eigen::Vector4d bind = skinning.inverse() * Eigen::Vector4d(world.x(), world.y(), world.z(), 1.0);
+  return model({{joint, bind / bind.w()}});
+}
+
+std::vector<SolveRig::RootAttachment> SolveRig::root_attachments(double max_distance) const {
+  const auto& joints = asset_.skeleton.joints;
+  const auto& mesh = asset_.mesh;
+  std::vector<int> skinned_joints(roots_.size(), 0);
+  std::vector<bool> deforming(joints.size(), false);
+  for (size_t v = 0; v < mesh.vertex_count(); ++v)
+    for (int i = 0; i < mesh.influences; ++i)
+      if (mesh.weights[v][i] > 0) deforming[mesh.joints[v][i]] = true;
+  for (size_t j = 0; j < joints.size(); ++j) skinned_joints[root_of_joint_[j]] += deforming[j];
+  // The main body is the root that carries the most skinned joints; it is attached to nothing,
+  // and only its joints are limbs (two IK roots side by side must not hold each other).
+  const int main_root = static_cast<int>(std::max_element(skinned_joints.begin(), skinned_joints.end()) - skinned_joints.begin());
+  const asset::Matrices globals = asset::global_transforms(asset_.tree, base_);
+  auto position = [&](int joint) { return Eigen::Vector3d(globals[joints[joint].node].topRightCorner<3, 1>().cast<double>()); };
+  std::vector<RootAttachment> out;
+  for (size_t r = 0; r < roots_.size(); ++r) {
+    if (static_cast<int>(r) == main_root) continue;
+    const Eigen::Vector3d at = position(roots_[r]);
+    int best = -1;
+    double best_distance = max_distance;
+    for (size_t j = 0; j < joints.size(); ++j) {
+      if (!deforming[j] || root_of_joint_[j] != main_root) continue;
+      const double d = (position(static_cast<int>(j)) - at).norm();
+      if (d <= best_distance) best = static_cast<int>(j), best_distance = d;
+    }
+    if (best < 0) continue;
+    out.push_back({static_cast<int>(r), best, joint_point(best, at), joint_point(roots_[r], at)});
+  }
+  return out;
 }
 
 asset::Pose SolveRig::pose(const std::vector<Eigen::Quaterniond>& q,
@@ -195,6 +242,57 @@ Eigen::Vector3d evaluate_point(const PointModel& pm, const SolveRig& rig,
     const Affine& b = s.before[k];
     const Eigen::Vector3d h =
         b.linear.inverse() * (s.subtree[k].head<3>() - s.subtree[k].w() * b.translation);
+    s.jac[k] = -b.linear * skew(h);
+  }
+  return x;
+}
+
+Eigen::Matrix<double, 4, 3> left_plus_jacobian(const Eigen::Quaterniond& q) {
+  Eigen::Matrix<double, 4, 3> p;
+  p.topRows<3>() = 0.5 * (q.w() * Eigen::Matrix3d::Identity() - skew(q.vec()));
+  p.row(3) = -0.5 * q.vec().transpose();
+  return p;
+}
+
+void JointFrames::update(const SolveRig& rig, const double* const* quaternions) {
+  const auto& free = rig.free_joints();
+  const size_t n = free.size();
+  before.resize(n);
+  after.resize(n);
+  before_inverse.resize(n);
+  tangent.resize(n);
+  // Free joints are in tree order: a parent's frame is ready before its children need it.
+  for (size_t c = 0; c < n; ++c) {
+    const double* q = quaternions[c];
+    const Eigen::Quaterniond u = Eigen::Quaterniond(q[3], q[0], q[1], q[2]).normalized();
+    before[c] = free[c].parent >= 0 ? after[free[c].parent] * free[c].pre : free[c].pre;
+    after[c] = {before[c].linear * u.toRotationMatrix(), before[c].translation};
+    before_inverse[c] = before[c].linear.inverse();
+    tangent[c] = 4.0 * left_plus_jacobian(u).transpose();
+  }
+}
+
+Eigen::Vector3d evaluate_point(const PointModel& pm, const JointFrames& frames, bool want_jacobian,
+                               PointScratch& s) {
+  const size_t n = pm.chain.size();
+  Eigen::Vector3d x = pm.fixed;
+  if (!want_jacobian) {
+    for (size_t k = 0; k < n; ++k) x += frames.after[pm.chain[k]].apply(pm.z[k]);
+    return x;
+  }
+  s.subtree.resize(n);
+  for (size_t k = 0; k < n; ++k) {
+    const Eigen::Vector3d moved = frames.after[pm.chain[k]].apply(pm.z[k]);
+    s.subtree[k] << moved, pm.z[k].w();
+    x += moved;
+  }
+  for (size_t k = n; k-- > 0;)
+    if (pm.chain_parent[k] >= 0) s.subtree[pm.chain_parent[k]] += s.subtree[k];
+  s.jac.resize(n);
+  for (size_t k = 0; k < n; ++k) {
+    const int c = pm.chain[k];
+    const Affine& b = frames.before[c];
+    const Eigen::Vector3d h = frames.before_inverse[c] * (s.subtree[k].head<3>() - s.subtree[k].w() * b.translation);
     s.jac[k] = -b.linear * skew(h);
   }
   return x;

@@ -9,6 +9,7 @@
 // free joint c is T·(R_rest·Q_c)·S.
 #pragma once
 
+#include <map>
 #include <vector>
 
 #include <Eigen/Core>
@@ -62,6 +63,19 @@ class SolveRig {
 
   // Throws kInvalidArgument when the triangle is out of range.
   PointModel point(const asset::SurfacePoint& p) const;
+  // A virtual point carried rigidly by skin joint `joint`, at `world` in the base pose.
+  PointModel joint_point(int joint, const Eigen::Vector3d& world) const;
+
+  // Where a secondary skeleton root (an IK controller: quaternius' hooves hang off their own
+  // roots) meets the limb it ends: the nearest skin-weighted joint of the main root's tree, within
+  // `max_distance` (world units) of the root in the base pose. An IK solver keeps the limb's end
+  // on its target, so in every pose the root stays where the limb carries it.
+  struct RootAttachment {
+    int root = -1;        // index into roots()
+    int limb_joint = -1;  // skin joint
+    PointModel on_limb, on_root;  // both at the root's base position
+  };
+  std::vector<RootAttachment> root_attachments(double max_distance) const;
 
   // Skin joints without a parent joint. One for most rigs (its translation is the global
   // translation); rigs with IK controllers have more (quaternius' feet hang off IK roots).
@@ -81,6 +95,7 @@ class SolveRig {
   std::vector<Affine> skin_rel_;  // per skin joint: rel(node) · inverse bind
   std::vector<int> roots_;         // skin-joint indices
   std::vector<int> root_of_joint_;  // per skin joint: index into roots_
+  PointModel model(const std::map<int, Eigen::Vector4d>& per_joint) const;
 };
 
 // Per-call working memory of evaluate_point, reused so the solve's inner loop does not allocate.
@@ -90,6 +105,26 @@ struct PointScratch {
   std::vector<Eigen::Vector4d> subtree;  // Σ over the chain subtree of (F_d·z_d, weight)
   std::vector<Eigen::Matrix3d> jac;      // output: d x / d ω per chain entry
 };
+
+// The frames of every free joint at one set of rotations. A solve computes them once per
+// evaluation point (ceres::EvaluationCallback) and every residual block reads its chain from
+// them, so the per-point cost is a sum over the chain instead of a small FK pass per point.
+struct JointFrames {
+  std::vector<Affine> before;                   // B_c = F_parent · K_c
+  std::vector<Affine> after;                    // F_c = B_c · Q_c
+  std::vector<Eigen::Matrix3d> before_inverse;  // (B_c.linear)⁻¹, for the Jacobians
+  std::vector<Eigen::Matrix<double, 3, 4>> tangent;  // 4·(dQ/dω)ᵀ: ω-gradient → ambient quaternion gradient
+  // `quaternions[c]`: free joint c's unit quaternion in Eigen coefficient order (x, y, z, w).
+  void update(const SolveRig& rig, const double* const* quaternions);
+};
+
+// evaluate_point with the chain's frames taken from `frames` (same results and Jacobians).
+Eigen::Vector3d evaluate_point(const PointModel& pm, const JointFrames& frames, bool want_jacobian,
+                               PointScratch& scratch);
+
+// d q' / d ω of q' = Exp(ω)⊗q at ω = 0, rows in Eigen coefficient order (x, y, z, w). Its
+// columns are orthogonal to q with norm 1/2, so J_ω·4·Pᵀ is the ambient gradient of f(q/|q|).
+Eigen::Matrix<double, 4, 3> left_plus_jacobian(const Eigen::Quaterniond& q);
 
 // Evaluates a point model. `rotations[k]` is the unit quaternion of chain entry k. With
 // `want_jacobian`, scratch.jac[k] receives d x / d ω (3×3) for the left perturbation

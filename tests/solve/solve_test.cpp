@@ -157,15 +157,87 @@ TEST(SolveRecovery, TranslationPriorKeepsWeaklySeenIkRootsInPlace) {
   const SolveInput in{&horse, framing, views, nullptr};
   SolveOptions unpinned = recovery_options();
   unpinned.translation_prior_weight = 0;
+  unpinned.attachment_prior_weight = 0;
   unpinned.prior_weight = 1;
   unpinned.adapt_prior_to_noise = false;
   const PoseError loose = pose_error(horse, solve_pose(in, unpinned).pose, target, views);
-  const PoseError pinned = pose_error(horse, solve_pose(in, recovery_options()).pose, target, views);
+  SolveOptions translation_only = recovery_options();
+  translation_only.attachment_prior_weight = 0;  // this test is about the translation prior alone
+  const PoseError pinned = pose_error(horse, solve_pose(in, translation_only).pose, target, views);
   EXPECT_GT(loose.max_joint_pct, 50.0);
   EXPECT_LT(pinned.max_joint_pct, 20.0);
   EXPECT_LT(pinned.mpjpe_pct, 2.0);
   EXPECT_LE(pinned.observed_joints, pinned.joints);
   EXPECT_GT(pinned.observed_joints, pinned.joints / 2);
+}
+
+// A hoof no correspondence sees: the translation prior alone leaves its IK root at rest while the
+// leg walks on; the attachment to the leg's lower bone carries it along.
+TEST(SolveRecovery, AttachmentCarriesAnUnseenIkHoofWithItsLeg) {
+  const asset::Asset horse = asset::load_asset_file(test::shared_path("assets/quaternius/Horse.glb"));
+  const asset::Pose rest = asset::rest_pose(horse.tree);
+  const render::Framing framing = framing_of(horse);
+  const asset::Pose target = representable_pose(horse, clip_pose(horse, "AnimalArmature|Walk", 0.3f));
+  SyntheticOptions synth;
+  synth.seed = 21;
+  auto views = synthesize_correspondences(horse, framing, render::reference_views(8, 256), rest, target, synth);
+  const auto& joints = horse.skeleton.joints;
+  int ik_root = -1;
+  for (size_t j = 0; j < joints.size(); ++j)
+    if (joints[j].name == "IKFrontLeg.L") ik_root = static_cast<int>(j);
+  ASSERT_GE(ik_root, 0);
+  auto under_ik_root = [&](int j) {
+    for (; j >= 0; j = joints[j].parent)
+      if (j == ik_root) return true;
+    return false;
+  };
+  int dropped = 0;
+  for (auto& v : views) {
+    std::vector<Correspondence> kept;
+    for (const Correspondence& c : v.correspondences) {
+      bool on_hoof = false;
+      for (int k = 0; k < 3; ++k) {
+        const uint32_t vertex = horse.mesh.indices[3 * c.point.triangle + k];
+        for (int i = 0; i < horse.mesh.influences; ++i)
+          on_hoof |= horse.mesh.weights[vertex][i] > 0 && under_ik_root(horse.mesh.joints[vertex][i]);
+      }
+      if (on_hoof) ++dropped;
+      else kept.push_back(c);
+    }
+    v.correspondences = std::move(kept);
+  }
+  const SolveInput in{&horse, framing, views, nullptr};
+  SolveOptions detached = recovery_options();
+  detached.attachment_prior_weight = 0;
+  const double diagonal = asset::bounds(asset::posed_vertices(horse, rest)).diagonal();
+  auto hoof_error_pct = [&](const SolveOptions& o) {
+    const asset::Pose solved = solve_pose(in, o).pose;
+    return 100.0 * (asset::joint_positions(horse, solved)[ik_root] - asset::joint_positions(horse, target)[ik_root]).norm() / diagonal;
+  };
+  const double moved_pct =
+      100.0 * (asset::joint_positions(horse, rest)[ik_root] - asset::joint_positions(horse, target)[ik_root]).norm() / diagonal;
+  const double detached_pct = hoof_error_pct(detached), attached_pct = hoof_error_pct(recovery_options());
+  EXPECT_GT(dropped, 0);
+  EXPECT_GT(moved_pct, 3.0);
+  EXPECT_GT(detached_pct, 0.8 * moved_pct);  // left (nearly) at rest
+  EXPECT_LT(attached_pct, 1.5);  // measured: moved 8.1 %, detached 8.1 %, attached 0.97 %
+}
+
+// kAuto: dense normal equations for a small rig, sparse for a large one.
+TEST(SolveOptionsLinearSolver, AutoPicksDenseForSmallAndSparseForLargeRigs) {
+  SyntheticOptions synth;
+  synth.seed = 3;
+  const Recovery small = recover(clip_pose(sample(), "walk", 0.3f), synth, recovery_options());
+  EXPECT_EQ(small.result.linear_solver, "DENSE_NORMAL_CHOLESKY");
+  const asset::Asset horse = asset::load_asset_file(test::shared_path("assets/quaternius/Horse.glb"));
+  const asset::Pose rest = asset::rest_pose(horse.tree);
+  const auto views = synthesize_correspondences(horse, framing_of(horse), render::reference_views(8, 256), rest,
+                                                representable_pose(horse, clip_pose(horse, "AnimalArmature|Walk", 0.5f)), synth);
+  const SolveInput in{&horse, framing_of(horse), views, nullptr};
+  EXPECT_EQ(solve_pose(in, recovery_options()).linear_solver, "SPARSE_NORMAL_CHOLESKY");
+  SolveOptions forced = recovery_options();
+  forced.linear_solver = LinearSolver::kDenseQr;
+  EXPECT_EQ(solve_pose(in, forced).linear_solver, "DENSE_QR");
 }
 
 TEST(SolveRecovery, NoisyCorrespondencesStayWithinOnePercent) {
