@@ -21,6 +21,7 @@
 #include "diffusion/model.h"
 #include "diffusion/rsactrl.h"
 #include "diffusion/rsactrl_attention.h"
+#include "diffusion/torch_threads.h"
 #include "diffusion/unet.h"
 #include "random_attn1.h"
 
@@ -68,7 +69,9 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--one-group")) one_group = true;
     else if (!std::strcmp(argv[i], "--skip-straightforward-step")) skip_straightforward_step = true;
   }
-  at::set_num_threads(threads);
+  a3d::ThreadSettings thread_settings;
+  thread_settings.intra_op = threads;
+  apply_torch_threads(thread_settings);  // also the tensor allocator settings every job gets
   const int64_t V = views, N = 2 * views, G = 2;  // G: the two guidance branches
   timed_groups = std::clamp<int64_t>(timed_groups, 1, G);
   const double group_scale = static_cast<double>(G) / timed_groups;

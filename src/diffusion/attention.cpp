@@ -39,8 +39,10 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
     invalid_argument("attention: incompatible shapes or dtypes {}", shapes.str());
   }
   const int64_t batch = q.size(0), t = q.size(1), keys = k.size(1);
-  const int64_t chunk = query_chunk <= 0 ? t : std::min(query_chunk, t);
-  const int64_t tile = std::clamp<int64_t>(kScoreTileBytes / std::max<int64_t>(1, keys * 4), 1, std::max<int64_t>(chunk, 1));
+  // query_chunk bounds the scores of all B rows at once; one row's tile may use that whole budget.
+  const int64_t budget_rows = query_chunk <= 0 ? t : query_chunk * std::max<int64_t>(batch, 1);
+  const int64_t tile = std::clamp<int64_t>(kScoreTileBytes / std::max<int64_t>(1, keys * 4), 1,
+                                           std::max<int64_t>(std::min(budget_rows, t), 1));
   const bool widen = reduced_precision(q.scalar_type());
   // Scores and softmax in f32 for reduced-precision inputs; the probabilities go back to v's dtype
   // for p·v (a convex combination of v rows loses nothing that v's own rounding did not).

@@ -12,9 +12,9 @@
 namespace a3d::diffusion {
 
 // softmax(q·kᵀ·scale)·v with q [B, T, D], k and v [B, S, D] → [B, T, D] in v's dtype. Each of the
-// B rows is processed in query tiles of at most `query_chunk` queries (0 = no limit) whose scores
-// fit the last-level cache (16 MB of f32 scores), so no score matrix larger than one tile is ever
-// materialised; rows of softmax attention are independent, so the result does not depend on the
+// B rows is processed in query tiles whose scores fit the last-level cache (16 MB of f32 scores)
+// and never exceed what `query_chunk` queries of all B rows would hold (0 = no limit), so no score
+// matrix larger than one tile is ever materialised; rows of softmax attention are independent, so the result does not depend on the
 // tiling beyond floating-point reduction order. Reduced-precision inputs (bf16, f16) get their scores and softmax in f32, as the
 // reference computes q·kᵀ in f32: a bf16 score keeps 8 bits, which flattens a softmax over logits
 // of a few hundred.

@@ -5,6 +5,8 @@
 #include <ATen/Parallel.h>
 #include <spdlog/spdlog.h>
 
+#include "diffusion/tensor_allocator.h"
+
 namespace a3d::diffusion {
 
 void tune_allocator_for_tensors() {
@@ -13,6 +15,8 @@ void tune_allocator_for_tensors() {
   const bool ok = mallopt(M_MMAP_THRESHOLD, 32 << 20) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1 &&
                   mallopt(M_TOP_PAD, 64 << 20) == 1;
   if (!ok) spdlog::warn("mallopt refused the tensor allocator settings; large temporaries stay on mmap");
+  // Blocks above the mmap threshold are reused by the caching allocator instead.
+  install_caching_tensor_allocator();
 }
 
 int apply_torch_threads(const ThreadSettings& settings) {

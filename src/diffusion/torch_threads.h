@@ -14,7 +14,8 @@ int apply_torch_threads(const ThreadSettings& settings);
 // tops to the kernel, so the UNet's large per-op temporaries (tens of MB, allocated and freed
 // hundreds of times per forward) each pay page faults and page zeroing: measured as ~40 % system
 // time. This keeps big blocks on the heap and stops trimming (the memory is reused by the next
-// op of the same size). Process-wide and idempotent; call once at start.
+// op of the same size), and installs the caching tensor allocator (tensor_allocator.h) for the
+// blocks above glibc's largest mmap threshold. Process-wide and idempotent; call once at start.
 void tune_allocator_for_tensors();
 
 }  // namespace a3d::diffusion
