@@ -345,15 +345,22 @@ int main(int argc, char** argv) {
         "under random foreground pixels of the rest-pose render (CPU z-buffer), kept where also visible in the "
         "target pose, are projected in the target pose (8 reference views, 256 px); then 2 px Gaussian noise; then "
         "20 % of targets replaced by random pixels of the target mask. Solve from the rest pose, free joints "
-        "`all` + per-root translations, Cauchy loss 4 px, SPARSE_NORMAL_CHOLESKY, 1 thread, "
-     << fmt::format("rotation prior {:g}, translation prior {:g}, noise-adaptive second stage {}. Targets: {}. ",
-                    tuning.prior_weight, tuning.translation_prior_weight, tuning.adapt ? "on" : "off",
+        "`all` + per-root translations, Cauchy loss 4 px, 1 thread, "
+     << fmt::format("linear solver {}, rotation prior {:g}, translation prior {:g}, IK-root attachment prior {:g}, "
+                    "noise-adaptive second stage {}. Targets: {}. ",
+                    tuning.linear_solver == solve::LinearSolver::kAuto
+                        ? "auto (dense normal Cholesky up to 120 unknowns, else SPARSE_NORMAL_CHOLESKY)"
+                        : tuning.linear_solver == solve::LinearSolver::kDenseQr          ? "DENSE_QR"
+                        : tuning.linear_solver == solve::LinearSolver::kDenseNormalCholesky ? "DENSE_NORMAL_CHOLESKY"
+                                                                                            : "SPARSE_NORMAL_CHOLESKY",
+                    tuning.prior_weight, tuning.translation_prior_weight, tuning.attachment_prior_weight,
+                    tuning.adapt ? "on" : "off",
                     target_mode == "clip" ? "the clip frames as sampled"
                                           : "the clip frames as the solve can express them (solve::representable_pose: "
                                             "non-root bones keep their rest translation and scale)")
      << "MPJPE and vertex error in % of the rest bounding-box diagonal (joints that carry skin weight); "
         "'observed' counts only joints that skin the triangle of at least one correspondence. Times: wall "
-        "clock and the solving thread's CPU time.\n\n";
+        "clock and the solving thread's CPU time (Adam rows: process CPU time).\n\n";
   {
     std::ifstream load("/proc/loadavg");
     std::string l1;

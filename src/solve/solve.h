@@ -68,11 +68,14 @@ struct SolveOptions {
   double translation_prior_weight = 1e3;
   // Pull of every secondary skeleton root (an IK controller) toward the end of the limb it hangs
   // from (SolveRig::root_attachments: the nearest skinned joint of the main root's tree, within
-  // `attachment_max_distance` × the base pose's bounding-box diagonal): residual sqrt(w)·(framed
-  // gap). A hoof seen by a handful of points is otherwise placed by the translation prior alone,
-  // i.e. left at rest while its leg moves. Needs solve_translation; 0 turns it off.
+  // `attachment_max_distance` framed units, i.e. that share of the cube the cameras look at, in
+  // the start pose): residual sqrt(w)·(framed gap). A hoof seen by a handful of points is
+  // otherwise placed by the translation prior alone, i.e. left at rest while its leg moves; an IK
+  // rig keeps the limb's end on its controller, so the gap is ~0 in every pose the rig can take
+  // (0.03–0.5 % of the diagonal on the quaternius clips). Needs solve_translation; 0 turns it off.
+  // 1e4 (0.03 of the cube costs 9 px²): 3e3 and 1e5 measured worse (benchmarks/solve/REPORT.md).
   double attachment_prior_weight = 1e4;
-  double attachment_max_distance = 0.25;
+  double attachment_max_distance = 0.3;
   // Noise-adaptive priors (MAP with the pixel noise estimated from the data): the priors above
   // are tuned for `nominal_noise_px` (σ per image coordinate). After a first solve, σ is estimated
   // robustly from the median residual, every prior weight is scaled by (σ̂/nominal)², clamped to

@@ -139,10 +139,13 @@ PointModel SolveRig::model(const std::map<int, Eigen::Vector4d>& per_joint) cons
 }
 
 PointModel SolveRig::joint_point(int joint, const Eigen::Vector3d& world) const {
+  return joint_point(joint, world, asset::global_transforms(asset_.tree, base_));
+}
+
+PointModel SolveRig::joint_point(int joint, const Eigen::Vector3d& world, const asset::Matrices& globals) const {
   const auto& joints = asset_.skeleton.joints;
   if (joint < 0 || joint >= static_cast<int>(joints.size()))
     invalid_argument("skin joint {} is out of range ({} joints)", joint, joints.size());
-  const asset::Matrices globals = asset::global_transforms(asset_.tree, base_);
   const Eigen::Matrix4d skinning =
       globals[joints[joint].node].cast<double>() * joints[joint].inverse_bind.cast<double>();
   const Eigen::Vector4d bind = skinning.inverse() * Eigen::Vector4d(world.x(), world.y(), world.z(), 1.0);
@@ -150,6 +153,7 @@ PointModel SolveRig::joint_point(int joint, const Eigen::Vector3d& world) const 
 }
 
 std::vector<SolveRig::RootAttachment> SolveRig::root_attachments(double max_distance) const {
+  if (roots_.size() < 2) return {};
   const auto& joints = asset_.skeleton.joints;
   const auto& mesh = asset_.mesh;
   std::vector<int> skinned_joints(roots_.size(), 0);
@@ -175,7 +179,7 @@ std::vector<SolveRig::RootAttachment> SolveRig::root_attachments(double max_dist
       if (d <= best_distance) best = static_cast<int>(j), best_distance = d;
     }
     if (best < 0) continue;
-    out.push_back({static_cast<int>(r), best, joint_point(best, at), joint_point(roots_[r], at)});
+    out.push_back({static_cast<int>(r), best, joint_point(best, at, globals), joint_point(roots_[r], at, globals)});
   }
   return out;
 }

@@ -16,6 +16,7 @@
 #include <Eigen/Geometry>
 
 #include "asset/model.h"
+#include "asset/pose.h"
 
 namespace a3d::solve {
 
@@ -96,6 +97,7 @@ class SolveRig {
   std::vector<int> roots_;         // skin-joint indices
   std::vector<int> root_of_joint_;  // per skin joint: index into roots_
   PointModel model(const std::map<int, Eigen::Vector4d>& per_joint) const;
+  PointModel joint_point(int joint, const Eigen::Vector3d& world, const asset::Matrices& globals) const;
 };
 
 // Per-call working memory of evaluate_point, reused so the solve's inner loop does not allocate.
