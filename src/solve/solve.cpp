@@ -36,6 +36,12 @@ void validate(const SolveInput& in, const SolveOptions& o) {
     invalid_argument("pose solve: root rotation scale {} must be positive", o.root_rotation_scale);
   if (!(o.translation_prior_weight >= 0) || !std::isfinite(o.translation_prior_weight))
     invalid_argument("pose solve: translation prior weight {} must be finite and ≥ 0", o.translation_prior_weight);
+  if (!(o.attachment_prior_weight >= 0) || !std::isfinite(o.attachment_prior_weight))
+    invalid_argument("pose solve: attachment prior weight {} must be finite and ≥ 0", o.attachment_prior_weight);
+  if (!(o.attachment_max_distance >= 0) || !std::isfinite(o.attachment_max_distance))
+    invalid_argument("pose solve: attachment distance {} (framed units) must be finite and ≥ 0", o.attachment_max_distance);
+  if (!(o.first_stage_prior_scale > 0) || !std::isfinite(o.first_stage_prior_scale))
+    invalid_argument("pose solve: first-stage prior scale {} must be finite and positive", o.first_stage_prior_scale);
   if (!(o.nominal_noise_px > 0) || !std::isfinite(o.nominal_noise_px))
     invalid_argument("pose solve: nominal noise {} px must be positive", o.nominal_noise_px);
   if (!(o.prior_scale_min > 0) || !(o.prior_scale_max >= o.prior_scale_min) || !std::isfinite(o.prior_scale_max))

@@ -344,6 +344,15 @@ TEST(SolveInputValidation, BadInputGivesClearErrors) {
   o.free_joints = {};
   o.loss_scale_px = 0;
   expect_invalid(in, o, "loss scale");
+  o = SolveOptions{};
+  o.attachment_prior_weight = -1;
+  expect_invalid(in, o, "attachment prior weight");
+  o = SolveOptions{};
+  o.attachment_max_distance = std::nan("");
+  expect_invalid(in, o, "attachment distance");
+  o = SolveOptions{};
+  o.first_stage_prior_scale = 0;
+  expect_invalid(in, o, "first-stage prior scale");
   SolveInput no_asset = in;
   no_asset.asset = nullptr;
   expect_invalid(no_asset, {}, "no asset");
