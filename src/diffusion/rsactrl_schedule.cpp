@@ -15,10 +15,9 @@ std::vector<int64_t> uniform_ddim_timesteps(int64_t train_timesteps, int steps) 
   const int64_t c = train_timesteps / steps;
   std::vector<int64_t> tau;
   for (int64_t t = 0; t < train_timesteps; t += c) tau.push_back(t + 1);
-  // The reference indexes ā with τ, so a last τ = T is out of its table: refuse, as it fails.
-  if (tau.back() >= train_timesteps)
-    invalid_argument("DDIM: {} steps give timestep {} beyond the schedule's {} (use fewer steps)", steps, tau.back(),
-                     train_timesteps);
+  // A last τ = T has no entry in ā (the reference would index past its table): drop it, which
+  // leaves exactly `steps` timesteps (e.g. 3 steps: 1, 334, 667).
+  if (tau.back() >= train_timesteps) tau.pop_back();
   return tau;
 }
 

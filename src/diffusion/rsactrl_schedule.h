@@ -21,8 +21,8 @@ enum class InversionMode {
 };
 
 // "uniform" DDIM timesteps (mvdream-spec §5.2): c = T / S, τ = 1, c + 1, 2c + 1, … (< T before
-// +1); kInvalidArgument when the last τ reaches T (the reference's table has no entry there). The
-// one definition of τ: DdimSchedule::make uses it too.
+// +1), without a last τ that reaches T (the ā table has no entry there). The one definition of τ:
+// DdimSchedule::make uses it too.
 std::vector<int64_t> uniform_ddim_timesteps(int64_t train_timesteps, int steps);
 
 std::string to_string(InversionMode mode);

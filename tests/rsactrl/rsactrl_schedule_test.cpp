@@ -40,7 +40,7 @@ TEST(RsactrlSchedule, TablesMatchTheReferenceBuffers) {
   EXPECT_EQ(uniform_ddim_timesteps(1000, 50), s.timesteps);
   EXPECT_EQ(uniform_ddim_timesteps(1000, 30).size(), 31u);  // the reference's overshoot, kept
   EXPECT_THROW(uniform_ddim_timesteps(1000, 0), Error);
-  EXPECT_THROW(uniform_ddim_timesteps(1000, 999), Error);  // c = 1 reaches τ = 1000
+  EXPECT_EQ(uniform_ddim_timesteps(1000, 3), (std::vector<int64_t>{1, 334, 667}));  // τ = 1000 dropped
   EXPECT_EQ(DdimSchedule::make(NoiseSchedule::make(ScheduleConfig{}), 50).timesteps, s.timesteps);
 }
 
