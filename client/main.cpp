@@ -15,6 +15,7 @@
 
 #include "args.h"
 #include "articulate3d/v1/articulate3d.grpc.pb.h"
+#include "articulate3d/v1/job_state.h"
 #include "core/error.h"
 #include "exit_codes.h"
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -119,18 +120,6 @@ int report(const grpc::Status& status, const char* what) {
 // ---------------------------------------------------------------------------------------------
 // Streams
 
-const char* state_label(pb::JobState s) {
-  switch (s) {
-    case pb::JOB_STATE_QUEUED: return "queued";
-    case pb::JOB_STATE_RUNNING: return "running";
-    case pb::JOB_STATE_SUCCEEDED: return "succeeded";
-    case pb::JOB_STATE_FAILED: return "failed";
-    case pb::JOB_STATE_CANCELLED: return "cancelled";
-    case pb::JOB_STATE_INTERRUPTED: return "interrupted";
-    default: return "unknown";
-  }
-}
-
 struct Watched {
   std::string job_id;
   int64_t last_sequence = 0;
@@ -172,7 +161,7 @@ void show(const pb::JobEvent& e, const Connection& c, ProgressBar& bar, Watched&
     bar.update(p.phase().empty() ? p.stage() : p.stage() + "/" + p.phase(), p.step(), p.total(),
                p.elapsed_s(), p.eta_s());
   } else if (e.has_state()) {
-    std::string line = fmt::format("job {}: {}", e.job_id(), state_label(e.state().state()));
+    std::string line = fmt::format("job {}: {}", e.job_id(), pb::job_state_word(e.state().state()));
     if (!e.state().error().message().empty()) line += ": " + e.state().error().message();
     bar.note(line);
   } else if (e.has_view()) {
@@ -491,7 +480,7 @@ int print_job(const Connection& c, const pb::Job& job) {
     std::printf("%s\n", to_json(job).c_str());
   } else {
     std::printf("%s  %-11s %-10s events %-5lld%s\n", job.id().c_str(),
-                pb::JobKind_Name(job.kind()).substr(9).c_str(), state_label(job.state()),
+                pb::JobKind_Name(job.kind()).substr(9).c_str(), pb::job_state_word(job.state()),
                 static_cast<long long>(job.last_sequence()),
                 job.error().message().empty() ? "" : ("  " + job.error().message()).c_str());
   }

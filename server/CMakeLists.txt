@@ -32,7 +32,8 @@ foreach(proto IN LISTS A3D_PROTO_FILES)
   list(APPEND A3D_PROTO_SOURCES ${outputs})
 endforeach()
 add_library(a3d_proto STATIC ${A3D_PROTO_SOURCES})
-target_include_directories(a3d_proto SYSTEM PUBLIC ${A3D_PROTO_OUT})
+# job_state.h (hand-written, beside the .proto) is part of the API library too.
+target_include_directories(a3d_proto SYSTEM PUBLIC ${A3D_PROTO_OUT} ${A3D_PROTO_DIR})
 target_link_libraries(a3d_proto PUBLIC PkgConfig::A3D_GRPCPP PkgConfig::A3D_PROTOBUF)
 # Generated code is not ours to warn about, and -O1 compiles it much faster than -O2/-O3 for no
 # measurable difference in the RPC path.

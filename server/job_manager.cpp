@@ -5,6 +5,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "articulate3d/v1/job_state.h"
 #include "core/error.h"
 #include "server/asset_store.h"
 #include "server/error_map.h"
@@ -28,18 +29,6 @@ pb::JobError make_error(ErrorCode code, const std::string& message) {
 bool is_terminal(pb::JobState state) {
   return state == pb::JOB_STATE_SUCCEEDED || state == pb::JOB_STATE_FAILED ||
          state == pb::JOB_STATE_CANCELLED || state == pb::JOB_STATE_INTERRUPTED;
-}
-
-const char* state_name(pb::JobState state) {
-  switch (state) {
-    case pb::JOB_STATE_QUEUED: return "queued";
-    case pb::JOB_STATE_RUNNING: return "running";
-    case pb::JOB_STATE_SUCCEEDED: return "succeeded";
-    case pb::JOB_STATE_FAILED: return "failed";
-    case pb::JOB_STATE_CANCELLED: return "cancelled";
-    case pb::JOB_STATE_INTERRUPTED: return "interrupted";
-    default: return "unspecified";
-  }
 }
 
 int64_t now_unix_ms() {
@@ -156,7 +145,7 @@ void JobManager::start() {
       const pb::JobError error = make_error(
           ErrorCode::kUnavailable,
           fmt::format("the server stopped while the job was {}; its partial work is lost",
-                      state_name(stored.info.state())));
+                      pb::job_state_word(stored.info.state())));
       change_state(*job, pb::JOB_STATE_INTERRUPTED, &error);
       spdlog::warn("job={} interrupted by the previous server stop", job->id());
     }
@@ -399,11 +388,11 @@ void JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* 
   }
   if (is_terminal(state)) {
     metrics_.increment("a3d_jobs_finished_total",
-                       {{"kind", stage_name(job.kind())}, {"state", state_name(state)}});
+                       {{"kind", stage_name(job.kind())}, {"state", pb::job_state_word(state)}});
     if (error)
-      spdlog::info("job={} {}: {}", job.id(), state_name(state), error->message());
+      spdlog::info("job={} {}: {}", job.id(), pb::job_state_word(state), error->message());
     else
-      spdlog::info("job={} {} ({} result bytes)", job.id(), state_name(state), result_bytes);
+      spdlog::info("job={} {} ({} result bytes)", job.id(), pb::job_state_word(state), result_bytes);
   }
 }
 

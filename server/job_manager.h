@@ -28,7 +28,6 @@ namespace a3d::server {
 namespace pb = articulate3d::v1;
 
 bool is_terminal(pb::JobState state);
-const char* state_name(pb::JobState state);  // "queued", "running", ...
 int64_t now_unix_ms();
 
 class Job {

@@ -5,6 +5,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "articulate3d/v1/job_state.h"
 #include "server/error_map.h"
 
 #ifndef A3D_VERSION
@@ -282,7 +283,7 @@ grpc::Status Articulate3DService::GetResult(grpc::ServerContext* context,
     const pb::Job info = job->snapshot();
     if (info.state() != pb::JOB_STATE_SUCCEEDED)
       fail(ErrorCode::kFailedPrecondition, "job '{}' is {}; only a succeeded job has a result",
-           info.id(), state_name(info.state()));
+           info.id(), pb::job_state_word(info.state()));
     auto bytes = jobs_.result(info.id());
     if (!bytes) not_found("the result of job '{}' has expired", info.id());
     const int64_t total = static_cast<int64_t>(bytes->size());
