@@ -1,5 +1,6 @@
 #include "args.h"
 
+#include <cmath>
 #include <cstdlib>
 
 #include "core/error.h"
@@ -68,6 +69,20 @@ std::vector<std::string> Args::get_all(const std::string& name) const {
 void Args::allow_only(const std::set<std::string>& known) const {
   for (const auto& [name, value] : options_)
     if (!known.count(name)) invalid_argument("unknown option --{}", name);
+}
+
+ClipAt parse_clip_at(const std::string& name, const std::string& value, bool seconds_required) {
+  const auto at = value.rfind('@');
+  if (at == std::string::npos) {
+    if (seconds_required || value.empty()) invalid_argument("option --{}: '{}' must be clip@seconds", name, value);
+    return {value, std::nullopt};
+  }
+  const std::string seconds = value.substr(at + 1);
+  char* end = nullptr;
+  const float t = std::strtof(seconds.c_str(), &end);
+  if (at == 0 || seconds.empty() || *end != '\0' || !std::isfinite(t))
+    invalid_argument("option --{}: '{}' must be clip@seconds", name, value);
+  return {value.substr(0, at), t};
 }
 
 }  // namespace a3d::tools

@@ -31,4 +31,12 @@ class Args {
   std::vector<std::string> positional_;
 };
 
+// A "clip@seconds" option value (option --`name`); with seconds_required false a bare "clip" is
+// accepted and seconds stays empty. A malformed value fails naming the option.
+struct ClipAt {
+  std::string clip;
+  std::optional<float> seconds;
+};
+ClipAt parse_clip_at(const std::string& name, const std::string& value, bool seconds_required);
+
 }  // namespace a3d::tools

@@ -49,16 +49,6 @@ std::vector<keypoints::TargetView> read_targets(const std::string& dir, int view
   return targets;
 }
 
-std::pair<std::string, float> parse_clip_time(const std::string& spec) {
-  const auto at = spec.rfind('@');
-  if (at == std::string::npos) invalid_argument("--target-clip '{}' must be clip@seconds", spec);
-  try {
-    return {spec.substr(0, at), std::stof(spec.substr(at + 1))};
-  } catch (const std::exception&) {
-    invalid_argument("--target-clip '{}' must be clip@seconds", spec);
-  }
-}
-
 void progress_line(const ProgressEvent& e, int& last_percent) {
   const int percent = static_cast<int>(100 * e.metrics.at("job_fraction"));
   if (percent == last_percent && e.message.empty()) return;
@@ -208,7 +198,9 @@ int cmd_articulate(const std::vector<std::string>& argv) {
   std::vector<keypoints::TargetView> targets;
   std::optional<asset::Pose> truth;
   if (args.has("target-clip")) {
-    const auto [clip, time] = parse_clip_time(args.get("target-clip", ""));
+    const ClipAt target = parse_clip_at("target-clip", args.get("target-clip", ""), true);
+    const std::string& clip = target.clip;
+    const float time = *target.seconds;
     truth = pipeline::clip_pose(asset, clip, time);
     targets = pipeline::render_clip_targets(*renderer, asset, clip, time, options);
   } else {

@@ -14,6 +14,7 @@
 #include "asset/pose.h"
 #include "commands.h"
 #include "core/error.h"
+#include "pipeline/articulate.h"
 #include "render/renderer.h"
 #include "render/visualize.h"
 
@@ -23,23 +24,9 @@ namespace {
 // "clip@seconds" or "clip" (its first key) → pose; "" → rest pose.
 asset::Pose parse_pose(const asset::Asset& a, const std::string& spec) {
   if (spec.empty() || spec == "rest") return asset::rest_pose(a.tree);
-  const auto at = spec.rfind('@');
-  const std::string name = spec.substr(0, at);
-  const asset::AnimationClip* clip = asset::find_clip(a, name);
-  if (!clip) {
-    std::string names;
-    for (const auto& c : a.clips) names += (names.empty() ? "" : ", ") + c.name;
-    invalid_argument("--pose: no clip '{}' (clips: {})", name, names.empty() ? "none" : names);
-  }
-  float t = clip->start;
-  if (at != std::string::npos) {
-    try {
-      t = std::stof(spec.substr(at + 1));
-    } catch (const std::exception&) {
-      invalid_argument("--pose: '{}' is not clip@seconds", spec);
-    }
-  }
-  return asset::sample_clip(a, *clip, t);
+  const ClipAt c = parse_clip_at("pose", spec, false);
+  const asset::AnimationClip* clip = asset::find_clip(a, c.clip);  // clip_pose names the clips if null
+  return pipeline::clip_pose(a, c.clip, c.seconds.value_or(clip ? clip->start : 0.0f));
 }
 
 void write_png(const std::string& path, const cv::Mat& rgb) {

@@ -33,3 +33,6 @@ add_test(NAME tools_converted_model_loads COMMAND test_converted_model)
 set_tests_properties(tools_converted_model_loads PROPERTIES
   FIXTURES_REQUIRED converted_tiny TIMEOUT 600
   ENVIRONMENT "A3D_CONVERTED_TINY_DIR=${A3D_CONVERTED_TINY_DIR}")
+
+# The tools' option parser (tools/args.h).
+a3d_add_test(test_tool_args SOURCES args_test.cpp LIBS a3d_tool_args)
