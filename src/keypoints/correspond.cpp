@@ -99,7 +99,8 @@ CorrespondenceResult find_correspondences(const std::vector<SourceView>& sources
       result.views = match_superanimal(*models.superanimal, sources, targets, geometry, request.superanimal);
       break;
     case Method::kFeatures:
-      result.views = match_features_with(*models.features, sources, targets, geometry, request.features);
+      result.views = match_features_with(*models.features, sources, targets, geometry, request.features,
+                                         request.source_features.get());
       break;
     default: result.views = match_classical(sources, targets, geometry, request.classical); break;
   }

@@ -28,6 +28,10 @@ struct CorrespondenceRequest {
   ClassicalOptions classical;
   SuperAnimalPairingOptions superanimal;
   FeatureMatchOptions features;
+  // The source renders' feature maps from models.features (one per view), when the caller already
+  // has them: the pipeline extracts them once per asset and reuses them for every target. Null:
+  // extracted here.
+  std::shared_ptr<const std::vector<FeatureMap>> source_features;
 };
 
 struct MethodChoice {

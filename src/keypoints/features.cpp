@@ -199,21 +199,33 @@ std::vector<ViewCorrespondences> correspond_features(const std::vector<SourceVie
   return views;
 }
 
+std::vector<FeatureMap> extract_source_features(const FeatureExtractor& extractor,
+                                                const std::vector<SourceView>& sources) {
+  std::vector<cv::Mat> images;
+  std::vector<render::Camera> cameras;
+  for (const SourceView& s : sources) {
+    images.push_back(s.colour);
+    cameras.push_back(s.camera);
+  }
+  return extractor.extract(images, cameras);
+}
+
 std::vector<ViewCorrespondences> match_features_with(const FeatureExtractor& extractor,
                                                      const std::vector<SourceView>& sources,
                                                      const std::vector<TargetView>& targets,
-                                                     const SourceGeometry& geometry, const FeatureMatchOptions& o) {
+                                                     const SourceGeometry& geometry, const FeatureMatchOptions& o,
+                                                     const std::vector<FeatureMap>* source_features) {
   validate_views(sources, targets);
-  std::vector<cv::Mat> source_images, target_images;
+  std::vector<cv::Mat> target_images;
   std::vector<render::Camera> cameras;
   for (size_t v = 0; v < sources.size(); ++v) {
-    source_images.push_back(sources[v].colour);
     target_images.push_back(targets[v].image);
     cameras.push_back(sources[v].camera);
   }
-  const auto source_features = extractor.extract(source_images, cameras);
+  const auto extracted = source_features ? std::vector<FeatureMap>{} : extract_source_features(extractor, sources);
   const auto target_features = extractor.extract(target_images, cameras);
-  return correspond_features(sources, targets, geometry, source_features, target_features, o);
+  return correspond_features(sources, targets, geometry, source_features ? *source_features : extracted,
+                             target_features, o);
 }
 
 }  // namespace a3d::keypoints

@@ -81,12 +81,18 @@ std::vector<ViewCorrespondences> correspond_features(const std::vector<SourceVie
                                                      const std::vector<FeatureMap>& target_features,
                                                      const FeatureMatchOptions& options = {});
 
-// Extracts the source renders' and the targets' features (two extract calls: the renders as one
-// multi-view set, the targets as another) and corresponds them.
+// The source renders' features as one multi-view set (what match_features_with extracts, for
+// callers that reuse them across targets).
+std::vector<FeatureMap> extract_source_features(const FeatureExtractor& extractor,
+                                                const std::vector<SourceView>& sources);
+
+// Extracts the targets' features (and the source renders', unless `source_features` gives them:
+// one map per source view, from the same extractor) and corresponds them.
 std::vector<ViewCorrespondences> match_features_with(const FeatureExtractor& extractor,
                                                      const std::vector<SourceView>& sources,
                                                      const std::vector<TargetView>& targets,
                                                      const SourceGeometry& geometry,
-                                                     const FeatureMatchOptions& options = {});
+                                                     const FeatureMatchOptions& options = {},
+                                                     const std::vector<FeatureMap>* source_features = nullptr);
 
 }  // namespace a3d::keypoints

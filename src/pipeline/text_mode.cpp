@@ -22,6 +22,9 @@ struct PreparedSource {
   std::vector<render::ViewImages> renders;
   std::vector<keypoints::SourceView> source_views;
   keypoints::SourceGeometry geometry;
+  // The renders' feature maps when the job's keypoint method is `features` (else null): extracted
+  // once here, reused by every target prompt.
+  std::shared_ptr<const std::vector<keypoints::FeatureMap>> source_features;
   at::Tensor camera_vectors;  // [V, 16]
   at::Tensor latents;         // [V, 4, h, w]
   at::Tensor source_context, negative_context;
@@ -49,6 +52,8 @@ size_t count_bytes(const PreparedSource& s) {
   for (const auto& v : s.source_views)
     n += mat_bytes(v.colour) + mat_bytes(v.mask) + mat_bytes(v.triangle_ids) + mat_bytes(v.barycentrics);
   n += s.geometry.vertices.size() * sizeof(Eigen::Vector3f) + s.geometry.indices.size() * sizeof(uint32_t);
+  if (s.source_features)
+    for (const auto& map : *s.source_features) n += map.data.size() * sizeof(float);
   return n;
 }
 
@@ -75,9 +80,22 @@ class Fingerprint {
   uint64_t h_ = 1469598103934665603ull;
 };
 
+// The extractor whose source features a prepared source holds, or null when the job's keypoint
+// method is not `features`.
+const keypoints::FeatureExtractor* source_feature_extractor(const ArticulateOptions& o,
+                                                            const keypoints::KeypointModels& models) {
+  if (!models.features) return nullptr;  // also when `features` is requested: the keypoint stage says so
+  return keypoints::choose_method(o.keypoints, models).method == keypoints::Method::kFeatures ? models.features.get()
+                                                                                             : nullptr;
+}
+
 std::string cache_key(const diffusion::MvDreamModel& model, const asset::Asset& asset,
-                      const ArticulateOptions& o, const TextModeOptions& t, const std::string& source_prompt) {
+                      const ArticulateOptions& o, const TextModeOptions& t, const std::string& source_prompt,
+                      const keypoints::FeatureExtractor* features) {
   Fingerprint f;
+  // The extractor object and what it computes (an entry's source features come from it).
+  f.value(reinterpret_cast<uintptr_t>(features));
+  f.text(features ? features->describe() : "");
   f.text(asset.content_hash);
   f.vector(asset.mesh.positions);
   f.vector(asset.mesh.indices);
@@ -237,9 +255,11 @@ std::shared_ptr<const PreparedSource> prepare_source(render::Renderer& renderer,
                                                      const asset::Asset& asset, const ArticulateOptions& o,
                                                      const TextModeOptions& t, const std::string& source_prompt,
                                                      ArticulationCache* cache, const CancellationToken& cancel,
+                                                     const keypoints::KeypointModels& keypoint_models,
                                                      const JobPlan& plan, const SourceStages& stages,
                                                      std::vector<StageTiming>& timings, bool* hit) {
-  const std::string key = cache_key(model, asset, o, t, source_prompt);
+  const keypoints::FeatureExtractor* features = source_feature_extractor(o, keypoint_models);
+  const std::string key = cache_key(model, asset, o, t, source_prompt, features);
   if (cache) {
     if (auto found = cache->find(key)) {
       *hit = true;
@@ -272,6 +292,13 @@ std::shared_ptr<const PreparedSource> prepare_source(render::Renderer& renderer,
     s->latents = diffusion::encode_views(rsactrl, to_model_images(s->renders));
   });
   cancel.throw_if_cancelled("articulate");
+  if (features) {
+    s->source_features = run_stage("source features", timings, [&] {
+      return std::make_shared<const std::vector<keypoints::FeatureMap>>(
+          keypoints::extract_source_features(*features, s->source_views));
+    });
+    cancel.throw_if_cancelled("articulate");
+  }
 
   if (t.rsactrl.depth_mode != diffusion::DepthMode::kSearch) {
     plan.report(stages.inversion, 0, fmt::format("inverting with \"{}\"", source_prompt));
@@ -378,8 +405,10 @@ void generate_and_pose(render::Renderer& renderer, const diffusion::MvDreamModel
                diffusion::to_string(m.depth_mode));
 
   const std::vector<keypoints::TargetView> targets = to_target_views(target_images);
-  pose_to_targets(renderer, asset, source.source_views, source.geometry, targets, o, keypoint_models, cancel, plan,
-                  stages.tail, job);
+  ArticulateOptions with_source_features = o;
+  with_source_features.keypoints.source_features = source.source_features;
+  pose_to_targets(renderer, asset, source.source_views, source.geometry, targets, with_source_features,
+                  keypoint_models, cancel, plan, stages.tail, job);
 }
 
 void add_timings(std::vector<StageTiming>& into, const std::vector<StageTiming>& from) {
@@ -396,10 +425,10 @@ std::shared_ptr<const keypoints::FeatureExtractor> resident_feature_extractor(co
   keypoints::DiffusionFeatureOptions o;
   o.input_size = model_image_size(model);
   o.grid = std::max(8, o.input_size / 4);
-  const int layers = model.unet().num_self_attention_layers();
-  constexpr int kDiftLayer = 9;
-  if (layers < 16) o.layers = {std::max(0, layers - 4), layers - 1};
-  else o.layers = {kDiftLayer};
+  // DIFT's tap (keypoints-spec §3.4): the output of output_blocks[5]; a smaller config with fewer
+  // decoder blocks reads its last one. decoder_features stops the pass there.
+  constexpr int kDiftBlock = 5;
+  o.output_blocks = {std::min(kDiftBlock, model.unet().num_output_blocks() - 1)};
   return std::make_shared<keypoints::DiffusionFeatureExtractor>(model.unet(), model.vae(), model.config().schedule,
                                                                 model.encode_prompts({""}), o);
 }
@@ -517,7 +546,7 @@ MultiPromptResult articulate_prompts(render::Renderer& renderer, const diffusion
   std::vector<StageTiming> source_timings;
   bool hit = false;
   const auto source = prepare_source(renderer, model, rsactrl, asset, options, text_options, source_prompt, used,
-                                     cancel, plan, source_stages, source_timings, &hit);
+                                     cancel, keypoint_models, plan, source_stages, source_timings, &hit);
   std::vector<asset::Pose> poses;
   for (size_t i = 0; i < target_prompts.size(); ++i) {
     TextArticulateResult seed;

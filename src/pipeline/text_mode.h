@@ -101,7 +101,8 @@ struct TextModeMetrics {
 };
 
 struct TextArticulateResult {
-  // timings: "render", "encode" and "inversion" on a miss (absent on a cache hit), then
+  // timings: "render", "encode", "source features" (keypoint method `features` only) and
+  // "inversion" on a miss (absent on a cache hit), then
   // "articulation", "decode", "keypoints", "solve", "save". targets: the generated views (RGB8).
   ArticulateResult job;
   TextModeMetrics text;

@@ -156,6 +156,19 @@ TEST(DiffusionFeatures, IdenticalSourceAndTargetMatchThemselves) {
     EXPECT_NEAR(c.confidence, 1.0f, 1e-4f);
   }
   EXPECT_GE(checked, 14);
+
+  // Source features extracted once and passed in give exactly the same correspondences; a wrong
+  // count of them is refused.
+  const std::vector<FeatureMap> source_features = extract_source_features(*ex, {s});
+  const auto reused = match_features_with(*ex, {s}, {{colour, mask}}, {}, o, &source_features);
+  ASSERT_EQ(reused.size(), 1u);
+  ASSERT_EQ(reused[0].pairs.size(), views[0].pairs.size());
+  for (size_t i = 0; i < reused[0].pairs.size(); ++i) {
+    EXPECT_EQ(reused[0].pairs[i].source_px, views[0].pairs[i].source_px);
+    EXPECT_EQ(reused[0].pairs[i].target_px, views[0].pairs[i].target_px);
+  }
+  const std::vector<FeatureMap> two = {source_features[0], source_features[0]};
+  EXPECT_THROW(match_features_with(*ex, {s}, {{colour, mask}}, {}, o, &two), Error);
 }
 
 TEST(DiffusionFeatures, BadConfigurationIsRejected) {

@@ -134,6 +134,40 @@ TEST_F(TextModeTest, SecondPromptReusesTheInversion) {
   EXPECT_EQ(second.job.contact_sheet.rows, 4 * 128);
 }
 
+// Forwards to a real extractor and counts the calls.
+class CountingExtractor : public keypoints::FeatureExtractor {
+ public:
+  explicit CountingExtractor(std::shared_ptr<const keypoints::FeatureExtractor> inner) : inner_(std::move(inner)) {}
+  std::vector<keypoints::FeatureMap> extract(const std::vector<cv::Mat>& images,
+                                             const std::vector<render::Camera>& cameras) const override {
+    ++calls;
+    return inner_->extract(images, cameras);
+  }
+  std::string describe() const override { return inner_->describe(); }
+  mutable int calls = 0;
+
+ private:
+  std::shared_ptr<const keypoints::FeatureExtractor> inner_;
+};
+
+TEST_F(TextModeTest, SourceFeaturesAreExtractedOncePerAsset) {
+  const auto counting = std::make_shared<CountingExtractor>(keypoint_models_->features);
+  keypoints::KeypointModels models;
+  models.features = counting;
+  ArticulationCache cache;
+  const MultiPromptResult result =
+      articulate_prompts(*renderer_, *model_, *asset_, {"a quadruped sitting", "a quadruped lying down"}, options(),
+                         text_options(), &cache, models);
+  // The renders once, then each prompt's targets once.
+  EXPECT_EQ(counting->calls, 3);
+  EXPECT_TRUE(has_stage(result.prompts[0].job, "source features"));
+  EXPECT_FALSE(has_stage(result.prompts[1].job, "source features"));
+  EXPECT_GT(result.prompts[1].job.correspondences.total_pairs(), 0u);
+  // A later job on the same asset reuses them from the cache too.
+  articulate_prompt(*renderer_, *model_, *asset_, "a quadruped jumping", options(), text_options(), &cache, models);
+  EXPECT_EQ(counting->calls, 4);
+}
+
 TEST_F(TextModeTest, SeveralPromptsShareOneInversionAndOneClip) {
   EventLog events;
   const MultiPromptResult result =
