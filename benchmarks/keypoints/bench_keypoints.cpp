@@ -84,15 +84,9 @@ std::vector<keypoints::ViewCorrespondences> timed(benchmark::State& state, Fn fn
 }
 
 void report(benchmark::State& state, const test::RenderPair& p, const std::vector<keypoints::ViewCorrespondences>& views) {
-  double pairs = 0, inliers = 0;
-  for (const auto& v : views)
-    for (const auto& c : v.pairs) {
-      ++pairs;
-      const auto truth = test::true_target_position(p, v.view, c.surface);
-      if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
-    }
-  state.counters["matches_per_view"] = pairs / views.size();
-  state.counters["inlier_ratio"] = pairs > 0 ? inliers / pairs : 0.0;
+  const test::InlierCount count = test::count_inliers(p, views);
+  state.counters["matches_per_view"] = double(count.matches) / views.size();
+  state.counters["inlier_ratio"] = count.ratio();
 }
 
 // The per-view target: at least 50 matches and 80 % of them within 3 px.
