@@ -81,21 +81,11 @@ TEST_F(ClassicalOnRenders, GuidedMatchingMultipliesTheVerifiedMatchesAtAHighInli
   const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/CesiumMan.glb")), "", 0.6f);
   ClassicalOptions verified_only;
   verified_only.guided.rounds = 0;
-  const auto count_and_ratio = [&](const std::vector<ViewCorrespondences>& views) {
-    double inliers = 0, total = 0;
-    for (const auto& v : views)
-      for (const auto& c : v.pairs) {
-        ++total;
-        const auto truth = test::true_target_position(p, v.view, c.surface);
-        if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
-      }
-    return std::pair{total, total > 0 ? inliers / total : 0.0};
-  };
-  const auto [before, before_ratio] = count_and_ratio(match_classical(p.sources, p.targets, p.geometry, verified_only));
-  const auto [after, after_ratio] = count_and_ratio(match_classical(p.sources, p.targets, p.geometry));
-  EXPECT_GT(after, 2.0 * before);
-  EXPECT_GE(after_ratio, 0.9);
-  EXPECT_GT(before_ratio, 0.9);
+  const auto before = test::count_inliers(p, match_classical(p.sources, p.targets, p.geometry, verified_only));
+  const auto after = test::count_inliers(p, match_classical(p.sources, p.targets, p.geometry));
+  EXPECT_GT(after.matches, 2 * before.matches);
+  EXPECT_GE(after.ratio(), 0.9);
+  EXPECT_GT(before.ratio(), 0.9);
 }
 
 TEST_F(ClassicalOnRenders, LocalVerificationRaisesTheInlierRatioOnTheKhronosFox) {
@@ -103,16 +93,7 @@ TEST_F(ClassicalOnRenders, LocalVerificationRaisesTheInlierRatioOnTheKhronosFox)
   const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/Fox.glb")), "Walk", 0.3f);
   ClassicalOptions unverified;
   unverified.verify_locally = false;
-  const auto fraction = [&](const std::vector<ViewCorrespondences>& views) {
-    double inliers = 0, total = 0;
-    for (const auto& v : views)
-      for (const auto& c : v.pairs) {
-        ++total;
-        const auto truth = test::true_target_position(p, v.view, c.surface);
-        if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
-      }
-    return total > 0 ? inliers / total : 0.0;
-  };
+  const auto fraction = [&](const std::vector<ViewCorrespondences>& views) { return test::count_inliers(p, views).ratio(); };
   const auto before = match_classical(p.sources, p.targets, p.geometry, unverified);
   const auto after = match_classical(p.sources, p.targets, p.geometry);
   EXPECT_GE(fraction(after), 0.85);

@@ -54,4 +54,16 @@ std::optional<Eigen::Vector2f> true_target_position(const RenderPair& pair, int 
   return px;
 }
 
+InlierCount count_inliers(const RenderPair& pair, const std::vector<keypoints::ViewCorrespondences>& views,
+                          float tolerance_px) {
+  InlierCount count;
+  for (const auto& v : views)
+    for (const auto& c : v.pairs) {
+      ++count.matches;
+      const auto truth = true_target_position(pair, v.view, c.surface);
+      if (truth && (*truth - c.target_px).norm() <= tolerance_px) ++count.inliers;
+    }
+  return count;
+}
+
 }  // namespace a3d::test

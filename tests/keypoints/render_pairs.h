@@ -36,4 +36,12 @@ RenderPair make_render_pair(render::Renderer& renderer, asset::Asset asset, cons
 std::optional<Eigen::Vector2f> true_target_position(const RenderPair& pair, int view,
                                                     const asset::SurfacePoint& point);
 
+// Matches over all views, and how many lie within `tolerance_px` of their true target position.
+struct InlierCount {
+  size_t matches = 0, inliers = 0;
+  double ratio() const { return matches > 0 ? double(inliers) / double(matches) : 0.0; }
+};
+InlierCount count_inliers(const RenderPair& pair, const std::vector<keypoints::ViewCorrespondences>& views,
+                          float tolerance_px = 3.0f);
+
 }  // namespace a3d::test
