@@ -99,7 +99,7 @@ int run_one_pass(render::Renderer& renderer, const diffusion::MvDreamModel& mode
   extra /= (n - 1);
   art /= (n - 1);
   std::printf("\nmeasured, %d inversion + %d articulation steps: one prompt uncached %.1f s (source side %.1f s: "
-              "render, encode, source features, inversion); each further prompt %.1f s (mean of prompts 1..%d)\n",
+              "render, encode, source keypoints, inversion); each further prompt %.1f s (mean of prompts 1..%d)\n",
               steps, steps, one, one - extra, extra, n - 1);
   // Inversion and articulation run `steps` UNet calls each (the articulation is time-shifted but
   // full length); scale those two stages linearly to 50 steps.

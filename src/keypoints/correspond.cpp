@@ -86,6 +86,15 @@ MethodChoice choose_method(const CorrespondenceRequest& request, const KeypointM
           "auto: " + why + " and no feature extractor; classical " + (akaze ? "AKAZE" : "SIFT") + " matcher"};
 }
 
+SourceKeypoints source_keypoints(const std::vector<SourceView>& sources, const CorrespondenceRequest& request,
+                                 const KeypointModels& models) {
+  SourceKeypoints out;
+  out.method = choose_method(request, models).method;
+  if (out.method == Method::kFeatures) out.features = extract_source_features(*models.features, sources);
+  if (out.method == Method::kSuperAnimal) out.superanimal = detect_source_keypoints(*models.superanimal, sources);
+  return out;
+}
+
 CorrespondenceResult find_correspondences(const std::vector<SourceView>& sources, const std::vector<TargetView>& targets,
                                           const SourceGeometry& geometry, const CorrespondenceRequest& request,
                                           const KeypointModels& models) {
@@ -94,13 +103,18 @@ CorrespondenceResult find_correspondences(const std::vector<SourceView>& sources
   CorrespondenceResult result;
   result.method = choice.method;
   result.reason = choice.reason;
+  const SourceKeypoints* given = request.source.get();
+  if (given && given->method != choice.method)
+    invalid_argument("correspondences: the given source keypoints are for method {}, the request runs {}",
+                     to_string(given->method), to_string(choice.method));
   switch (choice.method) {
     case Method::kSuperAnimal:
-      result.views = match_superanimal(*models.superanimal, sources, targets, geometry, request.superanimal);
+      result.views = match_superanimal(*models.superanimal, sources, targets, geometry, request.superanimal,
+                                       given ? &given->superanimal : nullptr);
       break;
     case Method::kFeatures:
       result.views = match_features_with(*models.features, sources, targets, geometry, request.features,
-                                         request.source_features.get());
+                                         given ? &given->features : nullptr);
       break;
     default: result.views = match_classical(sources, targets, geometry, request.classical); break;
   }

@@ -19,6 +19,15 @@ struct KeypointModels {
   std::shared_ptr<const FeatureExtractor> features;
 };
 
+// The per-asset half of a correspondence request: the renders' feature maps (method features) or
+// SuperAnimal detections (method superanimal), one per source view, from `models`. The classical
+// matcher keeps nothing here: its detection on the renders is part of its per-pair matching.
+struct SourceKeypoints {
+  Method method = Method::kClassical;
+  std::vector<FeatureMap> features;
+  std::vector<KeypointSet> superanimal;
+};
+
 struct CorrespondenceRequest {
   Method method = Method::kAuto;
   // What the asset is, if the caller knows ("fox", "horse", "quadruped", "bird"); used by `auto`
@@ -28,10 +37,9 @@ struct CorrespondenceRequest {
   ClassicalOptions classical;
   SuperAnimalPairingOptions superanimal;
   FeatureMatchOptions features;
-  // The source renders' feature maps from models.features (one per view), when the caller already
-  // has them: the pipeline extracts them once per asset and reuses them for every target. Null:
-  // extracted here.
-  std::shared_ptr<const std::vector<FeatureMap>> source_features;
+  // What the source renders yield for the chosen method, when the caller already has it (the
+  // pipeline computes it once per asset and reuses it for every target); null: computed here.
+  std::shared_ptr<const SourceKeypoints> source;
 };
 
 struct MethodChoice {
@@ -43,6 +51,10 @@ struct MethodChoice {
 // features when the extractor is loaded, else the classical matcher. An explicit method whose
 // model is not loaded is an error (kFailedPrecondition), not a silent fallback.
 MethodChoice choose_method(const CorrespondenceRequest& request, const KeypointModels& models);
+
+// Computes the source side of `request` for the method choose_method picks (nothing for classical).
+SourceKeypoints source_keypoints(const std::vector<SourceView>& sources, const CorrespondenceRequest& request,
+                                 const KeypointModels& models);
 
 // Heuristic from the rig and the name: a skeleton with four leg chains (joint names mentioning
 // leg/thigh/paw/hoof/foot on front/back or left/right sides) or a known four-legged category.

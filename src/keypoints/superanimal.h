@@ -150,11 +150,17 @@ std::vector<ViewCorrespondences> pair_superanimal(const std::vector<SourceView>&
                                                   const std::vector<KeypointSet>& target_sets,
                                                   const SuperAnimalPairingOptions& options = {});
 
-// Detect on all 2·V images in one batch and pair them.
+// The source renders' detections (what match_superanimal detects, for callers that reuse them).
+std::vector<KeypointSet> detect_source_keypoints(const SuperAnimalDetector& detector,
+                                                 const std::vector<SourceView>& sources);
+
+// Detect on all 2·V images in one batch (or only on the targets when `source_sets` gives the
+// renders' detections, one per source view) and pair them.
 std::vector<ViewCorrespondences> match_superanimal(const SuperAnimalDetector& detector,
                                                    const std::vector<SourceView>& sources,
                                                    const std::vector<TargetView>& targets,
                                                    const SourceGeometry& geometry,
-                                                   const SuperAnimalPairingOptions& options = {});
+                                                   const SuperAnimalPairingOptions& options = {},
+                                                   const std::vector<KeypointSet>* source_sets = nullptr);
 
 }  // namespace a3d::keypoints

@@ -193,16 +193,28 @@ std::vector<KeypointSet> SuperAnimalDetector::detect(const std::vector<cv::Mat>&
   return sets;
 }
 
+std::vector<KeypointSet> detect_source_keypoints(const SuperAnimalDetector& detector,
+                                                 const std::vector<SourceView>& sources) {
+  std::vector<cv::Mat> images, masks;
+  for (const SourceView& s : sources) images.push_back(s.colour), masks.push_back(s.mask);
+  return detector.detect(images, masks);
+}
+
 std::vector<ViewCorrespondences> match_superanimal(const SuperAnimalDetector& detector,
                                                    const std::vector<SourceView>& sources,
                                                    const std::vector<TargetView>& targets,
                                                    const SourceGeometry& geometry,
-                                                   const SuperAnimalPairingOptions& options) {
+                                                   const SuperAnimalPairingOptions& options,
+                                                   const std::vector<KeypointSet>* source_sets) {
   validate_views(sources, targets);
+  if (source_sets && source_sets->size() != sources.size())
+    invalid_argument("superanimal: {} source detections for {} source views", source_sets->size(), sources.size());
   std::vector<cv::Mat> images, masks;
-  for (const SourceView& s : sources) images.push_back(s.colour), masks.push_back(s.mask);
+  if (!source_sets)
+    for (const SourceView& s : sources) images.push_back(s.colour), masks.push_back(s.mask);
   for (size_t v = 0; v < targets.size(); ++v) images.push_back(targets[v].image), masks.push_back(target_mask(targets[v], v));
   const std::vector<KeypointSet> all = detector.detect(images, masks);
+  if (source_sets) return pair_superanimal(sources, targets, geometry, *source_sets, all, options);
   const std::vector<KeypointSet> src(all.begin(), all.begin() + sources.size());
   const std::vector<KeypointSet> tgt(all.begin() + sources.size(), all.end());
   return pair_superanimal(sources, targets, geometry, src, tgt, options);

@@ -22,9 +22,9 @@ struct PreparedSource {
   std::vector<render::ViewImages> renders;
   std::vector<keypoints::SourceView> source_views;
   keypoints::SourceGeometry geometry;
-  // The renders' feature maps when the job's keypoint method is `features` (else null): extracted
-  // once here, reused by every target prompt.
-  std::shared_ptr<const std::vector<keypoints::FeatureMap>> source_features;
+  // The renders' feature maps or SuperAnimal detections for the job's keypoint method (null for the
+  // classical matcher): computed once here, reused by every target prompt.
+  std::shared_ptr<const keypoints::SourceKeypoints> source_keypoints;
   at::Tensor camera_vectors;  // [V, 16]
   at::Tensor latents;         // [V, 4, h, w]
   at::Tensor source_context, negative_context;
@@ -52,8 +52,10 @@ size_t count_bytes(const PreparedSource& s) {
   for (const auto& v : s.source_views)
     n += mat_bytes(v.colour) + mat_bytes(v.mask) + mat_bytes(v.triangle_ids) + mat_bytes(v.barycentrics);
   n += s.geometry.vertices.size() * sizeof(Eigen::Vector3f) + s.geometry.indices.size() * sizeof(uint32_t);
-  if (s.source_features)
-    for (const auto& map : *s.source_features) n += map.data.size() * sizeof(float);
+  if (s.source_keypoints) {
+    for (const auto& map : s.source_keypoints->features) n += map.data.size() * sizeof(float);
+    n += s.source_keypoints->superanimal.size() * sizeof(keypoints::KeypointSet);
+  }
   return n;
 }
 
@@ -80,22 +82,31 @@ class Fingerprint {
   uint64_t h_ = 1469598103934665603ull;
 };
 
-// The extractor whose source features a prepared source holds, or null when the job's keypoint
-// method is not `features`.
-const keypoints::FeatureExtractor* source_feature_extractor(const ArticulateOptions& o,
-                                                            const keypoints::KeypointModels& models) {
-  if (!models.features) return nullptr;  // also when `features` is requested: the keypoint stage says so
-  return keypoints::choose_method(o.keypoints, models).method == keypoints::Method::kFeatures ? models.features.get()
-                                                                                             : nullptr;
+// Whether a prepared source keeps the renders' keypoint data, and for which method: features and
+// SuperAnimal do (a network pass over the renders), the classical matcher does not.
+keypoints::Method cached_keypoint_method(const ArticulateOptions& o, const keypoints::KeypointModels& models) {
+  try {
+    return keypoints::choose_method(o.keypoints, models).method;
+  } catch (const Error&) {
+    return keypoints::Method::kClassical;  // e.g. `features` without an extractor: the keypoint stage says so
+  }
 }
 
 std::string cache_key(const diffusion::MvDreamModel& model, const asset::Asset& asset,
                       const ArticulateOptions& o, const TextModeOptions& t, const std::string& source_prompt,
-                      const keypoints::FeatureExtractor* features) {
+                      const keypoints::KeypointModels& keypoint_models) {
   Fingerprint f;
-  // The extractor object and what it computes (an entry's source features come from it).
-  f.value(reinterpret_cast<uintptr_t>(features));
-  f.text(features ? features->describe() : "");
+  // The keypoint method and the network an entry's source keypoints come from.
+  const keypoints::Method method = cached_keypoint_method(o, keypoint_models);
+  f.value(method);
+  if (method == keypoints::Method::kFeatures) {
+    f.value(reinterpret_cast<uintptr_t>(keypoint_models.features.get()));
+    f.text(keypoint_models.features->describe());
+  }
+  if (method == keypoints::Method::kSuperAnimal) {
+    f.value(reinterpret_cast<uintptr_t>(keypoint_models.superanimal.get()));
+    f.text(keypoint_models.superanimal->path());
+  }
   f.text(asset.content_hash);
   f.vector(asset.mesh.positions);
   f.vector(asset.mesh.indices);
@@ -258,8 +269,7 @@ std::shared_ptr<const PreparedSource> prepare_source(render::Renderer& renderer,
                                                      const keypoints::KeypointModels& keypoint_models,
                                                      const JobPlan& plan, const SourceStages& stages,
                                                      std::vector<StageTiming>& timings, bool* hit) {
-  const keypoints::FeatureExtractor* features = source_feature_extractor(o, keypoint_models);
-  const std::string key = cache_key(model, asset, o, t, source_prompt, features);
+  const std::string key = cache_key(model, asset, o, t, source_prompt, keypoint_models);
   if (cache) {
     if (auto found = cache->find(key)) {
       *hit = true;
@@ -292,10 +302,10 @@ std::shared_ptr<const PreparedSource> prepare_source(render::Renderer& renderer,
     s->latents = diffusion::encode_views(rsactrl, to_model_images(s->renders));
   });
   cancel.throw_if_cancelled("articulate");
-  if (features) {
-    s->source_features = run_stage("source features", timings, [&] {
-      return std::make_shared<const std::vector<keypoints::FeatureMap>>(
-          keypoints::extract_source_features(*features, s->source_views));
+  if (cached_keypoint_method(o, keypoint_models) != keypoints::Method::kClassical) {
+    s->source_keypoints = run_stage("source keypoints", timings, [&] {
+      return std::make_shared<const keypoints::SourceKeypoints>(
+          keypoints::source_keypoints(s->source_views, o.keypoints, keypoint_models));
     });
     cancel.throw_if_cancelled("articulate");
   }
@@ -405,9 +415,9 @@ void generate_and_pose(render::Renderer& renderer, const diffusion::MvDreamModel
                diffusion::to_string(m.depth_mode));
 
   const std::vector<keypoints::TargetView> targets = to_target_views(target_images);
-  ArticulateOptions with_source_features = o;
-  with_source_features.keypoints.source_features = source.source_features;
-  pose_to_targets(renderer, asset, source.source_views, source.geometry, targets, with_source_features,
+  ArticulateOptions with_source_keypoints = o;
+  with_source_keypoints.keypoints.source = source.source_keypoints;
+  pose_to_targets(renderer, asset, source.source_views, source.geometry, targets, with_source_keypoints,
                   keypoint_models, cancel, plan, stages.tail, job);
 }
 

@@ -101,7 +101,7 @@ struct TextModeMetrics {
 };
 
 struct TextArticulateResult {
-  // timings: "render", "encode", "source features" (keypoint method `features` only) and
+  // timings: "render", "encode", "source keypoints" (methods features and superanimal) and
   // "inversion" on a miss (absent on a cache hit), then
   // "articulation", "decode", "keypoints", "solve", "save". targets: the generated views (RGB8).
   ArticulateResult job;

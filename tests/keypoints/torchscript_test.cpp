@@ -13,6 +13,7 @@
 #include "core/error.h"
 #include "keypoints/features_torch.h"
 #include "keypoints/superanimal.h"
+#include "render/camera.h"
 #include "support/test_support.h"
 
 namespace a3d::keypoints {
@@ -102,6 +103,41 @@ TEST_F(SuperAnimalFixture, DetectMapsCropKeypointsBackIntoTheImage) {
     EXPECT_GE(d.px.x(), 100.0f);
     EXPECT_LE(d.px.x(), 612.0f);
   }
+}
+
+// The renders' detections computed once and handed in give exactly the pairs of a joint run; a
+// wrong count of them is refused.
+TEST_F(SuperAnimalFixture, PrecomputedSourceDetectionsGiveTheSamePairs) {
+  const auto crop_bytes = read_bytes(fixture("reference_crop.rgb"));
+  cv::Mat image(256, 256, CV_8UC3);
+  std::memcpy(image.data, crop_bytes.data(), crop_bytes.size());
+  const cv::Mat mask(256, 256, CV_8UC1, cv::Scalar(255));
+  SourceView s;
+  s.colour = image;
+  s.mask = mask;
+  s.triangle_ids = cv::Mat(256, 256, CV_32SC1, cv::Scalar(0));
+  s.barycentrics = cv::Mat(256, 256, CV_32FC2, cv::Scalar(0.3f, 0.3f));
+  s.camera = render::reference_views(1, 256)[0];
+  cv::Mat shifted;
+  const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0, 4, 0, 1, 2);
+  cv::warpAffine(image, shifted, shift, image.size());
+  const std::vector<TargetView> targets = {{shifted, mask}};
+  SuperAnimalPairingOptions o;
+  o.min_score = 0.0f;  // random weights: keep every keypoint so the comparison has pairs to compare
+  const auto joint = match_superanimal(*detector_, {s}, targets, {}, o);
+  const std::vector<KeypointSet> sets = detect_source_keypoints(*detector_, {s});
+  const auto reused = match_superanimal(*detector_, {s}, targets, {}, o, &sets);
+  ASSERT_EQ(joint.size(), 1u);
+  ASSERT_EQ(reused.size(), 1u);
+  ASSERT_GT(joint[0].pairs.size(), 0u);
+  ASSERT_EQ(reused[0].pairs.size(), joint[0].pairs.size());
+  for (size_t i = 0; i < joint[0].pairs.size(); ++i) {
+    EXPECT_EQ(reused[0].pairs[i].source_px, joint[0].pairs[i].source_px);
+    EXPECT_EQ(reused[0].pairs[i].target_px, joint[0].pairs[i].target_px);
+    EXPECT_EQ(reused[0].pairs[i].confidence, joint[0].pairs[i].confidence);
+  }
+  const std::vector<KeypointSet> two = {sets[0], sets[0]};
+  EXPECT_THROW(match_superanimal(*detector_, {s}, targets, {}, o, &two), Error);
 }
 
 TEST(SuperAnimalLoading, ResNetContractDecodesWithLocref) {

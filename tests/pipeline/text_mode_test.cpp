@@ -150,7 +150,7 @@ class CountingExtractor : public keypoints::FeatureExtractor {
   std::shared_ptr<const keypoints::FeatureExtractor> inner_;
 };
 
-TEST_F(TextModeTest, SourceFeaturesAreExtractedOncePerAsset) {
+TEST_F(TextModeTest, SourceKeypointsAreComputedOncePerAsset) {
   const auto counting = std::make_shared<CountingExtractor>(keypoint_models_->features);
   keypoints::KeypointModels models;
   models.features = counting;
@@ -160,8 +160,8 @@ TEST_F(TextModeTest, SourceFeaturesAreExtractedOncePerAsset) {
                          text_options(), &cache, models);
   // The renders once, then each prompt's targets once.
   EXPECT_EQ(counting->calls, 3);
-  EXPECT_TRUE(has_stage(result.prompts[0].job, "source features"));
-  EXPECT_FALSE(has_stage(result.prompts[1].job, "source features"));
+  EXPECT_TRUE(has_stage(result.prompts[0].job, "source keypoints"));
+  EXPECT_FALSE(has_stage(result.prompts[1].job, "source keypoints"));
   EXPECT_GT(result.prompts[1].job.correspondences.total_pairs(), 0u);
   // A later job on the same asset reuses them from the cache too.
   articulate_prompt(*renderer_, *model_, *asset_, "a quadruped jumping", options(), text_options(), &cache, models);
