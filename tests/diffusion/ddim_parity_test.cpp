@@ -51,7 +51,11 @@ TEST(Schedule, DdimTablesMatchReference) {
   // S = 30 does not divide 1000: the reference keeps 31 entries.
   EXPECT_EQ(DdimSchedule::make(s, 30).size(), 31u);
   EXPECT_THROW(DdimSchedule::make(s, 0), Error);
-  EXPECT_THROW(DdimSchedule::make(s, 1000), Error);  // would step to t = 1000
+  // The reference would index ā at t = 1000 and fail; the one definition of τ drops that entry.
+  const DdimSchedule all = DdimSchedule::make(s, 1000);
+  EXPECT_EQ(all.size(), 999u);
+  EXPECT_EQ(all.timesteps.back(), 999);
+  EXPECT_THROW(DdimSchedule::make(s, 1001), Error);
 }
 
 TEST(Schedule, TimestepEmbeddingsMatchReference) {
