@@ -62,6 +62,32 @@ std::vector<pb::RenderedView> views_of(const StreamOutcome& out) {
   return views;
 }
 
+// How a posed GLB from the server differs from the Fox it was given, both in their rest pose
+// (the posed GLB bakes the solved pose into its nodes).
+struct PoseChange {
+  size_t joints = 0, rest_joints = 0, vertices = 0, rest_vertices = 0;
+  double max_vertex_move = 0, rest_diagonal = 0;
+};
+
+PoseChange change_from_fox_rest(const std::string& glb) {
+  const asset::Asset posed = asset::load_asset_bytes(
+      {reinterpret_cast<const uint8_t*>(glb.data()), glb.size()}, "posed.glb");
+  const std::string bytes = fox_bytes();
+  const asset::Asset rest = asset::load_asset_bytes(
+      {reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()}, "Fox.glb");
+  const auto posed_vertices = asset::posed_vertices(posed, asset::rest_pose(posed.tree));
+  const auto rest_vertices = asset::posed_vertices(rest, asset::rest_pose(rest.tree));
+  PoseChange c;
+  c.joints = posed.skeleton.joints.size();
+  c.rest_joints = rest.skeleton.joints.size();
+  c.vertices = posed_vertices.size();
+  c.rest_vertices = rest_vertices.size();
+  c.rest_diagonal = asset::bounds(rest_vertices).diagonal();
+  for (size_t i = 0; i < std::min(posed_vertices.size(), rest_vertices.size()); ++i)
+    c.max_vertex_move = std::max(c.max_vertex_move, static_cast<double>((posed_vertices[i] - rest_vertices[i]).norm()));
+  return c;
+}
+
 pb::JobResult fetch_result(pb::Articulate3D::Stub& stub, const std::string& id) {
   grpc::ClientContext context;
   pb::GetResultRequest request;
@@ -332,20 +358,10 @@ TEST(ModelStages, ArticulateToAClipFrameReturnsAPosedGlbAndMetrics) {
   EXPECT_TRUE(result.metrics().count("mpjpe_percent"));
 
   // The posed GLB loads as the same rig, and its pose is not the rest pose.
-  const std::string& glb = result.posed_glb();
-  const asset::Asset posed = asset::load_asset_bytes(
-      {reinterpret_cast<const uint8_t*>(glb.data()), glb.size()}, "posed.glb");
-  const std::string bytes = fox_bytes();
-  const asset::Asset rest = asset::load_asset_bytes(
-      {reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()}, "Fox.glb");
-  ASSERT_EQ(posed.skeleton.joints.size(), rest.skeleton.joints.size());
-  const auto posed_vertices = asset::posed_vertices(posed, asset::rest_pose(posed.tree));
-  const auto rest_vertices = asset::posed_vertices(rest, asset::rest_pose(rest.tree));
-  ASSERT_EQ(posed_vertices.size(), rest_vertices.size());
-  double moved = 0;
-  for (size_t i = 0; i < posed_vertices.size(); ++i)
-    moved = std::max(moved, static_cast<double>((posed_vertices[i] - rest_vertices[i]).norm()));
-  EXPECT_GT(moved, 1e-3 * asset::bounds(rest_vertices).diagonal());
+  const PoseChange change = change_from_fox_rest(result.posed_glb());
+  ASSERT_EQ(change.joints, change.rest_joints);
+  ASSERT_EQ(change.vertices, change.rest_vertices);
+  EXPECT_GT(change.max_vertex_move, 1e-3 * change.rest_diagonal);
 
   // Without targets the request needs text mode, which says why it cannot run here.
   pb::ArticulateRequest text = request;
@@ -389,18 +405,9 @@ TEST(ModelStages, ArticulateTextModeReusesTheInversionAndCancels) {
   EXPECT_EQ(result.metrics().at("inversion_reused"), 0);
   EXPECT_EQ(result.prompt(), "a fox sitting");
   EXPECT_EQ(result.target_views_size(), 2);
-  const asset::Asset posed = asset::load_asset_bytes(
-      {reinterpret_cast<const uint8_t*>(result.posed_glb().data()), result.posed_glb().size()}, "posed.glb");
-  const std::string bytes = fox_bytes();
-  const asset::Asset rest = asset::load_asset_bytes(
-      {reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()}, "Fox.glb");
-  const auto posed_vertices = asset::posed_vertices(posed, asset::rest_pose(posed.tree));
-  const auto rest_vertices = asset::posed_vertices(rest, asset::rest_pose(rest.tree));
-  ASSERT_EQ(posed_vertices.size(), rest_vertices.size());
-  double moved = 0;
-  for (size_t i = 0; i < posed_vertices.size(); ++i)
-    moved = std::max(moved, static_cast<double>((posed_vertices[i] - rest_vertices[i]).norm()));
-  EXPECT_GT(moved, 1e-4 * asset::bounds(rest_vertices).diagonal());
+  const PoseChange change = change_from_fox_rest(result.posed_glb());
+  ASSERT_EQ(change.vertices, change.rest_vertices);
+  EXPECT_GT(change.max_vertex_move, 1e-4 * change.rest_diagonal);
 
   // Two more prompts on the same asset in one job: no inversion runs, one result per prompt.
   pb::ArticulateRequest more = request;
