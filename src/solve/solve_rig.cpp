@@ -213,27 +213,23 @@ asset::Pose SolveRig::pose(const std::vector<Eigen::Quaterniond>& q,
   return out;
 }
 
-Eigen::Vector3d evaluate_point(const PointModel& pm, const SolveRig& rig,
-                               const Eigen::Quaterniond* rotations, bool want_jacobian,
-                               PointScratch& s) {
+namespace {
+
+// The point x = fixed + Σ_k F_k·z_k over the chain and, with want_jacobian, dx/dω_k for every
+// chain entry. `before(k)`, `after(k)` and `before_inverse(k)` give entry k's frames B_k, F_k and
+// (B_k.linear)⁻¹, however the caller keeps them (per point or shared per evaluation).
+template <typename Before, typename After, typename BeforeInverse>
+Eigen::Vector3d sum_over_chain(const PointModel& pm, const Before& before, const After& after,
+                               const BeforeInverse& before_inverse, bool want_jacobian, PointScratch& s) {
   const size_t n = pm.chain.size();
-  s.before.resize(n);
-  s.after.resize(n);
   Eigen::Vector3d x = pm.fixed;
-  const auto& free = rig.free_joints();
-  for (size_t k = 0; k < n; ++k) {
-    const int parent = pm.chain_parent[k];
-    const Affine& pre = free[pm.chain[k]].pre;
-    s.before[k] = parent >= 0 ? s.after[parent] * pre : pre;
-    s.after[k] = {s.before[k].linear * rotations[k].toRotationMatrix(), s.before[k].translation};
-  }
   if (!want_jacobian) {
-    for (size_t k = 0; k < n; ++k) x += s.after[k].apply(pm.z[k]);
+    for (size_t k = 0; k < n; ++k) x += after(k).apply(pm.z[k]);
     return x;
   }
   s.subtree.resize(n);
   for (size_t k = 0; k < n; ++k) {
-    const Eigen::Vector3d moved = s.after[k].apply(pm.z[k]);
+    const Eigen::Vector3d moved = after(k).apply(pm.z[k]);
     s.subtree[k] << moved, pm.z[k].w();
     x += moved;
   }
@@ -243,12 +239,31 @@ Eigen::Vector3d evaluate_point(const PointModel& pm, const SolveRig& rig,
   s.jac.resize(n);
   for (size_t k = 0; k < n; ++k) {
     // Subtree points are B·Exp(ω)·h + w·o, so d/dω = −A·[h]× with h = A⁻¹(Σ − w·o).
-    const Affine& b = s.before[k];
-    const Eigen::Vector3d h =
-        b.linear.inverse() * (s.subtree[k].head<3>() - s.subtree[k].w() * b.translation);
+    const Affine& b = before(k);
+    const Eigen::Vector3d h = before_inverse(k) * (s.subtree[k].head<3>() - s.subtree[k].w() * b.translation);
     s.jac[k] = -b.linear * skew(h);
   }
   return x;
+}
+
+}  // namespace
+
+Eigen::Vector3d evaluate_point(const PointModel& pm, const SolveRig& rig,
+                               const Eigen::Quaterniond* rotations, bool want_jacobian,
+                               PointScratch& s) {
+  const size_t n = pm.chain.size();
+  s.before.resize(n);
+  s.after.resize(n);
+  const auto& free = rig.free_joints();
+  for (size_t k = 0; k < n; ++k) {
+    const int parent = pm.chain_parent[k];
+    const Affine& pre = free[pm.chain[k]].pre;
+    s.before[k] = parent >= 0 ? s.after[parent] * pre : pre;
+    s.after[k] = {s.before[k].linear * rotations[k].toRotationMatrix(), s.before[k].translation};
+  }
+  return sum_over_chain(
+      pm, [&](size_t k) -> const Affine& { return s.before[k]; }, [&](size_t k) -> const Affine& { return s.after[k]; },
+      [&](size_t k) -> Eigen::Matrix3d { return s.before[k].linear.inverse(); }, want_jacobian, s);
 }
 
 Eigen::Matrix<double, 4, 3> left_plus_jacobian(const Eigen::Quaterniond& q) {
@@ -278,28 +293,10 @@ void JointFrames::update(const SolveRig& rig, const double* const* quaternions) 
 
 Eigen::Vector3d evaluate_point(const PointModel& pm, const JointFrames& frames, bool want_jacobian,
                                PointScratch& s) {
-  const size_t n = pm.chain.size();
-  Eigen::Vector3d x = pm.fixed;
-  if (!want_jacobian) {
-    for (size_t k = 0; k < n; ++k) x += frames.after[pm.chain[k]].apply(pm.z[k]);
-    return x;
-  }
-  s.subtree.resize(n);
-  for (size_t k = 0; k < n; ++k) {
-    const Eigen::Vector3d moved = frames.after[pm.chain[k]].apply(pm.z[k]);
-    s.subtree[k] << moved, pm.z[k].w();
-    x += moved;
-  }
-  for (size_t k = n; k-- > 0;)
-    if (pm.chain_parent[k] >= 0) s.subtree[pm.chain_parent[k]] += s.subtree[k];
-  s.jac.resize(n);
-  for (size_t k = 0; k < n; ++k) {
-    const int c = pm.chain[k];
-    const Affine& b = frames.before[c];
-    const Eigen::Vector3d h = frames.before_inverse[c] * (s.subtree[k].head<3>() - s.subtree[k].w() * b.translation);
-    s.jac[k] = -b.linear * skew(h);
-  }
-  return x;
+  return sum_over_chain(
+      pm, [&](size_t k) -> const Affine& { return frames.before[pm.chain[k]]; },
+      [&](size_t k) -> const Affine& { return frames.after[pm.chain[k]]; },
+      [&](size_t k) -> const Eigen::Matrix3d& { return frames.before_inverse[pm.chain[k]]; }, want_jacobian, s);
 }
 
 }  // namespace a3d::solve
