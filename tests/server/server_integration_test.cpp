@@ -517,10 +517,14 @@ TEST_F(ServerTest, SigtermDrainsHealthFlipsAndRunningJobFinishes) {
   auto ch = server->channel();
   grpc::ClientContext context;
   auto reader = stub->RunDiagnostic(&context, diagnostic(60, 20, "draining"));
+  // Signal only once the job runs: a job still queued when the drain begins is interrupted, not finished.
   pb::JobEvent event;
-  ASSERT_TRUE(reader->Read(&event));
+  bool running = false;
+  while (!running && reader->Read(&event))
+    running = event.has_state() && event.state().state() == pb::JOB_STATE_RUNNING;
+  ASSERT_TRUE(running);
   server->signal(SIGTERM);
-  ASSERT_TRUE(eventually([&] { return health(ch, "") == HealthCheckResponse::NOT_SERVING; }));
+  ASSERT_TRUE(eventually([&] { return health(ch, "") == HealthCheckResponse::NOT_SERVING; })) << server->log();
   // New work is refused while draining.
   StreamOutcome refused = run_diagnostic(*stub, diagnostic(1, 1));
   EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::UNAVAILABLE);
