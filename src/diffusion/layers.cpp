@@ -1,5 +1,7 @@
 #include "diffusion/layers.h"
 
+#include <vector>
+
 namespace a3d::diffusion {
 
 Linear Linear::take(Weights& w, const std::string& prefix, int64_t in, int64_t out, bool bias) {
@@ -9,7 +11,28 @@ Linear Linear::take(Weights& w, const std::string& prefix, int64_t in, int64_t o
   return l;
 }
 
-at::Tensor Linear::operator()(const at::Tensor& x) const { return at::linear(x, weight, bias); }
+namespace {
+
+// Below this many rows oneDNN's convolution set-up (a weight reorder per call) outweighs its faster
+// kernel, and ATen would not pick oneDNN for so small a 1×1 convolution anyway.
+constexpr int64_t kMinRowsForOneDnn = 256;
+
+}  // namespace
+
+at::Tensor Linear::operator()(const at::Tensor& x) const {
+  // f32 only: ATen sends f32 linears to the BLAS, and Debian's OpenBLAS runs at about half of what
+  // oneDNN reaches on this CPU (199 vs 407 GFLOP/s for 8192×320→1280, benchmarks/diffusion/REPORT.md).
+  // The same product as a 1×1 convolution over a channels-last view goes to oneDNN, with no copies:
+  // rows [m, in] row-major are the NHWC image [1, in, 1, m], and the output comes back as [m, out].
+  if (x.scalar_type() != at::kFloat || x.dim() < 2 || x.numel() / x.size(-1) < kMinRowsForOneDnn)
+    return at::linear(x, weight, bias);
+  const int64_t in = x.size(-1), out = weight.size(0), rows = x.numel() / in;
+  const at::Tensor image = x.contiguous().view({1, 1, rows, in}).permute({0, 3, 1, 2});
+  const at::Tensor y = at::conv2d(image, weight.view({out, in, 1, 1}), bias);
+  std::vector<int64_t> sizes = x.sizes().vec();
+  sizes.back() = out;
+  return y.permute({0, 2, 3, 1}).reshape(sizes);
+}
 
 Conv2d Conv2d::take(Weights& w, const std::string& prefix, int64_t in, int64_t out, int64_t kernel,
                     int64_t stride, int64_t padding) {
