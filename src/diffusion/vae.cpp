@@ -68,6 +68,34 @@ struct Stage {
 
 bool contains(const std::vector<int64_t>& v, int64_t x) { return std::find(v.begin(), v.end(), x) != v.end(); }
 
+// Images go through the VAE in groups whose largest activation stays about this small. Batching
+// all of them makes every activation hundreds of MB (8 × 256² decode: 268 MB per full-resolution
+// tensor), which streams through DRAM and outgrows the tensor cache; one image at a time measured
+// 2.28 s per image against 2.80 s in one batch of 8 (benchmarks/diffusion/REPORT.md).
+constexpr int64_t kActivationBudgetBytes = int64_t{64} << 20;
+
+// The largest activation of one image: at level l the blocks of level l and the resampling conv
+// from the level beside it, at (H/2^l)·(W/2^l) pixels.
+int64_t automatic_images_per_pass(const VaeConfig& c, int64_t height, int64_t width, int64_t element_bytes) {
+  int64_t largest = 0;
+  const size_t levels = c.ch_mult.size();
+  for (size_t l = 0; l < levels; ++l) {
+    const int64_t mult = std::max(c.ch_mult[l], c.ch_mult[std::min(l + 1, levels - 1)]);
+    largest = std::max(largest, c.ch * mult * (height >> l) * (width >> l) * element_bytes);
+  }
+  return std::max<int64_t>(1, kActivationBudgetBytes / std::max<int64_t>(largest, 1));
+}
+
+// Runs `pass` over groups of images along dim 0 and concatenates the results.
+template <typename Pass>
+at::Tensor in_groups(const at::Tensor& x, int64_t group, Pass&& pass) {
+  if (x.size(0) <= group) return pass(x);
+  std::vector<at::Tensor> parts;
+  for (int64_t start = 0; start < x.size(0); start += group)
+    parts.push_back(pass(x.narrow(0, start, std::min(group, x.size(0) - start))));
+  return at::cat(parts, 0);
+}
+
 std::string shape_of(const at::Tensor& t) {
   std::ostringstream s;
   s << t.sizes();
@@ -169,7 +197,7 @@ AutoencoderKL& AutoencoderKL::operator=(AutoencoderKL&&) noexcept = default;
 int64_t AutoencoderKL::downsample_factor() const { return int64_t{1} << (impl_->config.ch_mult.size() - 1); }
 bool AutoencoderKL::has_encoder() const { return impl_->with_encoder; }
 
-VaePosterior AutoencoderKL::encode(const at::Tensor& image) const {
+VaePosterior AutoencoderKL::encode(const at::Tensor& image, int64_t images_per_pass) const {
   const Impl& m = *impl_;
   if (!m.with_encoder) invalid_argument("vae: this model was loaded without its encoder");
   const int64_t f = downsample_factor();
@@ -178,18 +206,23 @@ VaePosterior AutoencoderKL::encode(const at::Tensor& image) const {
     invalid_argument("vae encode: image must be [N, {}, H, W] with H, W divisible by {}, got {}", m.config.in_channels,
                      f, shape_of(image));
   if (!at::isfinite(image).all().item<bool>()) invalid_argument("vae encode: image contains NaN or Inf");
-  // Channels-last end to end, as in the UNet (oneDNN's fast layout).
-  at::Tensor h = m.enc_conv_in(
-      image.to(m.enc_conv_in.weight.scalar_type()).contiguous(at::MemoryFormat::ChannelsLast));
-  for (const Stage& s : m.down) {
-    h = m.run_stage(s, h);
-    // Asymmetric padding (right and bottom by one), then a stride-2 conv without padding.
-    if (s.resample) h = (*s.resample)(at::constant_pad_nd(h, {0, 1, 0, 1}, 0.0));
-  }
-  h = (*m.enc_mid2)((*m.enc_attn)((*m.enc_mid1)(h)));
-  h = m.enc_conv_out(m.enc_norm_out.silu(h));
+  const at::ScalarType dtype = m.enc_conv_in.weight.scalar_type();
+  const int64_t group = images_per_pass > 0 ? images_per_pass
+                                            : automatic_images_per_pass(m.config, image.size(2), image.size(3),
+                                                                        at::elementSize(dtype));
   VaePosterior post;
-  post.moments = m.quant_conv(h).to(at::kFloat).contiguous();
+  post.moments = in_groups(image, group, [&](const at::Tensor& images) {
+    // Channels-last end to end, as in the UNet (oneDNN's fast layout).
+    at::Tensor h = m.enc_conv_in(images.to(dtype).contiguous(at::MemoryFormat::ChannelsLast));
+    for (const Stage& s : m.down) {
+      h = m.run_stage(s, h);
+      // Asymmetric padding (right and bottom by one), then a stride-2 conv without padding.
+      if (s.resample) h = (*s.resample)(at::constant_pad_nd(h, {0, 1, 0, 1}, 0.0));
+    }
+    h = (*m.enc_mid2)((*m.enc_attn)((*m.enc_mid1)(h)));
+    h = m.enc_conv_out(m.enc_norm_out.silu(h));
+    return m.quant_conv(h).to(at::kFloat).contiguous();
+  });
   const int64_t e = m.config.embed_dim;
   post.mean = post.moments.narrow(1, 0, e).contiguous();
   post.logvar = post.moments.narrow(1, e, e).clamp(-30.0, 20.0);
@@ -197,20 +230,26 @@ VaePosterior AutoencoderKL::encode(const at::Tensor& image) const {
   return post;
 }
 
-at::Tensor AutoencoderKL::decode(const at::Tensor& z) const {
+at::Tensor AutoencoderKL::decode(const at::Tensor& z, int64_t images_per_pass) const {
   const Impl& m = *impl_;
   if (z.dim() != 4 || z.size(1) != m.config.embed_dim || z.size(0) == 0)
     invalid_argument("vae decode: z must be [N, {}, h, w], got {}", m.config.embed_dim, shape_of(z));
   if (!at::isfinite(z).all().item<bool>()) invalid_argument("vae decode: z contains NaN or Inf");
-  at::Tensor h = m.dec_conv_in(
-      m.post_quant_conv(z.to(m.post_quant_conv.weight.scalar_type()).contiguous(at::MemoryFormat::ChannelsLast)));
-  h = (*m.dec_mid2)((*m.dec_attn)((*m.dec_mid1)(h)));
-  for (size_t level = m.up.size(); level-- > 0;) {
-    const Stage& s = m.up[level];
-    h = m.run_stage(s, h);
-    if (s.resample) h = (*s.resample)(at::upsample_nearest2d(h, {h.size(2) * 2, h.size(3) * 2}));
-  }
-  return m.dec_conv_out(m.dec_norm_out.silu(h)).to(at::kFloat).contiguous();
+  const at::ScalarType dtype = m.post_quant_conv.weight.scalar_type();
+  const int64_t f = downsample_factor();
+  const int64_t group = images_per_pass > 0 ? images_per_pass
+                                            : automatic_images_per_pass(m.config, z.size(2) * f, z.size(3) * f,
+                                                                        at::elementSize(dtype));
+  return in_groups(z, group, [&](const at::Tensor& latents) {
+    at::Tensor h = m.dec_conv_in(m.post_quant_conv(latents.to(dtype).contiguous(at::MemoryFormat::ChannelsLast)));
+    h = (*m.dec_mid2)((*m.dec_attn)((*m.dec_mid1)(h)));
+    for (size_t level = m.up.size(); level-- > 0;) {
+      const Stage& s = m.up[level];
+      h = m.run_stage(s, h);
+      if (s.resample) h = (*s.resample)(at::upsample_nearest2d(h, {h.size(2) * 2, h.size(3) * 2}));
+    }
+    return m.dec_conv_out(m.dec_norm_out.silu(h)).to(at::kFloat).contiguous();
+  });
 }
 
 }  // namespace a3d::diffusion

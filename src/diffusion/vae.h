@@ -29,9 +29,11 @@ class AutoencoderKL {
   AutoencoderKL& operator=(AutoencoderKL&&) noexcept;
 
   // image [N, in_channels, H, W] in [−1, 1], H and W divisible by 2^(levels−1).
-  VaePosterior encode(const at::Tensor& image) const;
+  // Images run in groups of `images_per_pass` (0: as many as keep the largest activation near
+  // 64 MiB, which is fastest here); results do not depend on the grouping.
+  VaePosterior encode(const at::Tensor& image, int64_t images_per_pass = 0) const;
   // z [N, embed_dim, h, w] in VAE space (already divided by the scale factor) → image, unclamped.
-  at::Tensor decode(const at::Tensor& z) const;
+  at::Tensor decode(const at::Tensor& z, int64_t images_per_pass = 0) const;
   // 2^(levels−1): image pixels per latent pixel.
   int64_t downsample_factor() const;
   bool has_encoder() const;

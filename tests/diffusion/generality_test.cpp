@@ -176,6 +176,22 @@ TEST_F(Tiny2, VaeShapesAndPerImageIndependence) {
   EXPECT_THROW(model_->vae().decode(at::rand({1, 3, 16, 16})), Error);
 }
 
+TEST_F(Tiny2, VaeResultsDoNotDependOnImagesPerPass) {
+  at::manual_seed(9);
+  const at::Tensor image = at::rand({5, 3, 32, 32}) * 2 - 1;
+  const AutoencoderKL& vae = model_->vae();
+  const at::Tensor whole = vae.encode(image, 5).moments;
+  const at::Tensor latents = vae.encode(image, 5).mean;
+  const at::Tensor decoded = vae.decode(latents, 5);
+  // Other batch sizes let oneDNN sum in another order: ~5e-6 apart on values up to ~3.
+  for (int64_t group : {1, 2, 3}) {
+    EXPECT_TRUE(at::allclose(vae.encode(image, group).moments, whole, 1e-5, 1e-5)) << group << " per pass";
+    EXPECT_TRUE(at::allclose(vae.decode(latents, group), decoded, 1e-5, 1e-5)) << group << " per pass";
+  }
+  // The automatic grouping (all five at this size) gives the same, too.
+  EXPECT_TRUE(at::allclose(vae.decode(latents), decoded, 1e-5, 1e-5));
+}
+
 TEST_F(Tiny2, TextTowerIsCausal) {
   at::Tensor tokens = at::randint(0, 49408, {2, 77}, at::kLong);
   const at::Tensor out = model_->text().encode(tokens);
