@@ -96,6 +96,39 @@ void BM_Vulkan8Views(benchmark::State& state) {
 }
 BENCHMARK(BM_Vulkan8Views)->ArgsProduct({{0, 1, 2}, {256, 512}})->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
 
+// The small-triangle threshold (RendererConfig::host_small_triangle_centres) side by side in one
+// run: 0 = the device draws every triangle that survives the cull (the design before session 4);
+// the default on lavapipe is 16.
+void BM_SmallTriangleThreshold(benchmark::State& state) {
+  const Scene& s = scene(static_cast<int>(state.range(0)));
+  const auto cams = render::reference_views(8, static_cast<int>(state.range(1)));
+  static std::map<int, std::unique_ptr<render::Renderer>> renderers;
+  auto& r = renderers[static_cast<int>(state.range(2))];
+  if (!r) {
+    render::RendererConfig config;
+    config.host_small_triangle_centres = static_cast<int>(state.range(2));
+    r = render::Renderer::create(config);
+  }
+  r->render(s.asset, s.pose, s.framing, cams);
+  render::RenderStats sum;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(r->render(s.asset, s.pose, s.framing, cams));
+    const render::RenderStats st = r->last_stats();
+    sum.cull_ms += st.cull_ms;
+    sum.raster_ms += st.raster_ms;
+    sum.resolve_ms += st.resolve_ms;
+    sum.drawn_triangles += st.drawn_triangles;
+  }
+  const double it = static_cast<double>(state.iterations());
+  state.counters["cull_ms"] = sum.cull_ms / it;
+  state.counters["raster_ms"] = sum.raster_ms / it;
+  state.counters["resolve_ms"] = sum.resolve_ms / it;
+  state.counters["drawn_per_view"] = sum.drawn_triangles / it / 8;
+}
+BENCHMARK(BM_SmallTriangleThreshold)
+    ->ArgsProduct({{1, 2}, {512}, {0, 1, 2, 4, 9, 16, 64}})
+    ->Unit(benchmark::kMillisecond)->UseRealTime()->MeasureProcessCPUTime();
+
 void BM_CpuReference8Views(benchmark::State& state) {
   const Scene& s = scene(static_cast<int>(state.range(0)));
   const auto cams = render::reference_views(8, static_cast<int>(state.range(1)));

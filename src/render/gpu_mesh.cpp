@@ -68,7 +68,7 @@ std::shared_ptr<GpuMesh> upload_mesh(const VulkanDevice& device, const asset::As
   const bool skinned = !m.weights.empty() && !asset.skeleton.joints.empty();
   g->joint_count = skinned ? static_cast<uint32_t>(asset.skeleton.joints.size()) : 0;
   g->influences = skinned ? static_cast<uint32_t>(m.influences) : 1;
-  g->closed_winding = closed_winding(m.positions, m.indices);
+  g->closed = closed_parts(m.positions, m.indices);
 
   const std::vector<Eigen::Vector3f> computed = m.normals.empty() ? face_normals(m) : std::vector<Eigen::Vector3f>{};
   const std::vector<Eigen::Vector3f>& normals = m.normals.empty() ? computed : m.normals;
@@ -145,7 +145,7 @@ std::shared_ptr<GpuMesh> upload_mesh(const VulkanDevice& device, const asset::As
   g->materials = upload(device, materials, kStorage);
   g->texels = upload(device, texels, kStorage);
   g->bytes = g->vertices.size + g->indices.size + g->tri_material.size + g->shading.size +
-             g->materials.size + g->texels.size;
+             g->materials.size + g->texels.size + g->closed.part_of_triangle.size() * sizeof(uint32_t);
   return g;
 }
 
@@ -204,9 +204,9 @@ std::shared_ptr<GpuMesh> MeshCache::get(const asset::Asset& asset, bool* uploade
   entries_.emplace_front(key, mesh);
   index_[key] = entries_.begin();
   bytes_ += mesh->bytes;
-  spdlog::info("render: uploaded mesh '{}' ({} vertices, {} triangles, {:.1f} MiB, {})", asset.name,
-               mesh->vertex_count, mesh->triangle_count, mesh->bytes / 1048576.0,
-               mesh->closed_winding != 0 ? "closed: back faces culled" : "open: two-sided");
+  spdlog::info("render: uploaded mesh '{}' ({} vertices, {} triangles, {:.1f} MiB; {} closed parts hold {} "
+               "triangles, their back faces are culled, the rest is two-sided)", asset.name, mesh->vertex_count,
+               mesh->triangle_count, mesh->bytes / 1048576.0, mesh->closed.count, mesh->closed.closed_triangles);
   while (bytes_ > max_bytes_ && entries_.size() > 1) {
     bytes_ -= entries_.back().second->bytes;
     index_.erase(entries_.back().first);

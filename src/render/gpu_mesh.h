@@ -8,6 +8,7 @@
 #include <unordered_map>
 
 #include "asset/model.h"
+#include "render/triangle_cull.h"
 #include "render/vulkan_device.h"
 
 namespace a3d::render {
@@ -22,7 +23,7 @@ struct GpuMesh {
   uint32_t vertex_count = 0, triangle_count = 0;
   uint32_t influences = 4;
   uint32_t joint_count = 0;  // skin joints the vertices refer to (0: rigid, identity)
-  int closed_winding = 0;    // see triangle_cull.h: lets the host cull drop back faces
+  ClosedParts closed;       // see triangle_cull.h: lets the host cull drop back faces of closed parts
   size_t bytes = 0;
 };
 

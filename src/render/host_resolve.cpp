@@ -94,8 +94,35 @@ void resolve_view(const ResolveMesh& m, const ResolveView& v, const RenderOption
   auto position = [&](uint32_t i) { return Eigen::Map<const Eigen::Vector3f>(m.skinned + 8 * size_t{i}); };
   auto normal = [&](uint32_t i) { return Eigen::Map<const Eigen::Vector3f>(m.skinned + 8 * size_t{i} + 4); };
 
+  // Where the ray through pixel centre (x, y) meets triangle t: clamped barycentrics and the
+  // camera-space point.
+  struct Hit {
+    uint32_t t, i0, i1, i2;
+    float b1, b2;
+    Eigen::Vector3f pc;
+  };
+  auto intersect = [&](uint32_t t, const Eigen::Vector3f& d) {
+    Hit h{t, m.indices[3 * size_t{t}], m.indices[3 * size_t{t} + 1], m.indices[3 * size_t{t} + 2], 0.0f, 0.0f, {}};
+    const Eigen::Vector3f c0 = R * position(h.i0) + T, c1 = R * position(h.i1) + T, c2 = R * position(h.i2) + T;
+    const Eigen::Vector3f e1 = c1 - c0, e2 = c2 - c0, pv = d.cross(e2);
+    const float det = e1.dot(pv);
+    if (std::abs(det) > 1e-30f) {
+      const float inv = 1.0f / det;
+      const Eigen::Vector3f tv = -c0;
+      h.b1 = tv.dot(pv) * inv;
+      h.b2 = d.dot(tv.cross(e1)) * inv;
+    }
+    // The rasteriser's fixed-point snapping can put a covered centre a hair outside the exact
+    // triangle; clamp so that the named surface point is always on its triangle.
+    h.b1 = std::clamp(h.b1, 0.0f, 1.0f);
+    h.b2 = std::clamp(h.b2, 0.0f, 1.0f - h.b1);
+    h.pc = (1.0f - h.b1 - h.b2) * c0 + h.b1 * c1 + h.b2 * c2;
+    return h;
+  };
+
   for (int y = 0; y < H; ++y) {
     const uint32_t* ids = v.ids + static_cast<size_t>(y) * W;
+    const uint32_t* small = v.small_ids ? v.small_ids + static_cast<size_t>(y) * W : nullptr;
     uint8_t* mask = out.mask.ptr<uint8_t>(y);
     cv::Vec4b* color = want_color ? out.color.ptr<cv::Vec4b>(y) : nullptr;
     float* depth = want_depth ? out.depth.ptr<float>(y) : nullptr;
@@ -104,29 +131,21 @@ void resolve_view(const ResolveMesh& m, const ResolveView& v, const RenderOption
     const float ny = -((y + 0.5f) / H * 2.0f - 1.0f) * v.tan_half_y;
     for (int x = 0; x < W; ++x) {
       const uint32_t id = ids[x];
-      if (id == 0 || id > v.drawn) continue;
+      const bool drawn = id != 0 && id <= v.drawn;
+      const uint32_t small_id = small ? small[x] : 0;
+      if (!drawn && small_id == 0) continue;
       mask[x] = 255;
       if (!color && !depth && !tri) continue;
-      const uint32_t t = v.triangle_of[id - 1];
-      const uint32_t i0 = m.indices[3 * size_t{t}], i1 = m.indices[3 * size_t{t} + 1], i2 = m.indices[3 * size_t{t} + 2];
-      const Eigen::Vector3f c0 = R * position(i0) + T, c1 = R * position(i1) + T, c2 = R * position(i2) + T;
       // Ray from the camera centre through the pixel centre (camera.h convention).
       const Eigen::Vector3f d(((x + 0.5f) / W * 2.0f - 1.0f) * v.tan_half_x, ny, -1.0f);
-      const Eigen::Vector3f e1 = c1 - c0, e2 = c2 - c0, pv = d.cross(e2);
-      const float det = e1.dot(pv);
-      float b1 = 0.0f, b2 = 0.0f;
-      if (std::abs(det) > 1e-30f) {
-        const float inv = 1.0f / det;
-        const Eigen::Vector3f tv = -c0;
-        b1 = tv.dot(pv) * inv;
-        b2 = d.dot(tv.cross(e1)) * inv;
+      Hit h = intersect(drawn ? v.triangle_of[id - 1] : small_id - 1, d);
+      if (drawn && small_id) {
+        const Hit s = intersect(small_id - 1, d);
+        if (s.pc.z() > h.pc.z()) h = s;  // nearer: larger camera z (the camera looks down −z)
       }
-      // The rasteriser's fixed-point snapping can put a covered centre a hair outside the exact
-      // triangle; clamp so that the named surface point is always on its triangle.
-      b1 = std::clamp(b1, 0.0f, 1.0f);
-      b2 = std::clamp(b2, 0.0f, 1.0f - b1);
-      const float b0 = 1.0f - b1 - b2;
-      const Eigen::Vector3f pc = b0 * c0 + b1 * c1 + b2 * c2;
+      const uint32_t t = h.t, i0 = h.i0, i1 = h.i1, i2 = h.i2;
+      const float b1 = h.b1, b2 = h.b2, b0 = 1.0f - b1 - b2;
+      const Eigen::Vector3f& pc = h.pc;
       if (depth) depth[x] = -pc.z();
       if (tri) {
         tri[x] = static_cast<int32_t>(t);

@@ -30,6 +30,9 @@ struct ResolveView {
   const uint32_t* ids = nullptr;  // width × height, drawn primitive + 1, 0 = background
   const uint32_t* triangle_of = nullptr;  // drawn primitive → mesh triangle (the culled list)
   uint32_t drawn = 0;
+  // Pixels of the small triangles the host rasterised (mesh triangle + 1, 0 = none; see
+  // SmallTriangleTarget); null when none. Where both name a triangle the nearer one wins.
+  const uint32_t* small_ids = nullptr;
   Eigen::Matrix4f camera_from_world;
   float tan_half_x = 0, tan_half_y = 0;
   int width = 0, height = 0;

@@ -6,6 +6,7 @@
 #include <cstring>
 #include <atomic>
 #include <functional>
+#include <limits>
 #include <mutex>
 #include <thread>
 
@@ -158,6 +159,7 @@ class VulkanRenderer final : public Renderer {
   RendererConfig config_;
   VulkanDevice dev_;
   int max_size_ = 0;
+  int small_centres_ = 0;  // RendererConfig::host_small_triangle_centres resolved for the device
   VkFormat depth_format_ = VK_FORMAT_D32_SFLOAT;
   VkDescriptorSetLayout set_layout_ = VK_NULL_HANDLE;
   VkPipelineLayout pipeline_layout_ = VK_NULL_HANDLE;
@@ -174,6 +176,10 @@ class VulkanRenderer final : public Renderer {
   Buffer joints_, views_, skinned_, ids_host_, cull_indices_;
   std::vector<CullScratch> cull_scratch_;                        // per thread
   std::vector<KeptTriangles> kept_;                                // per view
+  std::vector<double> part_volumes_;                               // per closed part
+  std::vector<int8_t> triangle_winding_;                           // per triangle, this pose
+  std::vector<std::vector<uint32_t>> small_ids_;                   // per view (SmallTriangleTarget)
+  std::vector<std::vector<float>> small_depth_;                    // per view
   Image ids_, depth_;
   VkFramebuffer framebuffer_ = VK_NULL_HANDLE;
 
@@ -195,6 +201,8 @@ VulkanRenderer::VulkanRenderer(const RendererConfig& config)
     fail(ErrorCode::kUnavailable, "Vulkan device '{}' allows uniform buffers of {} bytes, the joint palette needs {}",
          dev_.properties().deviceName, lim.maxUniformBufferRange, kMaxJoints * 64);
   depth_format_ = pick_depth_format(dev_);
+  small_centres_ = config.host_small_triangle_centres >= 0 ? config.host_small_triangle_centres
+                   : dev_.properties().deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU ? 16 : 0;
   create_layouts();
   create_pipelines();
   VkCommandPoolCreateInfo pinfo{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
@@ -689,19 +697,26 @@ std::vector<ViewImages> VulkanRenderer::render_skinned(const asset::Asset& asset
   // 2. Cull per view on the host, all views' survivors into one index buffer.
   cull_scratch_.resize(std::max(1, threads));
   kept_.resize(n);
+  const bool small_triangles = small_centres_ > 0;
+  small_ids_.resize(n);
+  small_depth_.resize(n);
   const auto* skinned_host = static_cast<const float*>(skinned_.mapped);
   const auto* mesh_indices = static_cast<const uint32_t*>(mesh->indices.mapped);
-  // Back faces of a closed mesh are never the nearest surface; the pose decides which side is out.
-  int winding = 0;
-  if (mesh->closed_winding != 0) {
-    const double volume = signed_volume(skinned_host, mesh_indices, mesh->triangle_count);
-    winding = volume > 0.0 ? 1 : volume < 0.0 ? -1 : 0;
-  }
+  // Back faces of a closed part are never the nearest surface; the pose decides which side is out.
+  if (mesh->closed.count > 0)
+    part_windings(skinned_host, mesh_indices, mesh->closed, part_volumes_, triangle_winding_);
   parallel_views([&](int v, int thread) {
     CullView cv{cameras[v].world_to_camera, vd[v].lens[0], vd[v].lens[1], w, h, cameras[v].near_plane};
-    cv.closed_winding = winding;
+    if (mesh->closed.count > 0) cv.triangle_winding = triangle_winding_.data();
+    cv.far_plane = cameras[v].far_plane;
+    SmallTriangleTarget small;
+    if (small_triangles) {
+      small_ids_[v].assign(static_cast<size_t>(w) * h, 0u);
+      small_depth_[v].assign(static_cast<size_t>(w) * h, std::numeric_limits<float>::infinity());
+      small = {small_ids_[v].data(), small_depth_[v].data(), small_centres_};
+    }
     cull_triangles(skinned_host, mesh->vertex_count, mesh_indices, mesh->triangle_count, cv, cull_scratch_[thread],
-                   kept_[v]);
+                   kept_[v], small_triangles ? &small : nullptr);
   });
   std::vector<Draw> draws(n);
   size_t total = 0;
@@ -758,6 +773,7 @@ std::vector<ViewImages> VulkanRenderer::render_skinned(const asset::Asset& asset
     rv.ids = static_cast<const uint32_t*>(ids_host_.mapped) + static_cast<size_t>(v) * w * h;
     rv.triangle_of = kept_[v].data();
     rv.drawn = static_cast<uint32_t>(kept_[v].size());
+    if (small_triangles) rv.small_ids = small_ids_[v].data();
     rv.camera_from_world = cameras[v].world_to_camera;
     rv.tan_half_x = vd[v].lens[0];
     rv.tan_half_y = vd[v].lens[1];

@@ -41,6 +41,12 @@ struct RendererConfig {
   // more views than fit render as several batches within the same submission.
   int max_atlas_size = 8192;
   size_t max_total_pixels = size_t{1} << 25;  // per request, all views (bounds the read-back)
+  // Triangles whose bounding box holds at most this many pixel centres are rasterised by the
+  // host during the cull instead of by the device (0: the device draws every survivor; −1: 16
+  // on a CPU device such as lavapipe, 0 on a GPU). lavapipe's front end costs ~200 ns per
+  // triangle per view whatever the triangle's size, so on fine meshes nearly all of its work
+  // was triangles covering a few pixels; see benchmarks/render/REPORT.md.
+  int host_small_triangle_centres = -1;
   // Process-wide malloc tuning (trim threshold 1 GiB, mmap threshold 32 MiB): lavapipe allocates
   // and frees its binning memory on every flush, and with glibc's defaults those pages go back
   // to the kernel and fault in again each frame, which cost 3-4x the rasterisation itself here.
@@ -87,7 +93,7 @@ struct RenderStats {
   double transfer_ms = 0;  //   copies of the triangle-id tiles to host memory
   double resolve_ms = 0;   // host: barycentrics, depth, shading into the returned images
   size_t triangles = 0, views = 0;
-  size_t drawn_triangles = 0;  // summed over views, after culling
+  size_t drawn_triangles = 0;  // summed over views, after culling, handed to the device
 };
 
 struct RendererInfo {

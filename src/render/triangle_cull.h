@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <vector>
 
@@ -22,6 +23,23 @@ struct CullView {
   // dropped when every vertex lies beyond the near plane (then the camera cannot be inside and
   // nothing is clipped open). 0: two-sided, keep both.
   int closed_winding = 0;
+  // Per triangle, the same sign for the closed part it belongs to (see closed_parts), 0 for
+  // triangles on no closed part. When set it replaces closed_winding: a back face of a closed
+  // part is hidden behind that part's own front faces whatever else the mesh holds.
+  const int8_t* triangle_winding = nullptr;
+  float far_plane = std::numeric_limits<float>::infinity();  // only for the small-triangle path
+};
+
+// Small triangles rasterised by the host during the cull instead of being handed to the device:
+// lavapipe's front end costs ~200 ns per triangle per view whatever the triangle's size, while a
+// triangle that spans at most a few pixel centres costs the host a few edge tests. Exact: a
+// centre is covered when it is inside or on every edge (the reference's rule), the nearest
+// linear depth wins and ties keep the earlier triangle, so the result depends only on the mesh
+// and the view. The resolve merges these pixels with the device's by exact depth.
+struct SmallTriangleTarget {
+  uint32_t* ids = nullptr;  // width × height: mesh triangle + 1, 0 = none (cleared by the caller)
+  float* depth = nullptr;   // width × height: linear depth of ids (+inf where none)
+  int max_centres = 0;      // triangles whose box holds at most this many pixel centres come here
 };
 
 // Scratch reused across calls so the culling itself does not page memory in every frame.
@@ -57,13 +75,32 @@ class KeptTriangles {
 // rasteriser's fixed-point snapping), it lies outside the image, or it is degenerate on screen;
 // triangles reaching the near plane are always kept. Back faces of a closed mesh are dropped
 // as described at CullView::closed_winding.
+// With `small` set, triangles whose pixel-centre box is at most small->max_centres (and that lie
+// between the near and far planes) are rasterised into it and not kept.
 void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* indices, size_t triangle_count,
-                    const CullView& view, CullScratch& scratch, KeptTriangles& kept);
+                    const CullView& view, CullScratch& scratch, KeptTriangles& kept,
+                    const SmallTriangleTarget* small = nullptr);
 
 // +1 / −1 when the mesh, welded by exact vertex position, is closed and consistently wound
 // with outward faces counter-clockwise / clockwise (signed volume); 0 otherwise. For
 // CullView::closed_winding, computed once per uploaded mesh.
 int closed_winding(const std::vector<Eigen::Vector3f>& positions, const std::vector<uint32_t>& indices);
+
+// The closed parts of a mesh: after welding by exact position, triangles joined through shared
+// edges form a part; a part is closed when each of its directed edges occurs once and its
+// reverse once (consistently wound, watertight). Computed once per uploaded mesh.
+struct ClosedParts {
+  static constexpr uint32_t kOpen = 0xffffffffu;
+  std::vector<uint32_t> part_of_triangle;  // index of the triangle's closed part, kOpen if none
+  uint32_t count = 0;                      // closed parts
+  size_t closed_triangles = 0;             // triangles on closed parts
+};
+ClosedParts closed_parts(const std::vector<Eigen::Vector3f>& positions, const std::vector<uint32_t>& indices);
+
+// For one pose: per triangle the outward winding (+1 / −1, the sign of its part's signed
+// volume in the skinned vertices) of its closed part, 0 on open parts or flat parts.
+void part_windings(const float* skinned, const uint32_t* indices, const ClosedParts& parts,
+                   std::vector<double>& volume_scratch, std::vector<int8_t>& winding);
 
 // Signed volume enclosed by the triangles of the skinned vertices (position vec4 + normal vec4
 // each): its sign is the winding of a closed mesh in this pose, which skinning may mirror.

@@ -6,6 +6,7 @@
 #include <Eigen/Geometry>
 
 #include <array>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -200,6 +201,123 @@ TEST(TriangleCull, DropsBackFacesOfClosedMeshes) {
   view.near_plane = 5.5f;  // cuts the cube open: back faces may show, keep all
   cull_triangles(verts.data(), pos.size(), idx.data(), idx.size() / 3, view, scratch, kept);
   EXPECT_EQ(kept.size(), 12u);
+}
+
+// A closed cube and an open one (a face missing) in one mesh: only the closed part's triangles
+// get a winding, and only its back faces are dropped.
+TEST(TriangleCull, ClosedPartsOfAMixedMesh) {
+  std::vector<Eigen::Vector3f> pos, pos2;
+  std::vector<uint32_t> idx, idx2;
+  cube(true, pos, idx);
+  cube(false, pos2, idx2);
+  idx2.resize(idx2.size() - 6);  // open
+  const uint32_t base = static_cast<uint32_t>(pos.size());
+  for (auto& p : pos2) pos.push_back(p + Eigen::Vector3f(0.0f, 0.0f, -3.0f));  // behind the first
+  const size_t closed_triangles = idx.size() / 3;
+  for (uint32_t i : idx2) idx.push_back(base + i);
+  const ClosedParts parts = closed_parts(pos, idx);
+  EXPECT_EQ(parts.count, 1u);
+  EXPECT_EQ(parts.closed_triangles, closed_triangles);
+  for (size_t t = 0; t < idx.size() / 3; ++t)
+    EXPECT_EQ(parts.part_of_triangle[t] == ClosedParts::kOpen, t >= closed_triangles) << t;
+
+  const Eigen::Vector3f eye(1.5f, 1.2f, 6.0f);
+  std::vector<float> verts;
+  for (const auto& p : pos) verts.insert(verts.end(), {p.x() - eye.x(), p.y() - eye.y(), p.z() - eye.z(), 1, 0, 0, 1, 0});
+  std::vector<double> volumes;
+  std::vector<int8_t> winding;
+  part_windings(verts.data(), idx.data(), parts, volumes, winding);
+  CullView view = test_view();
+  CullScratch scratch;
+  KeptTriangles kept;
+  cull_triangles(verts.data(), pos.size(), idx.data(), idx.size() / 3, view, scratch, kept);
+  const std::vector<uint32_t> two_sided(kept.data(), kept.data() + kept.size());
+  // Expected: of the two-sided survivors, the open cube's all and the closed cube's front faces.
+  std::vector<uint32_t> expected;
+  size_t dropped = 0;
+  for (uint32_t t : two_sided) {
+    const Eigen::Vector3f a = pos[idx[3 * t]], b = pos[idx[3 * t + 1]], c = pos[idx[3 * t + 2]];
+    const bool front = (b - a).cross(c - a).dot(eye - a) > 0;
+    if (t >= closed_triangles || front) expected.push_back(t); else ++dropped;
+  }
+  EXPECT_GE(dropped, 4u) << "the closed cube has back faces in view";
+  view.triangle_winding = winding.data();
+  cull_triangles(verts.data(), pos.size(), idx.data(), idx.size() / 3, view, scratch, kept);
+  EXPECT_EQ(std::vector<uint32_t>(kept.data(), kept.data() + kept.size()), expected);
+  view.near_plane = 5.5f;  // the closed cube reaches the near plane: keep everything
+  cull_triangles(verts.data(), pos.size(), idx.data(), idx.size() / 3, view, scratch, kept);
+  EXPECT_EQ(std::vector<uint32_t>(kept.data(), kept.data() + kept.size()), two_sided);
+}
+
+// With a small-triangle target, every triangle covering a pixel centre is either kept for the
+// device or rasterised into the target, and each target pixel names the nearest covering
+// triangle among those the target received.
+TEST(TriangleCull, SmallTrianglesAreRasterisedExactly) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> pos(-3.0f, kW + 3.0f), size(0.05f, 4.0f), depth(1.0f, 3.0f);
+  std::vector<float> verts;
+  std::vector<uint32_t> idx;
+  std::vector<std::array<std::array<float, 2>, 3>> screen;
+  std::vector<std::array<float, 3>> depths;
+  for (int t = 0; t < 3000; ++t) {
+    const float cx = pos(rng), cy = pos(rng), s = size(rng);
+    std::array<std::array<float, 2>, 3> tri;
+    std::array<float, 3> z;
+    for (int k = 0; k < 3; ++k) {
+      tri[k] = {cx + s * (rng() % 1000 / 500.0f - 1.0f), cy + s * (rng() % 1000 / 500.0f - 1.0f)};
+      z[k] = depth(rng);
+      push_vertex(verts, tri[k][0], tri[k][1], z[k]);
+      idx.push_back(static_cast<uint32_t>(idx.size()));
+    }
+    screen.push_back(tri);
+    depths.push_back(z);
+  }
+  std::vector<uint32_t> ids(kW * kH, 0);
+  std::vector<float> zbuf(kW * kH, std::numeric_limits<float>::infinity());
+  SmallTriangleTarget small{ids.data(), zbuf.data(), 4};
+  CullView view = test_view();
+  CullScratch scratch;
+  KeptTriangles kept;
+  cull_triangles(verts.data(), verts.size() / 8, idx.data(), idx.size() / 3, view, scratch, kept, &small);
+  // Brute force on the screen positions the cull computed (scratch), so that both sides decide
+  // centres on an edge from the same numbers.
+  for (size_t t = 0; t < screen.size(); ++t)
+    for (int k = 0; k < 3; ++k) {
+      screen[t][k] = {scratch.screen[3 * (3 * t + k)], scratch.screen[3 * (3 * t + k) + 1]};
+      depths[t][k] = scratch.screen[3 * (3 * t + k) + 2];
+    }
+  std::vector<bool> is_kept(screen.size(), false);
+  for (size_t k = 0; k < kept.size(); ++k) is_kept[kept.data()[k]] = true;
+  ASSERT_GT(kept.size(), 0u);
+  ASSERT_LT(kept.size(), screen.size() / 2) << "most triangles are small";
+  // Brute force: which triangles cover each centre, and the nearest one not kept.
+  int host_pixels = 0;
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) {
+      const float px = x + 0.5f, py = y + 0.5f;
+      float nearest = std::numeric_limits<float>::infinity();
+      bool covered_by_host_triangle = false;
+      for (size_t t = 0; t < screen.size(); ++t) {
+        const auto& p = screen[t];
+        auto edge = [&](int i, int j) {
+          return (p[j][0] - p[i][0]) * (py - p[i][1]) - (p[j][1] - p[i][1]) * (px - p[i][0]);
+        };
+        const float area = (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[1][1] - p[0][1]) * (p[2][0] - p[0][0]);
+        if (area == 0.0f) continue;
+        const float la = edge(1, 2) / area, lb = edge(2, 0) / area, lc = edge(0, 1) / area;
+        if (la < 0 || lb < 0 || lc < 0) continue;
+        if (is_kept[t]) continue;  // the device draws it
+        covered_by_host_triangle = true;
+        nearest = std::min(nearest, 1.0f / (la / depths[t][0] + lb / depths[t][1] + lc / depths[t][2]));
+      }
+      const uint32_t id = ids[y * kW + x];
+      EXPECT_EQ(id != 0, covered_by_host_triangle) << x << "," << y;
+      if (id == 0) continue;
+      ++host_pixels;
+      EXPECT_FALSE(is_kept[id - 1]);
+      EXPECT_NEAR(zbuf[y * kW + x], nearest, 1e-4f * nearest) << x << "," << y;
+    }
+  EXPECT_GT(host_pixels, 100);
 }
 
 }  // namespace

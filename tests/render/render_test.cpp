@@ -1,6 +1,7 @@
 // The Vulkan renderer against a CPU reference: silhouettes, surface lifting, skinning, errors.
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <filesystem>
 #include <random>
 #include <thread>
@@ -347,6 +348,71 @@ TEST(RendererAssets, AnimationFramesMatchCpuSkinning) {
     ++clips_tested;
   }
   EXPECT_GE(clips_tested, 2);
+}
+
+// Small triangles are rasterised by the host, the rest by the device (RendererConfig::
+// host_small_triangle_centres): every split, from all on the device to all on the host, must
+// give the reference's images.
+TEST(RendererAssets, EverySmallTriangleSplitMatchesTheReference) {
+  for (const char* rel : {"khronos/Fox.glb", "khronos/CesiumMan.glb"}) {
+    const asset::Asset a = load(rel);
+    const Framing f = rest_framing(a);
+    const asset::Pose pose = asset::rest_pose(a.tree);
+    const std::vector<Camera> cams = test_views(160);
+    for (int centres : {0, 1, 16, 1 << 20}) {
+      render::RendererConfig config;
+      config.host_small_triangle_centres = centres;
+      auto r = Renderer::create(config);
+      const auto views = r->render(a, pose, f, cams);
+      const render::RenderStats st = r->last_stats();
+      if (centres == 0) EXPECT_GT(st.drawn_triangles, 0u);
+      if (centres == 1 << 20) EXPECT_EQ(st.drawn_triangles, 0u) << "nothing left for the device";
+      check_views(views, cams, framed_vertices(a, pose, f), a.mesh.indices, 0.995,
+                  std::string(rel) + " centres " + std::to_string(centres));
+    }
+  }
+}
+
+bool same_pixels(const cv::Mat& a, const cv::Mat& b) {
+  if (a.size() != b.size() || a.type() != b.type()) return false;
+  const size_t row = a.cols * a.elemSize();
+  for (int y = 0; y < a.rows; ++y)
+    if (std::memcmp(a.ptr(y), b.ptr(y), row) != 0) return false;
+  return true;
+}
+
+void expect_identical(const std::vector<ViewImages>& a, const std::vector<ViewImages>& b, const std::string& what) {
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t v = 0; v < a.size(); ++v) {
+    SCOPED_TRACE(what + " view " + std::to_string(v));
+    EXPECT_TRUE(same_pixels(a[v].color, b[v].color));
+    EXPECT_TRUE(same_pixels(a[v].depth, b[v].depth));
+    EXPECT_TRUE(same_pixels(a[v].mask, b[v].mask));
+    EXPECT_TRUE(same_pixels(a[v].triangle, b[v].triangle));
+    EXPECT_TRUE(same_pixels(a[v].barycentric, b[v].barycentric));
+  }
+}
+
+// The host stages split views over ThreadSettings::render threads; neither the thread count
+// nor what was rendered before may change a single pixel.
+TEST(Renderer, ThreadCountAndCallHistoryDoNotChangeAPixel) {
+  const asset::Asset a = load("khronos/CesiumMan.glb");
+  const asset::Asset other = load("khronos/Fox.glb");
+  const Framing f = rest_framing(a);
+  const asset::AnimationClip& clip = a.clips.front();
+  const asset::Pose pose = asset::sample_clip(a, clip, clip.start + 0.4f * clip.duration());
+  const std::vector<Camera> cams = test_views(200);
+  render::RendererConfig one, two;
+  one.threads.render = 1;
+  two.threads.render = 2;
+  auto r1 = Renderer::create(one);
+  auto r2 = Renderer::create(two);
+  const auto first = r1->render(a, pose, f, cams);
+  expect_identical(first, r2->render(a, pose, f, cams), "1 vs 2 threads");
+  // Another asset, another pose and other views in between, then the same request again.
+  r2->render(other, asset::rest_pose(other.tree), rest_framing(other), test_views(96));
+  r2->render(a, asset::rest_pose(a.tree), f, render::reference_views(4, 256));
+  expect_identical(first, r2->render(a, pose, f, cams), "after other renders");
 }
 
 }  // namespace
