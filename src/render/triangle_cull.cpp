@@ -91,6 +91,13 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
     bool keep = true;
     const float back_t = per_triangle ? static_cast<float>(per_triangle[t]) : two_sided ? 0.0f : back;
     if (a[2] > near && b[2] > near && c[2] > near) {
+      const float area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+      // Back faces and flat triangles first: on a closed mesh that is half of them, before
+      // any bounding-box work.
+      if (area == 0.0f || area * back_t > 0.0f) {
+        out[count] = static_cast<uint32_t>(t);
+        continue;
+      }
       const float x0 = std::clamp(min3(a[0], b[0], c[0]) - kMargin, lo, hi_x);
       const float x1 = std::clamp(max3(a[0], b[0], c[0]) + kMargin, lo, hi_x);
       const float y0 = std::clamp(min3(a[1], b[1], c[1]) - kMargin, lo, hi_y);
@@ -98,9 +105,7 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
       // Pixel centres k + 0.5 inside [x0, x1]: k from ceil(x0 − 0.5) to floor(x1 − 0.5).
       const float kx0 = ceil_small(x0 - 0.5f), kx1 = floor_small(x1 - 0.5f);
       const float ky0 = ceil_small(y0 - 0.5f), ky1 = floor_small(y1 - 0.5f);
-      const float area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
-      if (kx0 > kx1 || ky0 > ky1 || kx1 < 0.0f || ky1 < 0.0f || kx0 > max_x || ky0 > max_y || area == 0.0f ||
-          area * back_t > 0.0f) {
+      if (kx0 > kx1 || ky0 > ky1 || kx1 < 0.0f || ky1 < 0.0f || kx0 > max_x || ky0 > max_y) {
         keep = false;
       } else if (small && (kx1 - kx0 + 1.0f) * (ky1 - ky0 + 1.0f) <= max_small && a[2] < v.far_plane &&
                  b[2] < v.far_plane && c[2] < v.far_plane) {
