@@ -7,6 +7,8 @@
 //   bench_diffusion --case micro          (f32 vs bf16 conv / matmul kernels of the issue)
 //   bench_diffusion --case accuracy-unet|accuracy-vae|accuracy-text --batch N   (bf16 vs f32 error)
 //   any case: --precision f32|bf16|auto   (default f32)
+//   any case: --profile trace.json   (libtorch's op profiler around the measured runs; a Chrome
+//             trace, summarised by benchmarks/diffusion/profile_summary.py)
 // Prints one line per measurement: seconds, GFLOP (counted analytically from the config), GFLOP/s,
 // % of sgemm peak, peak RSS.
 #include <sys/resource.h>
@@ -19,12 +21,14 @@
 #include <cstring>
 #include <functional>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include <ATen/ATen.h>
 #include <ATen/Context.h>
 #include <ATen/Parallel.h>
+#include <torch/csrc/autograd/profiler_legacy.h>
 
 #include "diffusion/config.h"
 #include "diffusion/model.h"
@@ -373,6 +377,8 @@ int main(int argc, char** argv) {
   at::manual_seed(0);
   at::NoGradGuard no_grad;
 
+  std::optional<torch::autograd::profiler::RecordProfile> profile;
+  if (o.count("profile")) profile.emplace(o.at("profile"));
   for (int64_t r = 0; r < repeat; ++r) {
     if (which == "unet") {
       const int64_t frames = get(o, "frames", 8), size = get(o, "size", 32);

@@ -25,6 +25,35 @@ constexpr int64_t kScoreTileBytes = int64_t{16} << 20;
 // result once). A remainder tile that small runs p·v in f32 instead; it costs nothing.
 constexpr int64_t kMinOneDnnGemm = 16 * 16 * 16;
 
+// Rows [n, c] (row-major) as the channels-last image [1, c, 1, n], a view: a product with a
+// weight matrix then runs as oneDNN's 1×1 convolution. For f32 that is about twice what Debian's
+// OpenBLAS reaches on this CPU for the attention shapes (d = 64, 8192 keys: q·kᵀ 275 vs 124,
+// p·v 231 vs 74 GFLOP/s; benchmarks/diffusion/REPORT.md).
+at::Tensor rows_as_image(const at::Tensor& rows) {
+  const at::Tensor r = rows.contiguous();
+  return r.view({1, 1, r.size(0), r.size(1)}).permute({0, 3, 1, 2});
+}
+
+// The channels-last image [1, c, 1, n] back as rows [n, c] (a view when oneDNN kept the layout).
+at::Tensor image_as_rows(const at::Tensor& image) {
+  return image.permute({0, 2, 3, 1}).reshape({image.size(3), image.size(1)});
+}
+
+// One (batch·head) row in f32 through oneDNN: the keys, pre-scaled (one multiply per key instead
+// of one per score), are the filters of q·kᵀ, and vᵀ those of p·v.
+void f32_row(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, double scale, int64_t tile,
+             at::Tensor& probs, at::Tensor& out) {
+  const int64_t t = q.size(0), keys = k.size(0);
+  const at::Tensor key_filters = k.mul(scale).contiguous().view({keys, k.size(1), 1, 1});
+  const at::Tensor value_filters = v.t().contiguous().view({v.size(1), keys, 1, 1});
+  for (int64_t start = 0; start < t; start += tile) {
+    const int64_t len = std::min(tile, t - start);
+    at::Tensor p = probs.narrow(0, 0, len);
+    at::_softmax_out(p, image_as_rows(at::conv2d(rows_as_image(q.narrow(0, start, len)), key_filters)), -1, false);
+    out.narrow(0, start, len).copy_(image_as_rows(at::conv2d(rows_as_image(p), value_filters)));
+  }
+}
+
 }  // namespace
 
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, double scale,
@@ -48,13 +77,18 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
   // for p·v (a convex combination of v rows loses nothing that v's own rounding did not).
   const at::Tensor kf = widen ? k.to(at::kFloat) : k;
   const auto f32 = q.options().dtype(at::kFloat);
-  // Reused by every tile, so the loop allocates nothing.
-  at::Tensor scores = at::empty({tile, keys}, f32), probs = at::empty({tile, keys}, f32);
-  at::Tensor probs_v = widen ? at::empty({tile, keys}, v.options()) : probs;
+  // Reused by every tile.
+  at::Tensor probs = at::empty({tile, keys}, f32);
+  at::Tensor scores = widen ? at::empty({tile, keys}, f32) : at::Tensor();
+  at::Tensor probs_v = widen ? at::empty({tile, keys}, v.options()) : at::Tensor();
   at::Tensor out = at::empty({batch, t, v.size(2)}, v.options());
   for (int64_t b = 0; b < batch; ++b) {
-    const at::Tensor qb = widen ? q[b].to(at::kFloat) : q[b], kt = kf[b].t(), vb = v[b];
     at::Tensor ob = out[b];
+    if (!widen) {
+      f32_row(q[b], k[b], v[b], scale, tile, probs, ob);
+      continue;
+    }
+    const at::Tensor qb = q[b].to(at::kFloat), kt = kf[b].t(), vb = v[b];
     for (int64_t start = 0; start < t; start += tile) {
       const int64_t len = std::min(tile, t - start);
       at::Tensor s = scores.narrow(0, 0, len), p = probs.narrow(0, 0, len);
@@ -62,9 +96,7 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
       s.mul_(scale);
       at::_softmax_out(p, s, -1, false);
       at::Tensor o = ob.narrow(0, start, len);
-      if (!widen) {
-        at::mm_out(o, p, vb);
-      } else if (len * keys * vb.size(1) > kMinOneDnnGemm) {
+      if (len * keys * vb.size(1) > kMinOneDnnGemm) {
         at::Tensor pv = probs_v.narrow(0, 0, len);
         pv.copy_(p);
         at::mm_out(o, pv, vb);
