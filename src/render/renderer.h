@@ -8,8 +8,10 @@
 // Geometry is uploaded once per asset (cache keyed by Asset::content_hash, bounded in bytes) and
 // every pose after that only uploads joint matrices. The device skins in the vertex stage (once
 // per pose, bind-space vertices as attributes, joint matrices in a uniform buffer) and rasterises
-// triangle ids of all views into one atlas; the host resolves ids into the
-// buffers (see host_resolve.h for why). Safe to call from several threads at once
+// triangle ids of all views into one atlas; the host culls before that pass, rasterising the
+// small triangles itself (RendererConfig::host_small_triangle_centres), and resolves ids into
+// the buffers (see host_resolve.h for why). Results depend only on the request: not on the
+// thread count nor on earlier calls. Safe to call from several threads at once
 // (calls are serialised on the one device queue; lavapipe itself uses ThreadSettings::render
 // threads).
 #pragma once
