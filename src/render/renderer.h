@@ -44,7 +44,7 @@ struct RendererConfig {
   int max_atlas_size = 8192;
   size_t max_total_pixels = size_t{1} << 25;  // per request, all views (bounds the read-back)
   // Triangles whose bounding box holds at most this many pixel centres are rasterised by the
-  // host during the cull instead of by the device (0: the device draws every survivor; −1: 16
+  // host during the cull instead of by the device (0: the device draws every survivor; < 0: 16
   // on a CPU device such as lavapipe, 0 on a GPU). lavapipe's front end costs ~200 ns per
   // triangle per view whatever the triangle's size, so on fine meshes nearly all of its work
   // was triangles covering a few pixels; see benchmarks/render/REPORT.md.
