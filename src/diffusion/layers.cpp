@@ -37,7 +37,7 @@ at::Tensor Linear::operator()(const at::Tensor& x) const {
 Conv2d Conv2d::take(Weights& w, const std::string& prefix, int64_t in, int64_t out, int64_t kernel,
                     int64_t stride, int64_t padding) {
   Conv2d c;
-  c.weight = w.take(prefix + "weight", {out, in, kernel, kernel});
+  c.weight = w.take_channels_last(prefix + "weight", {out, in, kernel, kernel});
   c.bias = w.take(prefix + "bias", {out});
   c.stride = stride;
   c.padding = padding;

@@ -161,6 +161,16 @@ at::Tensor SafetensorsFile::tensor(const std::string& name) const {
   return at::from_blob(ptr, meta.shape, [keep](void*) mutable { keep.reset(); }, options);
 }
 
+void SafetensorsFile::release(const std::string& name) const {
+  const SafetensorInfo& meta = info(name);
+  const auto page = static_cast<uintptr_t>(sysconf(_SC_PAGESIZE));
+  const auto begin = reinterpret_cast<uintptr_t>(data_ + meta.begin);
+  const auto end = reinterpret_cast<uintptr_t>(data_ + meta.end);
+  // Whole pages only: the pages at either end may hold a neighbour's bytes.
+  const uintptr_t first = (begin + page - 1) / page * page, last = end / page * page;
+  if (last > first) madvise(reinterpret_cast<void*>(first), last - first, MADV_DONTNEED);
+}
+
 at::Tensor SafetensorsFile::tensor(const std::string& name, at::ScalarType dtype) const {
   at::Tensor t = tensor(name);
   return t.scalar_type() == dtype ? t : t.to(dtype);

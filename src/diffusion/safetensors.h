@@ -39,6 +39,10 @@ class SafetensorsFile {
   at::Tensor tensor(const std::string& name) const;
   // As `tensor`, converted to `dtype` only when the stored dtype differs.
   at::Tensor tensor(const std::string& name, at::ScalarType dtype) const;
+  // Tells the kernel that the mapping's pages of `name` will not be read again soon (a converted
+  // copy replaced the view), so they leave the resident set; a later read faults them back in
+  // from the file, unchanged.
+  void release(const std::string& name) const;
   // Every tensor by name (views).
   std::map<std::string, at::Tensor> tensors() const;
 

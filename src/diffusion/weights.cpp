@@ -89,6 +89,17 @@ at::Tensor Weights::take(const std::string& key, at::IntArrayRef shape) {
   return t;
 }
 
+at::Tensor Weights::take_channels_last(const std::string& key, at::IntArrayRef shape) {
+  const at::Tensor t = take(key, shape);
+  if (t.is_contiguous(at::MemoryFormat::ChannelsLast)) return t;
+  at::Tensor copy = t.contiguous(at::MemoryFormat::ChannelsLast);
+  // Keep the copy only, so loading never holds both layouts (the safetensors writer re-lays
+  // tensors out row-major itself).
+  if (!taken_.empty() && taken_.back().first == key) taken_.back().second = copy;
+  if (file_ && file_->info(key).dtype == t.scalar_type()) file_->release(key);
+  return copy;
+}
+
 void Weights::check_unexpected(const std::vector<std::string>& prefixes,
                                const std::function<bool(const std::string&)>& tolerated) const {
   if (!file_) return;

@@ -30,6 +30,10 @@ class Weights {
   // The tensor under `key`, which must have `shape` (an empty shape with `scalar` means 0-dim).
   at::Tensor take(const std::string& key, at::IntArrayRef shape);
 
+  // As `take`, in channels-last layout (what oneDNN's convolutions read; ATen would otherwise
+  // re-lay the weight out on every call). A file view's pages are released once copied.
+  at::Tensor take_channels_last(const std::string& key, at::IntArrayRef shape);
+
   bool contains(const std::string& key) const;
   const std::string& origin() const { return origin_; }
   at::ScalarType dtype() const { return dtype_; }

@@ -5,6 +5,9 @@
 #include <ATen/ATen.h>
 
 #include "diffusion/layers.h"
+#include "diffusion/safetensors.h"
+#include "diffusion/weights.h"
+#include "support/test_support.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -46,6 +49,34 @@ TEST(Linear, Bf16KeepsItsDtypeAndMatchesF32) {
   const at::Tensor y = bf16(x.to(at::kBFloat16));
   EXPECT_EQ(y.scalar_type(), at::kBFloat16);
   EXPECT_LT(rel_l2(y.to(at::kFloat), f32(x)), 2e-2);
+}
+
+// Convolution weights are kept channels-last (oneDNN's layout, so ATen does not re-lay them out on
+// every call) with the same values, from random weights and from a file, and what init-weights
+// writes from them is the checkpoint's row-major layout.
+TEST(Conv2d, WeightsAreChannelsLastWithTheCheckpointsValues) {
+  const std::string key = "model.conv.weight";
+  Weights random = Weights::random(5);
+  const at::Tensor cl = random.take_channels_last(key, {8, 6, 3, 3});
+  random.take("model.conv.bias", {8});
+  EXPECT_TRUE(cl.is_contiguous(at::MemoryFormat::ChannelsLast));
+  EXPECT_TRUE(at::equal(cl, Weights::random(5).take(key, {8, 6, 3, 3})));
+
+  const std::string path = a3d::test::temp_dir("conv-cl") + "/w.safetensors";
+  write_safetensors(path, random.taken());
+  const at::Tensor stored = SafetensorsFile::open(path).tensor(key);
+  EXPECT_TRUE(stored.is_contiguous());
+  EXPECT_TRUE(at::equal(stored, cl));
+
+  Weights file = Weights::from_file(path);
+  const at::Tensor loaded = file.take_channels_last(key, {8, 6, 3, 3});
+  EXPECT_TRUE(loaded.is_contiguous(at::MemoryFormat::ChannelsLast));
+  EXPECT_TRUE(at::equal(loaded, cl));
+  // The file's pages of that tensor were released; reading the view again faults them back in.
+  EXPECT_TRUE(at::equal(SafetensorsFile::open(path).tensor(key), cl));
+
+  const Conv2d conv = Conv2d::take(file, "model.conv.", 6, 8, 3, 1, 1);
+  EXPECT_TRUE(conv.weight.is_contiguous(at::MemoryFormat::ChannelsLast));
 }
 
 }  // namespace
