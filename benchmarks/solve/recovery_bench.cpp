@@ -9,6 +9,8 @@
 //                        [--prior W] [--translation-prior W] [--adapt 1|0]   (default: SolveOptions')
 //                        [--linear-solver sparse|dense|qr] [--start rest|truth]   (truth: a diagnostic)
 //                        [--solver-runs 7]   (runs per linear solver on Horse; 0 skips that table)
+//                        [--first-stage-exit S] [--second-stage-min-change F]   (SolveOptions' stage stops;
+//                        [--min-mse-change PX2]   (0 and 1 turn them off)
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -96,6 +98,9 @@ struct Tuning {
   bool start_at_truth = false;
   double first_stage_prior_scale = solve::SolveOptions{}.first_stage_prior_scale;
   double attachment_prior_weight = solve::SolveOptions{}.attachment_prior_weight;
+  double first_stage_exit_scale = solve::SolveOptions{}.first_stage_exit_scale;
+  double second_stage_min_scale_change = solve::SolveOptions{}.second_stage_min_scale_change;
+  double min_mean_squared_change_px2 = solve::SolveOptions{}.min_mean_squared_change_px2;
 };
 
 solve::SolveOptions recovery_options(const Tuning& tuning) {
@@ -106,6 +111,9 @@ solve::SolveOptions recovery_options(const Tuning& tuning) {
   o.linear_solver = tuning.linear_solver;
   o.first_stage_prior_scale = tuning.first_stage_prior_scale;
   o.attachment_prior_weight = tuning.attachment_prior_weight;
+  o.first_stage_exit_scale = tuning.first_stage_exit_scale;
+  o.second_stage_min_scale_change = tuning.second_stage_min_scale_change;
+  o.min_mean_squared_change_px2 = tuning.min_mean_squared_change_px2;
   o.free_joints = {"all"};
   o.solve_translation = true;
   return o;
@@ -148,6 +156,9 @@ int main(int argc, char** argv) {
   tuning.adapt = arg(argc, argv, "adapt", tuning.adapt ? "1" : "0") == "1";
   tuning.start_at_truth = arg(argc, argv, "start", "rest") == "truth";
   tuning.attachment_prior_weight = std::stod(arg(argc, argv, "attachment-prior", std::to_string(tuning.attachment_prior_weight)));
+  tuning.first_stage_exit_scale = std::stod(arg(argc, argv, "first-stage-exit", std::to_string(tuning.first_stage_exit_scale)));
+  tuning.second_stage_min_scale_change = std::stod(arg(argc, argv, "second-stage-min-change", std::to_string(tuning.second_stage_min_scale_change)));
+  tuning.min_mean_squared_change_px2 = std::stod(arg(argc, argv, "min-mse-change", std::to_string(tuning.min_mean_squared_change_px2)));
   tuning.first_stage_prior_scale = std::stod(arg(argc, argv, "first-stage-prior", std::to_string(tuning.first_stage_prior_scale)));
   {
     const std::string ls = arg(argc, argv, "linear-solver", "");
@@ -347,15 +358,17 @@ int main(int argc, char** argv) {
         "20 % of targets replaced by random pixels of the target mask. Solve from the rest pose, free joints "
         "`all` + per-root translations, Cauchy loss 4 px, 1 thread, "
      << fmt::format("linear solver {}, rotation prior {:g}, translation prior {:g}, IK-root attachment prior {:g}, "
-                    "noise-adaptive second stage {}. Targets: {}. ",
+                    "noise-adaptive second stage {} (first stage ends once the residuals imply a prior scale below {:g}; "
+                    "second skipped when its scale is within ×{:g} of the first's; every stage ends once a step moves the "
+                    "mean squared error by < {:g} px²). Targets: {}. ",
                     tuning.linear_solver == solve::LinearSolver::kAuto
                         ? "auto (dense normal Cholesky up to 120 unknowns, else SPARSE_NORMAL_CHOLESKY)"
                         : tuning.linear_solver == solve::LinearSolver::kDenseQr          ? "DENSE_QR"
                         : tuning.linear_solver == solve::LinearSolver::kDenseNormalCholesky ? "DENSE_NORMAL_CHOLESKY"
                                                                                             : "SPARSE_NORMAL_CHOLESKY",
                     tuning.prior_weight, tuning.translation_prior_weight, tuning.attachment_prior_weight,
-                    tuning.adapt ? "on" : "off",
-                    target_mode == "clip" ? "the clip frames as sampled"
+                    tuning.adapt ? "on" : "off", tuning.first_stage_exit_scale, tuning.second_stage_min_scale_change,
+                    tuning.min_mean_squared_change_px2, target_mode == "clip" ? "the clip frames as sampled"
                                           : "the clip frames as the solve can express them (solve::representable_pose: "
                                             "non-root bones keep their rest translation and scale)")
      << "MPJPE and vertex error in % of the rest bounding-box diagonal (joints that carry skin weight); "

@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <memory>
 
 #include <ceres/ceres.h>
+#include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
 #include "asset/pose.h"
@@ -42,6 +44,13 @@ void validate(const SolveInput& in, const SolveOptions& o) {
     invalid_argument("pose solve: attachment distance {} (framed units) must be finite and ≥ 0", o.attachment_max_distance);
   if (!(o.first_stage_prior_scale > 0) || !std::isfinite(o.first_stage_prior_scale))
     invalid_argument("pose solve: first-stage prior scale {} must be finite and positive", o.first_stage_prior_scale);
+  if (!(o.first_stage_exit_scale >= 0) || !(o.first_stage_exit_scale <= 1))
+    invalid_argument("pose solve: first-stage exit scale {} must be in [0, 1]", o.first_stage_exit_scale);
+  if (!(o.min_mean_squared_change_px2 >= 0) || !std::isfinite(o.min_mean_squared_change_px2))
+    invalid_argument("pose solve: minimum mean squared change {} px² must be finite and ≥ 0", o.min_mean_squared_change_px2);
+  if (!(o.second_stage_min_scale_change >= 1) || !std::isfinite(o.second_stage_min_scale_change))
+    invalid_argument("pose solve: second-stage minimum scale change {} must be finite and ≥ 1",
+                     o.second_stage_min_scale_change);
   if (!(o.nominal_noise_px > 0) || !std::isfinite(o.nominal_noise_px))
     invalid_argument("pose solve: nominal noise {} px must be positive", o.nominal_noise_px);
   if (!(o.prior_scale_min > 0) || !(o.prior_scale_max >= o.prior_scale_min) || !std::isfinite(o.prior_scale_max))
@@ -115,6 +124,9 @@ class IterationReporter final : public ceres::IterationCallback {
       : cancel_(cancel), progress_(progress), total_(total), verbose_(verbose), clock_("solve") {}
   // Iterations of a later stage continue the count of the earlier ones.
   void set_offset(int offset) { offset_ = offset; }
+  // Asked after every accepted step (the parameter blocks then hold it): true ends the stage.
+  void set_stop_rule(std::function<bool(const ceres::IterationSummary&)> rule) { stop_rule_ = std::move(rule); }
+  bool stopped_by_rule() const { return stopped_by_rule_; }
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
     const int iteration = offset_ + s.iteration;
     if (verbose_)
@@ -126,7 +138,12 @@ class IterationReporter final : public ceres::IterationCallback {
       e.metrics["gradient_max_norm"] = s.gradient_max_norm;
       progress_(e);
     }
-    return cancel_.cancelled() ? ceres::SOLVER_ABORT : ceres::SOLVER_CONTINUE;
+    if (cancel_.cancelled()) return ceres::SOLVER_ABORT;
+    if (stop_rule_ && s.iteration > 0 && s.step_is_successful && stop_rule_(s)) {
+      stopped_by_rule_ = true;
+      return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
+    }
+    return ceres::SOLVER_CONTINUE;
   }
 
  private:
@@ -136,6 +153,8 @@ class IterationReporter final : public ceres::IterationCallback {
   int offset_ = 0;
   bool verbose_;
   StageClock clock_;
+  std::function<bool(const ceres::IterationSummary&)> stop_rule_;
+  bool stopped_by_rule_ = false;
 };
 
 // Keeps the shared joint frames current: Ceres calls this before it evaluates residuals at a new
@@ -381,30 +400,59 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
     for (size_t i = 0; i < vector_priors.size(); ++i) vector_priors[i]->set_sqrt_weight(sqrt_scale * vector_sqrt_weights[i]);
     for (size_t i = 0; i < attachments.size(); ++i) attachments[i]->set_sqrt_weight(sqrt_scale * attachment_sqrt_weights[i]);
   };
-  if (two_stages) scale_priors(o.first_stage_prior_scale);
-  // The first stage only has to land in the right basin and measure the noise; the second polishes.
-  if (two_stages) so.function_tolerance = 1e-4;
+  // σ̂ from the current residuals (the median residual norm of 2D Gaussian noise with σ per
+  // coordinate is σ·sqrt(2 ln 2); the median ignores a minority of outliers) and the prior scale
+  // it implies.
+  auto measure_noise = [&](double* sigma) {
+    *sigma = summarize_errors(pixel_errors(nullptr)).median_px / std::sqrt(2.0 * std::log(2.0));
+    const double ratio = *sigma / o.nominal_noise_px;
+    return std::clamp(ratio * ratio, o.prior_scale_min, o.prior_scale_max);
+  };
+  const double first_scale = two_stages ? o.first_stage_prior_scale : 1.0;
+  // Ceres' cost is ½Σρ(r²), so a step moves the mean squared pixel error by about 2Δcost/N.
+  const double min_cost_change = 0.5 * o.min_mean_squared_change_px2 * static_cast<double>(blocks.size());
+  auto polished = [&](const ceres::IterationSummary& s) { return s.cost_change < min_cost_change; };
+  bool noise_rule_fired = false;
+  if (two_stages) {
+    scale_priors(first_scale);
+    // The first stage only has to land in the right basin and measure the noise; the second polishes.
+    so.function_tolerance = 1e-4;
+    so.update_state_every_iteration = true;  // the noise rule reads the accepted iterate
+    reporter.set_stop_rule([&](const ceres::IterationSummary& s) {
+      if (polished(s)) return true;
+      double sigma = 0;
+      noise_rule_fired = o.first_stage_exit_scale > 0 &&
+                         measure_noise(&sigma) < o.first_stage_exit_scale * first_scale;
+      return noise_rule_fired;
+    });
+  } else {
+    reporter.set_stop_rule(polished);
+  }
   const auto stage1_start = Clock::now();
   run_stage(&first);
   result.stage_s[0] = std::chrono::duration<double>(Clock::now() - stage1_start).count();
+  result.first_stage_ended_early = noise_rule_fired;
+  reporter.set_stop_rule(polished);
   so.function_tolerance = 1e-6;
+  so.update_state_every_iteration = false;
   int iterations = static_cast<int>(first.iterations.size()) - 1;
   const double remaining_s = o.max_time_s - std::chrono::duration<double>(Clock::now() - t0).count();
+  summary = first;
+  result.prior_scale = first_scale;
   if (two_stages && remaining_s > 0) {
-    // The median residual norm of 2D Gaussian noise with σ per coordinate is σ·sqrt(2 ln 2); the
-    // median ignores a minority of outliers.
-    result.estimated_noise_px = summarize_errors(pixel_errors(nullptr)).median_px / std::sqrt(2.0 * std::log(2.0));
-    const double ratio = result.estimated_noise_px / o.nominal_noise_px;
-    result.prior_scale = std::clamp(ratio * ratio, o.prior_scale_min, o.prior_scale_max);
-    scale_priors(result.prior_scale);
-    so.max_solver_time_in_seconds = remaining_s;
-    reporter.set_offset(iterations);
-    const auto stage2_start = Clock::now();
-    run_stage(&summary);
-    result.stage_s[1] = std::chrono::duration<double>(Clock::now() - stage2_start).count();
-    iterations += static_cast<int>(summary.iterations.size()) - 1;
-  } else {
-    summary = first;
+    const double scale = measure_noise(&result.estimated_noise_px);
+    const bool worth_it = std::max(scale / first_scale, first_scale / scale) >= o.second_stage_min_scale_change;
+    if (worth_it) {
+      result.prior_scale = scale;
+      scale_priors(scale);
+      so.max_solver_time_in_seconds = remaining_s;
+      reporter.set_offset(iterations);
+      const auto stage2_start = Clock::now();
+      run_stage(&summary);
+      result.stage_s[1] = std::chrono::duration<double>(Clock::now() - stage2_start).count();
+      iterations += static_cast<int>(summary.iterations.size()) - 1;
+      result.second_stage_run = true;
+    }
   }
 
   std::vector<Eigen::Quaterniond> q(free.size());
@@ -428,8 +476,13 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   result.iterations = iterations;
   result.initial_cost = first.initial_cost;
   result.final_cost = summary.final_cost;
-  result.termination = std::string(ceres::TerminationTypeToString(summary.termination_type)) + ": " + summary.message;
-  result.converged = summary.termination_type == ceres::CONVERGENCE;
+  result.termination = std::string(ceres::TerminationTypeToString(summary.termination_type)) + ": " +
+                       (summary.termination_type == ceres::USER_SUCCESS
+                            ? fmt::format("the last step moved the mean squared pixel error by less than {:g} px²",
+                                          o.min_mean_squared_change_px2)
+                            : summary.message);
+  // A stop rule's end (USER_SUCCESS) is convergence by this solve's own criterion.
+  result.converged = summary.termination_type == ceres::CONVERGENCE || summary.termination_type == ceres::USER_SUCCESS;
   result.time_s = std::chrono::duration<double>(Clock::now() - t0).count();
   spdlog::info("solve: {} free joints ({} observed), {} correspondences in {} views: rms {:.3f} → {:.3f} px, "
                "noise σ̂ {:.2f} px → prior ×{:.3g}, {} iterations, {:.1f} ms ({}, {})",

@@ -87,6 +87,21 @@ struct SolveOptions {
   double prior_scale_min = 1e-3, prior_scale_max = 4.0;
   // Factor on every prior weight in the first stage only (1 = nominal).
   double first_stage_prior_scale = 1.0;
+  // Stopping the stages where more iterations cannot change the answer. The first stage exists
+  // to land in the basin and measure the noise; once an accepted iterate's residuals already
+  // imply a prior scale below `first_stage_exit_scale` × the first stage's (the data are far
+  // cleaner than nominal: exact correspondences), the second stage will relax the priors anyway,
+  // so the first ends there (0 = never). And when the measured scale is within a factor
+  // `second_stage_min_scale_change` of the first stage's, the second stage would re-solve nearly
+  // the same objective (the factor is about twice the spread of σ̂² from a few hundred
+  // residuals), so it is skipped and the first stage's result stands (1 = always run it).
+  double first_stage_exit_scale = 0.01;
+  double second_stage_min_scale_change = 1.25;
+  // Every stage also ends once an accepted step moved the mean squared pixel error by less than
+  // this (px²): 1e-6 is a thousandth of a pixel, squared, far below what correspondences
+  // measured on 256-px images can resolve; exact data then stop at ~1e-3 px rms instead of
+  // polishing to 1e-5 (0 = only Ceres' own tolerances).
+  double min_mean_squared_change_px2 = 1e-6;
   int max_iterations = 100;  // per stage
   double max_time_s = 10.0;
   LinearSolver linear_solver = LinearSolver::kAuto;
@@ -118,7 +133,9 @@ struct SolveResult {
   std::vector<std::vector<float>> final_errors_px;  // [view][correspondence]
   int iterations = 0;                // both stages
   double estimated_noise_px = 0;     // σ̂ after the first stage (0 when not adapted)
-  double prior_scale = 1;            // factor the second stage applied to every prior weight
+  double prior_scale = 1;            // factor the final stage applied to every prior weight
+  bool first_stage_ended_early = false;  // first_stage_exit_scale fired
+  bool second_stage_run = false;         // false when skipped (or adaptation off)
   double time_s = 0;
   double setup_s = 0;                // validation, point models, problem assembly
   double stage_s[2] = {0, 0};        // Ceres time of each stage (second 0 when not run)

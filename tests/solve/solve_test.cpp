@@ -117,6 +117,49 @@ TEST(SolveNoiseAdaptivePrior, EstimatesTheNoiseAndScalesThePriors) {
   EXPECT_LT(n.error.mpjpe_pct, 1.0);
 }
 
+SolveOptions without_stage_stops(SolveOptions o) {
+  o.first_stage_exit_scale = 0;
+  o.second_stage_min_scale_change = 1;
+  o.min_mean_squared_change_px2 = 0;
+  return o;
+}
+
+// The stage stops end iterations that cannot change the answer: the solution they return is the
+// one the full schedule reaches, for fewer iterations.
+TEST(SolveStageStops, ExactDataEndTheFirstStageEarlyWithTheSamePose) {
+  const asset::Pose target = clip_pose(sample(), "walk", 0.3f);
+  const Recovery stopped = recover(target, {}, recovery_options());
+  const Recovery full = recover(target, {}, without_stage_stops(recovery_options()));
+  EXPECT_TRUE(stopped.result.first_stage_ended_early);
+  EXPECT_FALSE(full.result.first_stage_ended_early);
+  EXPECT_TRUE(stopped.result.second_stage_run);
+  EXPECT_TRUE(stopped.result.converged) << stopped.result.termination;
+  EXPECT_LE(stopped.result.iterations, full.result.iterations);
+  EXPECT_LT(stopped.result.after.rms_px, 0.01);
+  EXPECT_LT(stopped.error.mpjpe_pct, 0.01);
+  EXPECT_LT(pose_error(sample(), stopped.result.pose, full.result.pose).mpjpe_pct, 0.01);
+}
+
+TEST(SolveStageStops, NoiseAtTheNominalLevelSkipsTheSecondStageWithTheSamePose) {
+  const asset::Pose target = clip_pose(sample(), "sit", 0.6f);
+  SyntheticOptions noisy;
+  noisy.noise_px = 2.0f;
+  noisy.seed = 4;  // σ̂ 1.96 px: well inside the band where the second stage is skipped
+  const Recovery skipped = recover(target, noisy, recovery_options());
+  const Recovery full = recover(target, noisy, without_stage_stops(recovery_options()));
+  ASSERT_GT(skipped.result.estimated_noise_px, 2.0 / std::sqrt(1.25));
+  ASSERT_LT(skipped.result.estimated_noise_px, 2.0 * std::sqrt(1.25));
+  EXPECT_FALSE(skipped.result.second_stage_run);
+  EXPECT_TRUE(full.result.second_stage_run);
+  EXPECT_EQ(skipped.result.prior_scale, 1.0);  // the first stage's, which stands
+  EXPECT_EQ(skipped.result.stage_s[1], 0.0);
+  EXPECT_LT(skipped.result.iterations, full.result.iterations);
+  EXPECT_LT(std::abs(skipped.result.after.rms_px - full.result.after.rms_px), 0.01 * full.result.after.rms_px);
+  EXPECT_LT(skipped.error.mpjpe_pct, 1.0);
+  // The two answers differ by much less than either differs from the truth.
+  EXPECT_LT(pose_error(sample(), skipped.result.pose, full.result.pose).mpjpe_pct, 0.5 * full.error.mpjpe_pct);
+}
+
 TEST(SolveRecovery, RepresentablePoseKeepsRotationsAndRootTranslationOnly) {
   const asset::Asset& a = sample();
   asset::Pose p = clip_pose(a, "walk", 0.4f);
@@ -353,6 +396,15 @@ TEST(SolveInputValidation, BadInputGivesClearErrors) {
   o = SolveOptions{};
   o.first_stage_prior_scale = 0;
   expect_invalid(in, o, "first-stage prior scale");
+  o = SolveOptions{};
+  o.first_stage_exit_scale = 2;
+  expect_invalid(in, o, "first-stage exit scale");
+  o = SolveOptions{};
+  o.second_stage_min_scale_change = 0.5;
+  expect_invalid(in, o, "second-stage minimum scale change");
+  o = SolveOptions{};
+  o.min_mean_squared_change_px2 = -1;
+  expect_invalid(in, o, "minimum mean squared change");
   SolveInput no_asset = in;
   no_asset.asset = nullptr;
   expect_invalid(no_asset, {}, "no asset");
