@@ -52,6 +52,9 @@ struct ForwardState {
   int layer = 0;  // attn1 calls so far in this forward
 };
 
+// Images × latent pixels per hook-less UNet pass: 16 images at 32² latents (two 8-view frames).
+constexpr int64_t kLatentPixelsPerPass = 16 * 32 * 32;
+
 // [B, T, heads·d] → [B·heads, T, d] (batch index b·heads + h, channel h·d + e).
 at::Tensor split_heads(const at::Tensor& x, int64_t heads) {
   const int64_t b = x.size(0), t = x.size(1), c = x.size(2);
@@ -399,6 +402,30 @@ at::Tensor MultiViewUNet::run(const at::Tensor& x, const at::Tensor& timesteps, 
   if (camera && (camera->dim() != 2 || camera->size(0) != n || camera->size(1) != c.camera_dim))
     invalid_argument("unet: camera must be [{}, {}], got {}", n, c.camera_dim, shape_of(*camera));
   if (!at::isfinite(x).all().item<bool>()) invalid_argument("unet: x contains NaN or Inf");
+
+  // Without a hook, frames (groups of num_frames views) never see each other, so a large batch
+  // runs as several passes of a few frames: same result, and activations that stay in the tensor
+  // cache instead of streaming through DRAM (f32 here, per frame of 8 views: 9.6 s at batch 16 vs
+  // 11.2 s at batch 32; benchmarks/diffusion/REPORT.md). A hook may couple frames (RSActrl does).
+  const int64_t frames = n / num_frames;
+  const int64_t frames_per_pass =
+      std::max<int64_t>(1, kLatentPixelsPerPass / (num_frames * x.size(2) * x.size(3)));
+  if (!hook && frames > frames_per_pass) {
+    std::vector<at::Tensor> eps;
+    std::vector<std::vector<at::Tensor>> pass_features(feature_blocks.size());
+    for (int64_t first = 0; first < frames; first += frames_per_pass) {
+      const int64_t start = first * num_frames, len = std::min(frames_per_pass, frames - first) * num_frames;
+      auto part = [&](const at::Tensor& t) { return t.narrow(0, start, len); };
+      std::vector<at::Tensor> part_features;
+      const at::Tensor part_camera = camera ? part(*camera) : at::Tensor();
+      eps.push_back(run(part(x), part(timesteps), part(context),
+                        camera ? std::optional<at::Tensor>(part_camera) : std::nullopt, num_frames, feature_blocks,
+                        part_features, hook, cancel, stop_after_features));
+      for (size_t i = 0; i < feature_blocks.size(); ++i) pass_features[i].push_back(part_features[i]);
+    }
+    for (size_t i = 0; i < feature_blocks.size(); ++i) features[i] = at::cat(pass_features[i], 0);
+    return stop_after_features ? at::Tensor() : at::cat(eps, 0);
+  }
 
   const at::ScalarType dtype = m.out_conv.weight.scalar_type();
   ForwardState state;

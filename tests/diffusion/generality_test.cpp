@@ -56,6 +56,34 @@ TEST_F(Tiny2, ABatchOfTwoGroupsEqualsTwoBatchesOfOne) {
   }
 }
 
+// Another batch size lets oneDNN sum in another order: features of magnitude ~15 then differ by
+// up to ~1e-4, i.e. a few 1e-6 of their peak.
+double max_error_relative_to_peak(const at::Tensor& a, const at::Tensor& b) {
+  return (a - b).abs().max().item<double>() / b.abs().max().item<double>();
+}
+
+// A hook-less batch of more frames than one pass holds (16·32² latent pixels) runs as several
+// passes: eps and the decoder features equal those of each frame run alone.
+TEST_F(Tiny2, ALargeBatchRunsInPassesWithTheSameResult) {
+  at::manual_seed(21);
+  const UNetConfig& c = model_->config().unet;
+  const int64_t frames = 6, n = frames * kFrames;  // 3·32² per frame: 5 frames per pass, then 1
+  const at::Tensor x = at::randn({n, c.in_channels, 32, 32}), t = at::randint(0, 1000, {n}, at::kLong);
+  const at::Tensor ctx = at::randn({n, 77, c.context_dim}), cam = at::randn({n, c.camera_dim});
+  std::vector<at::Tensor> features;
+  const at::Tensor eps = unet().forward_features(x, t, ctx, cam, kFrames, {0, 2}, features);
+  ASSERT_EQ(eps.size(0), n);
+  ASSERT_EQ(features.size(), 2u);
+  for (int64_t f : {0, 4, 5}) {
+    auto part = [&](const at::Tensor& v) { return v.narrow(0, f * kFrames, kFrames); };
+    std::vector<at::Tensor> alone_features;
+    const at::Tensor alone = unet().forward_features(part(x), part(t), part(ctx), part(cam), kFrames, {0, 2}, alone_features);
+    EXPECT_LT(max_error_relative_to_peak(part(eps), alone), 2e-5) << "frame " << f;
+    for (size_t i = 0; i < 2; ++i)
+      EXPECT_LT(max_error_relative_to_peak(part(features[i]), alone_features[i]), 2e-5) << "frame " << f << " feature " << i;
+  }
+}
+
 TEST_F(Tiny2, ViewsInteractOnlyThroughMultiViewAttention) {
   const Batch b = batch(kFrames, 3);
   const at::Tensor grouped = unet().forward(b.x, b.t, b.ctx, b.cam, kFrames);
