@@ -39,18 +39,33 @@ at::Tensor image_as_rows(const at::Tensor& image) {
   return image.permute({0, 2, 3, 1}).reshape({image.size(3), image.size(1)});
 }
 
-// One (batch·head) row in f32 through oneDNN: the keys, pre-scaled (one multiply per key instead
-// of one per score), are the filters of q·kᵀ, and vᵀ those of p·v.
-void f32_row(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, double scale, int64_t tile,
-             at::Tensor& probs, at::Tensor& out) {
+// One (batch·head) row. The scores are f32 for every input dtype (reduced-precision q and k are
+// widened, as the reference computes q·kᵀ in f32) and come from oneDNN: the keys, pre-scaled (one
+// multiply per key instead of one per score), are the filters of q·kᵀ. p·v runs in v's dtype: f32
+// with vᵀ as the filters, bf16 as oneDNN's bf16 matmul on probabilities rounded once (a convex
+// combination of v rows loses nothing that v's own rounding did not).
+void attend_row(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, double scale, int64_t tile,
+                at::Tensor& probs, at::Tensor& probs_v, at::Tensor& out) {
+  const bool widen = reduced_precision(v.scalar_type());
   const int64_t t = q.size(0), keys = k.size(0);
-  const at::Tensor key_filters = k.mul(scale).contiguous().view({keys, k.size(1), 1, 1});
-  const at::Tensor value_filters = v.t().contiguous().view({v.size(1), keys, 1, 1});
+  const at::Tensor queries = q.to(at::kFloat);
+  const at::Tensor key_filters = k.to(at::kFloat).mul(scale).contiguous().view({keys, k.size(1), 1, 1});
+  const at::Tensor value_filters = widen ? at::Tensor() : v.t().contiguous().view({v.size(1), keys, 1, 1});
   for (int64_t start = 0; start < t; start += tile) {
     const int64_t len = std::min(tile, t - start);
     at::Tensor p = probs.narrow(0, 0, len);
-    at::_softmax_out(p, image_as_rows(at::conv2d(rows_as_image(q.narrow(0, start, len)), key_filters)), -1, false);
-    out.narrow(0, start, len).copy_(image_as_rows(at::conv2d(rows_as_image(p), value_filters)));
+    at::_softmax_out(p, image_as_rows(at::conv2d(rows_as_image(queries.narrow(0, start, len)), key_filters)), -1,
+                     false);
+    at::Tensor o = out.narrow(0, start, len);
+    if (!widen) {
+      o.copy_(image_as_rows(at::conv2d(rows_as_image(p), value_filters)));
+    } else if (len * keys * v.size(1) > kMinOneDnnGemm) {
+      at::Tensor pv = probs_v.narrow(0, 0, len);
+      pv.copy_(p);
+      at::mm_out(o, pv, v);
+    } else {
+      o.copy_(at::mm(p, v.to(at::kFloat)));
+    }
   }
 }
 
@@ -72,38 +87,13 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
   const int64_t budget_rows = query_chunk <= 0 ? t : query_chunk * std::max<int64_t>(batch, 1);
   const int64_t tile = std::clamp<int64_t>(kScoreTileBytes / std::max<int64_t>(1, keys * 4), 1,
                                            std::max<int64_t>(std::min(budget_rows, t), 1));
-  const bool widen = reduced_precision(q.scalar_type());
-  // Scores and softmax in f32 for reduced-precision inputs; the probabilities go back to v's dtype
-  // for p·v (a convex combination of v rows loses nothing that v's own rounding did not).
-  const at::Tensor kf = widen ? k.to(at::kFloat) : k;
-  const auto f32 = q.options().dtype(at::kFloat);
-  // Reused by every tile.
-  at::Tensor probs = at::empty({tile, keys}, f32);
-  at::Tensor scores = widen ? at::empty({tile, keys}, f32) : at::Tensor();
-  at::Tensor probs_v = widen ? at::empty({tile, keys}, v.options()) : at::Tensor();
+  // Reused by every tile and row.
+  at::Tensor probs = at::empty({tile, keys}, q.options().dtype(at::kFloat));
+  at::Tensor probs_v = reduced_precision(v.scalar_type()) ? at::empty({tile, keys}, v.options()) : at::Tensor();
   at::Tensor out = at::empty({batch, t, v.size(2)}, v.options());
   for (int64_t b = 0; b < batch; ++b) {
     at::Tensor ob = out[b];
-    if (!widen) {
-      f32_row(q[b], k[b], v[b], scale, tile, probs, ob);
-      continue;
-    }
-    const at::Tensor qb = q[b].to(at::kFloat), kt = kf[b].t(), vb = v[b];
-    for (int64_t start = 0; start < t; start += tile) {
-      const int64_t len = std::min(tile, t - start);
-      at::Tensor s = scores.narrow(0, 0, len), p = probs.narrow(0, 0, len);
-      at::mm_out(s, qb.narrow(0, start, len), kt);
-      s.mul_(scale);
-      at::_softmax_out(p, s, -1, false);
-      at::Tensor o = ob.narrow(0, start, len);
-      if (len * keys * vb.size(1) > kMinOneDnnGemm) {
-        at::Tensor pv = probs_v.narrow(0, 0, len);
-        pv.copy_(p);
-        at::mm_out(o, pv, vb);
-      } else {
-        o.copy_(at::mm(p, vb.to(at::kFloat)));
-      }
-    }
+    attend_row(q[b], k[b], v[b], scale, tile, probs, probs_v, ob);
   }
   return out;
 }
