@@ -60,16 +60,10 @@ double cpu_reference_ms(const Scene& s, const std::vector<render::Camera>& cams)
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
-void BM_Vulkan8Views(benchmark::State& state) {
-  const Scene& s = scene(static_cast<int>(state.range(0)));
-  const int size = static_cast<int>(state.range(1));
-  const auto cams = render::reference_views(8, size);
-  renderer().render(s.asset, s.pose, s.framing, cams);  // upload + warm-up
-  renderer().render(s.asset, s.pose, s.framing, cams);
+// The renderer's stage times summed over the timed loop, reported as means per 8-view set.
+struct StageSums {
   render::RenderStats sum;
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(renderer().render(s.asset, s.pose, s.framing, cams));
-    const render::RenderStats st = renderer().last_stats();
+  void add(const render::RenderStats& st) {
     sum.prepare_ms += st.prepare_ms;
     sum.skin_ms += st.skin_ms;
     sum.cull_ms += st.cull_ms;
@@ -78,14 +72,30 @@ void BM_Vulkan8Views(benchmark::State& state) {
     sum.transfer_ms += st.transfer_ms;
     sum.resolve_ms += st.resolve_ms;
   }
-  const double it = static_cast<double>(state.iterations());
-  state.counters["prep_ms"] = sum.prepare_ms / it;
-  state.counters["skin_ms"] = sum.skin_ms / it;
-  state.counters["cull_ms"] = sum.cull_ms / it;
-  state.counters["drawn_per_view"] = sum.drawn_triangles / it / 8;
-  state.counters["raster_ms"] = sum.raster_ms / it;
-  state.counters["idcopy_ms"] = sum.transfer_ms / it;
-  state.counters["resolve_ms"] = sum.resolve_ms / it;
+  void report(benchmark::State& state) const {
+    const double it = static_cast<double>(state.iterations());
+    state.counters["prep_ms"] = sum.prepare_ms / it;
+    state.counters["skin_ms"] = sum.skin_ms / it;
+    state.counters["cull_ms"] = sum.cull_ms / it;
+    state.counters["drawn_per_view"] = static_cast<double>(sum.drawn_triangles) / it / 8;
+    state.counters["raster_ms"] = sum.raster_ms / it;
+    state.counters["idcopy_ms"] = sum.transfer_ms / it;
+    state.counters["resolve_ms"] = sum.resolve_ms / it;
+  }
+};
+
+void BM_Vulkan8Views(benchmark::State& state) {
+  const Scene& s = scene(static_cast<int>(state.range(0)));
+  const int size = static_cast<int>(state.range(1));
+  const auto cams = render::reference_views(8, size);
+  renderer().render(s.asset, s.pose, s.framing, cams);  // upload + warm-up
+  renderer().render(s.asset, s.pose, s.framing, cams);
+  StageSums sums;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(renderer().render(s.asset, s.pose, s.framing, cams));
+    sums.add(renderer().last_stats());
+  }
+  sums.report(state);
   const double tris = static_cast<double>(s.asset.mesh.triangle_count());
   state.counters["triangles"] = tris;
   state.counters["tri_per_s"] = benchmark::Counter(tris * 8, benchmark::Counter::kIsIterationInvariantRate);
@@ -110,20 +120,12 @@ void BM_SmallTriangleThreshold(benchmark::State& state) {
     r = render::Renderer::create(config);
   }
   r->render(s.asset, s.pose, s.framing, cams);
-  render::RenderStats sum;
+  StageSums sums;
   for (auto _ : state) {
     benchmark::DoNotOptimize(r->render(s.asset, s.pose, s.framing, cams));
-    const render::RenderStats st = r->last_stats();
-    sum.cull_ms += st.cull_ms;
-    sum.raster_ms += st.raster_ms;
-    sum.resolve_ms += st.resolve_ms;
-    sum.drawn_triangles += st.drawn_triangles;
+    sums.add(r->last_stats());
   }
-  const double it = static_cast<double>(state.iterations());
-  state.counters["cull_ms"] = sum.cull_ms / it;
-  state.counters["raster_ms"] = sum.raster_ms / it;
-  state.counters["resolve_ms"] = sum.resolve_ms / it;
-  state.counters["drawn_per_view"] = sum.drawn_triangles / it / 8;
+  sums.report(state);
 }
 BENCHMARK(BM_SmallTriangleThreshold)
     ->ArgsProduct({{1, 2}, {512}, {0, 1, 2, 4, 9, 16, 64}})
