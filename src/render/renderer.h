@@ -47,8 +47,11 @@ struct RendererConfig {
   // host during the cull instead of by the device (0: the device draws every survivor; < 0: 16
   // on a CPU device such as lavapipe, 0 on a GPU). lavapipe's front end costs ~200 ns per
   // triangle per view whatever the triangle's size, so on fine meshes nearly all of its work
-  // was triangles covering a few pixels; see benchmarks/render/REPORT.md.
-  int host_small_triangle_centres = -1;
+  // was triangles covering a few pixels: 16 is 2.5–3× faster there (benchmarks/render/REPORT.md).
+  // Not the default: the host tests pixel centres with the reference's inclusive rule, lavapipe
+  // with its own fill rule and snapping, so a few silhouette pixels per view differ, and that was
+  // enough to move the classical matcher's Fox Walk test below its 80 % bound on one view.
+  int host_small_triangle_centres = 0;
   // Process-wide malloc tuning (trim threshold 1 GiB, mmap threshold 32 MiB): lavapipe allocates
   // and frees its binning memory on every flush, and with glibc's defaults those pages go back
   // to the kernel and fault in again each frame, which cost 3-4x the rasterisation itself here.
