@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "diffusion/layers.h"
 
 namespace a3d::diffusion {
 
@@ -24,20 +25,6 @@ constexpr int64_t kScoreTileBytes = int64_t{16} << 20;
 // go to a fallback that accumulates in bf16 (measured here: 6–12× the error of rounding the f32
 // result once). A remainder tile that small runs p·v in f32 instead; it costs nothing.
 constexpr int64_t kMinOneDnnGemm = 16 * 16 * 16;
-
-// Rows [n, c] (row-major) as the channels-last image [1, c, 1, n], a view: a product with a
-// weight matrix then runs as oneDNN's 1×1 convolution. For f32 that is about twice what Debian's
-// OpenBLAS reaches on this CPU for the attention shapes (d = 64, 8192 keys: q·kᵀ 275 vs 124,
-// p·v 231 vs 74 GFLOP/s; benchmarks/diffusion/REPORT.md).
-at::Tensor rows_as_image(const at::Tensor& rows) {
-  const at::Tensor r = rows.contiguous();
-  return r.view({1, 1, r.size(0), r.size(1)}).permute({0, 3, 1, 2});
-}
-
-// The channels-last image [1, c, 1, n] back as rows [n, c] (a view when oneDNN kept the layout).
-at::Tensor image_as_rows(const at::Tensor& image) {
-  return image.permute({0, 2, 3, 1}).reshape({image.size(3), image.size(1)});
-}
 
 // One (batch·head) row. The scores are f32 for every input dtype (reduced-precision q and k are
 // widened, as the reference computes q·kᵀ in f32) and come from oneDNN: the keys, pre-scaled (one

@@ -19,6 +19,15 @@ constexpr int64_t kMinRowsForOneDnn = 256;
 
 }  // namespace
 
+at::Tensor rows_as_image(const at::Tensor& rows) {
+  const at::Tensor r = rows.contiguous();
+  return r.view({1, 1, r.size(0), r.size(1)}).permute({0, 3, 1, 2});
+}
+
+at::Tensor image_as_rows(const at::Tensor& image) {
+  return image.permute({0, 2, 3, 1}).reshape({image.size(3), image.size(1)});
+}
+
 at::Tensor Linear::operator()(const at::Tensor& x) const {
   // f32 only: ATen sends f32 linears to the BLAS, and Debian's OpenBLAS runs at about half of what
   // oneDNN reaches on this CPU (199 vs 407 GFLOP/s for 8192×320→1280, benchmarks/diffusion/REPORT.md).
@@ -27,11 +36,10 @@ at::Tensor Linear::operator()(const at::Tensor& x) const {
   if (x.scalar_type() != at::kFloat || x.dim() < 2 || x.numel() / x.size(-1) < kMinRowsForOneDnn)
     return at::linear(x, weight, bias);
   const int64_t in = x.size(-1), out = weight.size(0), rows = x.numel() / in;
-  const at::Tensor image = x.contiguous().view({1, 1, rows, in}).permute({0, 3, 1, 2});
-  const at::Tensor y = at::conv2d(image, weight.view({out, in, 1, 1}), bias);
+  const at::Tensor y = image_as_rows(at::conv2d(rows_as_image(x.reshape({rows, in})), weight.view({out, in, 1, 1}), bias));
   std::vector<int64_t> sizes = x.sizes().vec();
   sizes.back() = out;
-  return y.permute({0, 2, 3, 1}).reshape(sizes);
+  return y.view(sizes);
 }
 
 Conv2d Conv2d::take(Weights& w, const std::string& prefix, int64_t in, int64_t out, int64_t kernel,

@@ -11,6 +11,13 @@
 
 namespace a3d::diffusion {
 
+// Rows [n, c] (row-major) as the channels-last image [1, c, 1, n], a view for contiguous rows: a
+// product with a weight matrix then runs as oneDNN's 1×1 convolution, which on this CPU reaches
+// about twice what Debian's OpenBLAS does for f32 (benchmarks/diffusion/REPORT.md, session 4).
+at::Tensor rows_as_image(const at::Tensor& rows);
+// The channels-last image [1, c, 1, n] back as rows [n, c] (a view when oneDNN kept the layout).
+at::Tensor image_as_rows(const at::Tensor& image);
+
 struct Linear {
   at::Tensor weight;  // [out, in]
   at::Tensor bias;    // [out] or undefined

@@ -417,9 +417,9 @@ at::Tensor MultiViewUNet::run(const at::Tensor& x, const at::Tensor& timesteps, 
       const int64_t start = first * num_frames, len = std::min(frames_per_pass, frames - first) * num_frames;
       auto part = [&](const at::Tensor& t) { return t.narrow(0, start, len); };
       std::vector<at::Tensor> part_features;
-      const at::Tensor part_camera = camera ? part(*camera) : at::Tensor();
-      eps.push_back(run(part(x), part(timesteps), part(context),
-                        camera ? std::optional<at::Tensor>(part_camera) : std::nullopt, num_frames, feature_blocks,
+      std::optional<at::Tensor> part_camera;
+      if (camera) part_camera = part(*camera);
+      eps.push_back(run(part(x), part(timesteps), part(context), part_camera, num_frames, feature_blocks,
                         part_features, hook, cancel, stop_after_features));
       for (size_t i = 0; i < feature_blocks.size(); ++i) pass_features[i].push_back(part_features[i]);
     }
