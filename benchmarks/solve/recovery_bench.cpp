@@ -101,6 +101,8 @@ struct Tuning {
   double first_stage_exit_scale = solve::SolveOptions{}.first_stage_exit_scale;
   double second_stage_min_scale_change = solve::SolveOptions{}.second_stage_min_scale_change;
   double min_mean_squared_change_px2 = solve::SolveOptions{}.min_mean_squared_change_px2;
+  bool correct_noise = solve::SolveOptions{}.correct_noise_for_fitted_unknowns;
+  bool verbose = false;  // every solve logs its iterations (spdlog info)
 };
 
 solve::SolveOptions recovery_options(const Tuning& tuning) {
@@ -114,6 +116,8 @@ solve::SolveOptions recovery_options(const Tuning& tuning) {
   o.first_stage_exit_scale = tuning.first_stage_exit_scale;
   o.second_stage_min_scale_change = tuning.second_stage_min_scale_change;
   o.min_mean_squared_change_px2 = tuning.min_mean_squared_change_px2;
+  o.verbose_log = tuning.verbose;
+  o.correct_noise_for_fitted_unknowns = tuning.correct_noise;
   o.free_joints = {"all"};
   o.solve_translation = true;
   return o;
@@ -133,6 +137,12 @@ double percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());
   return v[std::min(v.size() - 1, static_cast<size_t>(q * (v.size() - 1) + 0.5))];
+}
+
+// A clip name as a markdown table cell (glTF clip names such as "AnimalArmature|Walk" hold '|').
+std::string table_cell(std::string s) {
+  for (size_t i = s.find('|'); i != std::string::npos; i = s.find('|', i + 2)) s.replace(i, 1, "\\|");
+  return s;
 }
 
 std::string arg(int argc, char** argv, const std::string& name, const std::string& fallback) {
@@ -160,6 +170,9 @@ int main(int argc, char** argv) {
   tuning.second_stage_min_scale_change = std::stod(arg(argc, argv, "second-stage-min-change", std::to_string(tuning.second_stage_min_scale_change)));
   tuning.min_mean_squared_change_px2 = std::stod(arg(argc, argv, "min-mse-change", std::to_string(tuning.min_mean_squared_change_px2)));
   tuning.first_stage_prior_scale = std::stod(arg(argc, argv, "first-stage-prior", std::to_string(tuning.first_stage_prior_scale)));
+  tuning.correct_noise = arg(argc, argv, "noise-dof-correction", tuning.correct_noise ? "1" : "0") == "1";
+  tuning.verbose = arg(argc, argv, "verbose", "0") == "1";
+  if (tuning.verbose) spdlog::set_level(spdlog::level::info);
   {
     const std::string ls = arg(argc, argv, "linear-solver", "");
     if (ls == "sparse") tuning.linear_solver = solve::LinearSolver::kSparseNormalCholesky;
@@ -167,6 +180,8 @@ int main(int argc, char** argv) {
     else if (ls == "qr") tuning.linear_solver = solve::LinearSolver::kDenseQr;
     else if (!ls.empty()) { std::fprintf(stderr, "--linear-solver: sparse, dense or qr\n"); return 2; }
   }
+  // Profiling aid: every case is solved this many times (the report keeps the first solve's time).
+  const int repeat = std::stoi(arg(argc, argv, "repeat", "1"));
   const std::string target_mode = arg(argc, argv, "targets", "representable");
   const std::string cases_path = arg(argc, argv, "cases", "");
   const int solver_runs = std::stoi(arg(argc, argv, "solver-runs", "7"));  // 0 skips the linear-solver table
@@ -188,7 +203,7 @@ int main(int argc, char** argv) {
   const auto cams = render::reference_views(8, 256);
   std::vector<Case> cases;
   std::ostringstream adam_rows, solver_rows, timing_rows;
-  struct AdamRow { double ceres_ms, adam_ms, ceres_cpu_ms, adam_cpu_ms; bool reached; };
+  struct AdamRow { double ceres_ms, adam_ms, ceres_cpu_ms, adam_cpu_ms, ceres_to_target_cpu_ms; bool reached; };
   std::vector<AdamRow> adam_summary;
 
   for (const std::string& name : names) {
@@ -231,6 +246,7 @@ int main(int argc, char** argv) {
             const double cpu0 = thread_cpu_ms();
             c.result = solve::solve_pose(in, recovery_options(tuning));
             c.cpu_ms = thread_cpu_ms() - cpu0;
+            for (int rep = 1; rep < repeat; ++rep) solve::solve_pose(in, recovery_options(tuning));
           } catch (const std::exception& e) {
             std::fprintf(stderr, "  %s t=%.3f %s: solve failed: %s\n", clip->name.c_str(), t, kConditions[k].name, e.what());
             continue;
@@ -302,12 +318,28 @@ int main(int argc, char** argv) {
               ceres_wall.push_back(1e3 * r.time_s);
             }
             const double ceres_ms = percentile(ceres_wall, 0.5), ceres_cpu_ms = percentile(ceres_cpu, 0.5);
-            adam_rows << fmt::format("| {} | {} | {:.2f} | {} | {:.3f} | {:.1f} | {:.1f} | {} | {} {:.1f} | {:.1f} | {:.3f} | {}{:.0f}× | {}{:.0f}× |\n",
-                                     name, clip->name, t, kConditions[k].name, threshold, ceres_ms, ceres_cpu_ms,
-                                     fmt::format("{:g}", best_lr), reached ? "" : "not reached in", best_ms, best_cpu_ms,
+            // Ceres to the same error as Adam: the same solve with the same stopping rule Adam
+            // has (stop once the reprojection rms is at most the target). For noisy data the
+            // target is the full solve's own final rms, so this is the full solve unless an
+            // earlier iterate was already there; for exact data it stops at 0.1 px.
+            std::vector<double> to_target_cpu;
+            for (int rep = 0; rep < 5; ++rep) {
+              solve::SolveOptions o = recovery_options(tuning);
+              o.stop_at_rms_px = threshold;
+              const double cpu0 = process_cpu_ms();
+              const auto r = solve::solve_pose(in, o);
+              to_target_cpu.push_back(process_cpu_ms() - cpu0);
+              if (r.after.rms_px > threshold)
+                std::fprintf(stderr, "  %s: Ceres with the stop rule ended at %.4f px > target %.4f px\n",
+                             name.c_str(), r.after.rms_px, threshold);
+            }
+            const double ceres_to_target_cpu_ms = percentile(to_target_cpu, 0.5);
+            adam_rows << fmt::format("| {} | {} | {:.2f} | {} | {:.3f} | {:.1f} | {:.1f} | {:.1f} | {} | {} {:.1f} | {:.1f} | {:.3f} | {}{:.0f}× | {}{:.0f}× | {}{:.0f}× |\n",
+                                     name, table_cell(clip->name), t, kConditions[k].name, threshold, ceres_ms, ceres_cpu_ms,
+                                     ceres_to_target_cpu_ms, fmt::format("{:g}", best_lr), reached ? "" : "not reached in", best_ms, best_cpu_ms,
                                      best_rms, reached ? "" : "> ", best_ms / ceres_ms, reached ? "" : "> ",
-                                     best_cpu_ms / ceres_cpu_ms);
-            adam_summary.push_back({ceres_ms, best_ms, ceres_cpu_ms, best_cpu_ms, reached});
+                                     best_cpu_ms / ceres_cpu_ms, reached ? "" : "> ", best_cpu_ms / ceres_to_target_cpu_ms);
+            adam_summary.push_back({ceres_ms, best_ms, ceres_cpu_ms, best_cpu_ms, ceres_to_target_cpu_ms, reached});
           }
           cases.push_back(std::move(c));
         }
@@ -435,23 +467,31 @@ int main(int argc, char** argv) {
   md << "\n## Adam baseline (reference optimiser) to the same reprojection error, same run\n\n"
         "Adam on the mean squared pixel error through the same skinning, identity quaternions, libtorch autograd, "
         "1 thread, best of learning rates {1e-2, 3e-2} by CPU time to the target (3e-3 was slower in trial runs), ≤ 3000 iterations / 8 s. Target = Ceres' final rms "
-        "(perfect case: at least 0.1 px, since Ceres reaches ~0). Ceres times: median of 5 runs of the same solve. CPU = process CPU time. Target ≥ 20× faster.\n\n"
-        "| asset | clip | t | condition | target rms px | Ceres wall ms | Ceres CPU ms | Adam lr | Adam wall ms | Adam CPU ms | Adam best rms px | Adam/Ceres wall | Adam/Ceres CPU |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "(perfect case: at least 0.1 px, since Ceres reaches ~0). Ceres times: median of 5 runs of the same solve: the full "
+        "solve (to Ceres' own convergence, ~0.001 px on exact data), and the solve to the target (the same stopping rule as Adam's: "
+        "end once the reprojection rms is at most the target). CPU = process CPU time. Target ≥ 20× faster to the same error "
+        "(last column); the full-solve ratios are the conservative bound.\n\n"
+        "| asset | clip | t | condition | target rms px | Ceres wall ms | Ceres CPU ms | Ceres CPU ms to target | Adam lr | Adam wall ms | Adam CPU ms | Adam best rms px | Adam/Ceres wall, full solve | Adam/Ceres CPU, full solve | Adam/Ceres CPU, same error |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
      << adam_rows.str();
   if (!adam_summary.empty()) {
-    std::vector<double> ratios, cpu_ratios;
-    int reached = 0, wall_20 = 0, cpu_20 = 0;
+    std::vector<double> ratios, cpu_ratios, same_error_ratios;
+    int reached = 0, wall_20 = 0, cpu_20 = 0, same_error_20 = 0;
     for (const auto& r : adam_summary) {
       ratios.push_back(r.adam_ms / r.ceres_ms), cpu_ratios.push_back(r.adam_cpu_ms / r.ceres_cpu_ms), reached += r.reached;
-      wall_20 += ratios.back() >= 20, cpu_20 += cpu_ratios.back() >= 20;
+      same_error_ratios.push_back(r.adam_cpu_ms / r.ceres_to_target_cpu_ms);
+      wall_20 += ratios.back() >= 20, cpu_20 += cpu_ratios.back() >= 20, same_error_20 += same_error_ratios.back() >= 20;
     }
     md << fmt::format("\nAdam reached the target in {} of {} cases (a ratio is a lower bound where it did not). "
                       "Wall time: median Adam/Ceres {:.0f}×, minimum {:.0f}×, ≥ 20× in {} of {}. "
-                      "CPU time: median {:.0f}×, minimum {:.0f}×, ≥ 20× in {} of {}.\n",
+                      "CPU time: median {:.0f}×, minimum {:.0f}×, ≥ 20× in {} of {}. "
+                      "**CPU time to the same error: median {:.0f}×, minimum {:.0f}×, ≥ 20× in {} of {}.**\n",
                       reached, adam_summary.size(), percentile(ratios, 0.5), *std::min_element(ratios.begin(), ratios.end()),
                       wall_20, ratios.size(), percentile(cpu_ratios, 0.5),
-                      *std::min_element(cpu_ratios.begin(), cpu_ratios.end()), cpu_20, cpu_ratios.size());
+                      *std::min_element(cpu_ratios.begin(), cpu_ratios.end()), cpu_20, cpu_ratios.size(),
+                      percentile(same_error_ratios, 0.5),
+                      *std::min_element(same_error_ratios.begin(), same_error_ratios.end()), same_error_20,
+                      same_error_ratios.size());
   }
   md << "\n## Linear solver (Horse.glb: 50 joints, 8 views, 50 correspondences/view, 2 px noise)\n\n"
         "| linear solver | median wall ms (" << solver_runs << " runs) | min wall ms | median CPU ms | iterations | final rms px |\n|---|---|---|---|---|---|\n"

@@ -58,6 +58,8 @@ void validate(const SolveInput& in, const SolveOptions& o) {
                      o.prior_scale_max);
   if (o.max_iterations < 1) invalid_argument("pose solve: max_iterations {} must be ≥ 1", o.max_iterations);
   if (!(o.max_time_s > 0)) invalid_argument("pose solve: max_time_s {} must be positive", o.max_time_s);
+  if (!(o.stop_at_rms_px >= 0) || !std::isfinite(o.stop_at_rms_px))
+    invalid_argument("pose solve: stop_at_rms_px {} must be finite and ≥ 0", o.stop_at_rms_px);
   if (o.threads < 1) invalid_argument("pose solve: threads {} must be ≥ 1", o.threads);
   size_t total = 0;
   const size_t tris = a.mesh.triangle_count();
@@ -361,11 +363,15 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   result.free_joints = free_joints;
   result.before = summarize_errors(pixel_errors(nullptr));
 
-  ceres::Solver::Options so;
   int unknowns = 0;
-  std::vector<double*> parameter_blocks;
-  problem.GetParameterBlocks(&parameter_blocks);
-  for (double* p : parameter_blocks) unknowns += problem.ParameterBlockTangentSize(p);
+  {
+    std::vector<double*> parameter_blocks;
+    problem.GetParameterBlocks(&parameter_blocks);
+    for (double* p : parameter_blocks) unknowns += problem.ParameterBlockTangentSize(p);
+  }
+  const double residual_dims = 2.0 * static_cast<double>(blocks.size());
+  const double fitted_share = o.correct_noise_for_fitted_unknowns ? std::min(0.5, unknowns / residual_dims) : 0.0;
+  ceres::Solver::Options so;
   so.linear_solver_type = linear_solver(o.linear_solver, unknowns);
   result.linear_solver = ceres::LinearSolverTypeToString(so.linear_solver_type);
   so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
@@ -404,14 +410,22 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   // coordinate is σ·sqrt(2 ln 2); the median ignores a minority of outliers) and the prior scale
   // it implies.
   auto measure_noise = [&](double* sigma) {
-    *sigma = summarize_errors(pixel_errors(nullptr)).median_px / std::sqrt(2.0 * std::log(2.0));
+    *sigma = summarize_errors(pixel_errors(nullptr)).median_px / std::sqrt(2.0 * std::log(2.0)) /
+             std::sqrt(1.0 - fitted_share);
     const double ratio = *sigma / o.nominal_noise_px;
     return std::clamp(ratio * ratio, o.prior_scale_min, o.prior_scale_max);
   };
   const double first_scale = two_stages ? o.first_stage_prior_scale : 1.0;
   // Ceres' cost is ½Σρ(r²), so a step moves the mean squared pixel error by about 2Δcost/N.
   const double min_cost_change = 0.5 * o.min_mean_squared_change_px2 * static_cast<double>(blocks.size());
-  auto polished = [&](const ceres::IterationSummary& s) { return s.cost_change < min_cost_change; };
+  bool reached_rms = false;
+  auto polished = [&](const ceres::IterationSummary& s) {
+    if (o.stop_at_rms_px > 0 && summarize_errors(pixel_errors(nullptr)).rms_px <= o.stop_at_rms_px)
+      return reached_rms = true;
+    return s.cost_change < min_cost_change;
+  };
+  // The rules that read the accepted iterate need it in the parameter blocks.
+  const bool stop_at_rms = o.stop_at_rms_px > 0;
   bool noise_rule_fired = false;
   if (two_stages) {
     scale_priors(first_scale);
@@ -426,6 +440,7 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
       return noise_rule_fired;
     });
   } else {
+    so.update_state_every_iteration = stop_at_rms;
     reporter.set_stop_rule(polished);
   }
   const auto stage1_start = Clock::now();
@@ -434,12 +449,12 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   result.first_stage_ended_early = noise_rule_fired;
   reporter.set_stop_rule(polished);
   so.function_tolerance = 1e-6;
-  so.update_state_every_iteration = false;
+  so.update_state_every_iteration = stop_at_rms;
   int iterations = static_cast<int>(first.iterations.size()) - 1;
   const double remaining_s = o.max_time_s - std::chrono::duration<double>(Clock::now() - t0).count();
   summary = first;
   result.prior_scale = first_scale;
-  if (two_stages && remaining_s > 0) {
+  if (two_stages && remaining_s > 0 && !reached_rms) {
     const double scale = measure_noise(&result.estimated_noise_px);
     const bool worth_it = std::max(scale / first_scale, first_scale / scale) >= o.second_stage_min_scale_change;
     if (worth_it) {
@@ -477,12 +492,14 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   result.initial_cost = first.initial_cost;
   result.final_cost = summary.final_cost;
   result.termination = std::string(ceres::TerminationTypeToString(summary.termination_type)) + ": " +
-                       (summary.termination_type == ceres::USER_SUCCESS
+                       (reached_rms ? fmt::format("the reprojection rms reached {:g} px", o.stop_at_rms_px)
+                        : summary.termination_type == ceres::USER_SUCCESS
                             ? fmt::format("the last step moved the mean squared pixel error by less than {:g} px²",
                                           o.min_mean_squared_change_px2)
                             : summary.message);
   // A stop rule's end (USER_SUCCESS) is convergence by this solve's own criterion.
   result.converged = summary.termination_type == ceres::CONVERGENCE || summary.termination_type == ceres::USER_SUCCESS;
+  result.stopped_at_rms = reached_rms;
   result.time_s = std::chrono::duration<double>(Clock::now() - t0).count();
   spdlog::info("solve: {} free joints ({} observed), {} correspondences in {} views: rms {:.3f} → {:.3f} px, "
                "noise σ̂ {:.2f} px → prior ×{:.3g}, {} iterations, {:.1f} ms ({}, {})",

@@ -84,6 +84,11 @@ struct SolveOptions {
   // ones keep the pull that stops weakly seen joints from fitting the noise.
   bool adapt_prior_to_noise = true;
   double nominal_noise_px = 2.0;
+  // The residuals of a fit are smaller than the noise: p fitted unknowns absorb p of the n
+  // residual dimensions, so σ̂ from them is low by about sqrt(1 − p/n) (≈ 0.9 for 140 unknowns
+  // on 400 points, i.e. σ̂ 1.8 px at 2 px true noise). When set, σ̂ is divided by that factor
+  // (with p/n capped at ½).
+  bool correct_noise_for_fitted_unknowns = true;
   double prior_scale_min = 1e-3, prior_scale_max = 4.0;
   // Factor on every prior weight in the first stage only (1 = nominal).
   double first_stage_prior_scale = 1.0;
@@ -102,6 +107,11 @@ struct SolveOptions {
   // measured on 256-px images can resolve; exact data then stop at ~1e-3 px rms instead of
   // polishing to 1e-5 (0 = only Ceres' own tolerances).
   double min_mean_squared_change_px2 = 1e-6;
+  // End the solve as soon as an accepted step's reprojection rms (unweighted, over every
+  // correspondence) is at most this many pixels, skipping what is left of both stages (0 = off).
+  // For callers that need only a given accuracy, and for timing the solve to the same error as
+  // another optimiser (the Adam baseline has the same rule).
+  double stop_at_rms_px = 0;
   int max_iterations = 100;  // per stage
   double max_time_s = 10.0;
   LinearSolver linear_solver = LinearSolver::kAuto;
@@ -136,6 +146,7 @@ struct SolveResult {
   double prior_scale = 1;            // factor the final stage applied to every prior weight
   bool first_stage_ended_early = false;  // first_stage_exit_scale fired
   bool second_stage_run = false;         // false when skipped (or adaptation off)
+  bool stopped_at_rms = false;           // SolveOptions::stop_at_rms_px ended the solve
   double time_s = 0;
   double setup_s = 0;                // validation, point models, problem assembly
   double stage_s[2] = {0, 0};        // Ceres time of each stage (second 0 when not run)

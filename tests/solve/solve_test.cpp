@@ -117,6 +117,47 @@ TEST(SolveNoiseAdaptivePrior, EstimatesTheNoiseAndScalesThePriors) {
   EXPECT_LT(n.error.mpjpe_pct, 1.0);
 }
 
+// The residuals of a fit are smaller than the noise by about sqrt(1 − p/n) (p fitted unknowns,
+// n residual dimensions); without the correction σ̂ sits below the true 2 px on every seed.
+TEST(SolveNoiseAdaptivePrior, NoiseEstimateIsCorrectedForTheFittedUnknowns) {
+  const asset::Pose target = clip_pose(sample(), "walk", 0.6f);
+  SolveOptions raw = recovery_options();
+  raw.correct_noise_for_fitted_unknowns = false;
+  double sum_corrected = 0, sum_raw = 0;
+  const int seeds = 6;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    SyntheticOptions noisy;
+    noisy.noise_px = 2.0f;
+    noisy.seed = 100 + seed;
+    const double corrected = recover(target, noisy, recovery_options()).result.estimated_noise_px;
+    const double uncorrected = recover(target, noisy, raw).result.estimated_noise_px;
+    SCOPED_TRACE(seed);
+    EXPECT_LT(uncorrected, 2.0);
+    EXPECT_GT(corrected, 1.02 * uncorrected);  // p/n ≈ 72/800 here: a factor 1.05
+    EXPECT_LT(corrected, 1.10 * uncorrected);
+    sum_corrected += corrected, sum_raw += uncorrected;
+  }
+  EXPECT_LT(std::abs(sum_corrected / seeds - 2.0), std::abs(sum_raw / seeds - 2.0));
+  EXPECT_NEAR(sum_corrected / seeds, 2.0, 0.1);
+}
+
+// The same stopping rule the Adam baseline has: the solve ends at the first accepted step whose
+// reprojection rms is at most the requested one, stage 2 included.
+TEST(SolveStageStops, StopAtRmsEndsTheSolveOnceTheErrorIsReached) {
+  const asset::Pose target = clip_pose(sample(), "walk", 0.3f);
+  SolveOptions o = recovery_options();
+  o.stop_at_rms_px = 0.1;
+  const Recovery stopped = recover(target, {}, o);
+  const Recovery full = recover(target, {}, recovery_options());
+  EXPECT_TRUE(stopped.result.stopped_at_rms);
+  EXPECT_FALSE(full.result.stopped_at_rms);
+  EXPECT_LE(stopped.result.after.rms_px, 0.1);
+  EXPECT_GT(stopped.result.after.rms_px, full.result.after.rms_px);  // it really stopped before polishing
+  EXPECT_LT(stopped.result.iterations, full.result.iterations);
+  EXPECT_TRUE(stopped.result.converged);
+  EXPECT_NE(stopped.result.termination.find("rms reached 0.1"), std::string::npos) << stopped.result.termination;
+}
+
 SolveOptions without_stage_stops(SolveOptions o) {
   o.first_stage_exit_scale = 0;
   o.second_stage_min_scale_change = 1;
@@ -405,6 +446,9 @@ TEST(SolveInputValidation, BadInputGivesClearErrors) {
   o = SolveOptions{};
   o.min_mean_squared_change_px2 = -1;
   expect_invalid(in, o, "minimum mean squared change");
+  o = SolveOptions{};
+  o.stop_at_rms_px = -0.5;
+  expect_invalid(in, o, "stop_at_rms_px");
   SolveInput no_asset = in;
   no_asset.asset = nullptr;
   expect_invalid(no_asset, {}, "no asset");
