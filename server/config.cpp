@@ -36,6 +36,8 @@ const Setting kSettings[] = {
     {"light_workers", &ServerConfig::light_workers, "workers for render/keypoints/solve"},
     {"intra_op_threads", &ServerConfig::intra_op_threads, "threads per heavy job, 0 = auto"},
     {"render_threads", &ServerConfig::render_threads, "lavapipe threads, 0 = all cores"},
+    {"render_host_small_triangles", &ServerConfig::render_host_small_triangles,
+     "host-rasterise triangles over <= N pixel centres; -1 = auto, 0 = off"},
     {"solve_threads", &ServerConfig::solve_threads, "Ceres threads per solve"},
     {"max_queue", &ServerConfig::max_queue, "queued jobs before RESOURCE_EXHAUSTED"},
     {"drain_grace_s", &ServerConfig::drain_grace_s, "SIGTERM grace period for running jobs"},
@@ -235,6 +237,8 @@ void validate(const ServerConfig& c) {
           c.light_workers);
   A3D_REQUIRE(c.intra_op_threads >= 0, "intra_op_threads: {} is negative", c.intra_op_threads);
   A3D_REQUIRE(c.render_threads >= 0, "render_threads: {} is negative", c.render_threads);
+  A3D_REQUIRE(c.render_host_small_triangles >= -1 && c.render_host_small_triangles <= 4096,
+          "render_host_small_triangles: {} is outside [-1, 4096]", c.render_host_small_triangles);
   A3D_REQUIRE(c.solve_threads >= 1, "solve_threads: {} must be at least 1", c.solve_threads);
   A3D_REQUIRE(c.max_queue >= 1 && c.max_queue <= 100000, "max_queue: {} is outside [1, 100000]",
           c.max_queue);

@@ -24,6 +24,9 @@ struct ServerConfig {
   int light_workers = 2;      // pool for render / keypoints / solve
   int intra_op_threads = 0;   // libtorch/OpenMP threads per heavy slot; 0 = cores / heavy_slots
   int render_threads = 0;     // lavapipe threads; 0 = all cores
+  // RendererConfig::host_small_triangle_centres: triangles covering at most this many pixel
+  // centres are rasterised by the host cull; -1 = the renderer's choice for its device, 0 = none.
+  int render_host_small_triangles = -1;
   int solve_threads = 1;      // Ceres threads per solve
   int max_queue = 64;         // queued (not yet running) jobs before RESOURCE_EXHAUSTED
   double drain_grace_s = 30;  // SIGTERM: how long running jobs may finish before interruption

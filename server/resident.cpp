@@ -47,6 +47,7 @@ std::shared_ptr<Resident> load_resident(const ServerConfig& config, const Thread
   renderer_config.threads = threads;
   renderer_config.max_image_size = config.max_image_size;
   renderer_config.max_views = config.max_views;
+  renderer_config.host_small_triangle_centres = config.render_host_small_triangles;
   try {
     resident->renderer = render::Renderer::create(renderer_config);
     const render::RendererInfo info = resident->renderer->info();

@@ -58,6 +58,11 @@ TEST(Config, ErrorsNameTheSetting) {
   EXPECT_NE(error_of([&] { load_config({"--max-views"}, {}); }).find("needs a value"), std::string::npos);
   EXPECT_NE(error_of([&] { load_config({"--interrupted-policy", "retry"}, {}); }).find("interrupted_policy"),
             std::string::npos);
+  EXPECT_NE(error_of([&] { load_config({"--render-host-small-triangles", "-2"}, {}); })
+                .find("render_host_small_triangles"),
+            std::string::npos);
+  EXPECT_EQ(load_config({"--render-host-small-triangles", "0"}, {}).render_host_small_triangles, 0);
+  EXPECT_EQ(load_config({}, {}).render_host_small_triangles, -1);
 }
 
 TEST(Auth, ScopesAndTokens) {
