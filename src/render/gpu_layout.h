@@ -14,14 +14,6 @@ struct VertexIn {
 };
 static_assert(sizeof(VertexIn) == 80);
 
-struct ViewData {
-  float clip_from_world[16];    // column-major
-  float camera_from_world[16];  // column-major
-  float lens[4];
-  int32_t tile[4];
-};
-static_assert(sizeof(ViewData) == 160);
-
 struct MaterialData {
   float factor[4];
   int32_t texture, width, height, flags;
@@ -39,10 +31,6 @@ static_assert(sizeof(Shading) == 16);
 struct SkinPush {
   float framing[4];  // scale, offset
   uint32_t vertex_count, influences;
-};
-
-struct DrawPush {
-  uint32_t view;
 };
 
 

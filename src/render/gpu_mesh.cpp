@@ -139,7 +139,7 @@ std::shared_ptr<GpuMesh> upload_mesh(const VulkanDevice& device, const asset::As
   }
 
   g->vertices = upload(device, verts, VK_BUFFER_USAGE_VERTEX_BUFFER_BIT);
-  g->indices = upload(device, m.indices, kStorage | VK_BUFFER_USAGE_INDEX_BUFFER_BIT);
+  g->indices = upload(device, m.indices, kStorage);
   g->tri_material = upload(device, tri_material, kStorage);
   g->shading = upload(device, shading, kStorage);
   g->materials = upload(device, materials, kStorage);

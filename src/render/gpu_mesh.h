@@ -15,7 +15,7 @@ namespace a3d::render {
 
 struct GpuMesh {
   Buffer vertices;      // gpu::VertexIn per vertex
-  Buffer indices;       // u32, 3 per triangle (also the index buffer of the draws)
+  Buffer indices;       // u32, 3 per triangle (read by the host cull and resolve)
   Buffer tri_material;  // u32 per triangle, into materials (0 = default material)
   Buffer shading;       // gpu::Shading per vertex
   Buffer materials;     // gpu::MaterialData

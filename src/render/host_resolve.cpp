@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "render/image_pool.h"
+#include "render/ray_hit.h"
 
 namespace a3d::render {
 namespace {
@@ -91,32 +92,17 @@ void resolve_view(const ResolveMesh& m, const ResolveView& v, const RenderOption
   const float ambient = std::clamp(opt.ambient, 0.0f, 1.0f);
   const auto& srgb8 = tables().to_srgb8;
   auto encode = [&](float c) { return srgb8[static_cast<int>(std::clamp(c, 0.0f, 1.0f) * 4096.0f + 0.5f)]; };
-  auto position = [&](uint32_t i) { return Eigen::Map<const Eigen::Vector3f>(m.skinned + 8 * size_t{i}); };
   auto normal = [&](uint32_t i) { return Eigen::Map<const Eigen::Vector3f>(m.skinned + 8 * size_t{i} + 4); };
 
-  // Where the ray through pixel centre (x, y) meets triangle t: clamped barycentrics and the
-  // camera-space point.
+  // Where the ray through the pixel centre meets triangle t (see ray_hit.h).
   struct Hit {
     uint32_t t, i0, i1, i2;
-    float b1, b2;
-    Eigen::Vector3f pc;
+    RayHit hit;
   };
   auto intersect = [&](uint32_t t, const Eigen::Vector3f& d) {
-    Hit h{t, m.indices[3 * size_t{t}], m.indices[3 * size_t{t} + 1], m.indices[3 * size_t{t} + 2], 0.0f, 0.0f, {}};
-    const Eigen::Vector3f c0 = R * position(h.i0) + T, c1 = R * position(h.i1) + T, c2 = R * position(h.i2) + T;
-    const Eigen::Vector3f e1 = c1 - c0, e2 = c2 - c0, pv = d.cross(e2);
-    const float det = e1.dot(pv);
-    if (std::abs(det) > 1e-30f) {
-      const float inv = 1.0f / det;
-      const Eigen::Vector3f tv = -c0;
-      h.b1 = tv.dot(pv) * inv;
-      h.b2 = d.dot(tv.cross(e1)) * inv;
-    }
-    // The rasteriser's fixed-point snapping can put a covered centre a hair outside the exact
-    // triangle; clamp so that the named surface point is always on its triangle.
-    h.b1 = std::clamp(h.b1, 0.0f, 1.0f);
-    h.b2 = std::clamp(h.b2, 0.0f, 1.0f - h.b1);
-    h.pc = (1.0f - h.b1 - h.b2) * c0 + h.b1 * c1 + h.b2 * c2;
+    Hit h{t, m.indices[3 * size_t{t}], m.indices[3 * size_t{t} + 1], m.indices[3 * size_t{t} + 2], {}};
+    h.hit = ray_hit(camera_point(R, T, m.skinned, h.i0), camera_point(R, T, m.skinned, h.i1),
+                    camera_point(R, T, m.skinned, h.i2), d);
     return h;
   };
 
@@ -128,7 +114,6 @@ void resolve_view(const ResolveMesh& m, const ResolveView& v, const RenderOption
     float* depth = want_depth ? out.depth.ptr<float>(y) : nullptr;
     int32_t* tri = want_surface ? out.triangle.ptr<int32_t>(y) : nullptr;
     cv::Vec2f* bary = want_surface ? out.barycentric.ptr<cv::Vec2f>(y) : nullptr;
-    const float ny = -((y + 0.5f) / H * 2.0f - 1.0f) * v.tan_half_y;
     for (int x = 0; x < W; ++x) {
       const uint32_t id = ids[x];
       const bool drawn = id != 0 && id <= v.drawn;
@@ -136,16 +121,15 @@ void resolve_view(const ResolveMesh& m, const ResolveView& v, const RenderOption
       if (!drawn && small_id == 0) continue;
       mask[x] = 255;
       if (!color && !depth && !tri) continue;
-      // Ray from the camera centre through the pixel centre (camera.h convention).
-      const Eigen::Vector3f d(((x + 0.5f) / W * 2.0f - 1.0f) * v.tan_half_x, ny, -1.0f);
+      const Eigen::Vector3f d = pixel_ray(x, y, W, H, v.tan_half_x, v.tan_half_y);
       Hit h = intersect(drawn ? v.triangle_of[id - 1] : small_id - 1, d);
       if (drawn && small_id) {
         const Hit s = intersect(small_id - 1, d);
-        if (s.pc.z() > h.pc.z()) h = s;  // nearer: larger camera z (the camera looks down −z)
+        if (nearer_hit(s.hit, s.t, h.hit, h.t)) h = s;
       }
       const uint32_t t = h.t, i0 = h.i0, i1 = h.i1, i2 = h.i2;
-      const float b1 = h.b1, b2 = h.b2, b0 = 1.0f - b1 - b2;
-      const Eigen::Vector3f& pc = h.pc;
+      const float b1 = h.hit.b1, b2 = h.hit.b2, b0 = 1.0f - b1 - b2;
+      const Eigen::Vector3f& pc = h.hit.point;
       if (depth) depth[x] = -pc.z();
       if (tri) {
         tri[x] = static_cast<int32_t>(t);

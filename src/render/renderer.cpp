@@ -35,9 +35,9 @@ bool ViewImages::surface_point(int x, int y, asset::SurfacePoint* out) const {
 
 namespace {
 
-// Descriptor bindings 1..3: joints (uniform), skinned vertices, views. (0 was the bind-space
-// vertices, which now arrive as vertex attributes.)
-constexpr uint32_t kFirstBinding = 1, kBindings = 4;
+// Descriptor bindings 1..2 of the skinning pass: joints (uniform), skinned vertices. (0 was the
+// bind-space vertices, which now arrive as vertex attributes.)
+constexpr uint32_t kFirstBinding = 1, kBindings = 3;
 constexpr uint32_t kJointBinding = 1;
 constexpr size_t kMaxJoints = 1024;  // skin.vert's uniform array
 constexpr uint32_t kPushBytes = 64;
@@ -87,27 +87,10 @@ void validate_cameras(const std::vector<Camera>& cameras, int max_views, int max
   }
 }
 
-gpu::ViewData view_data(const Camera& c, int output_index, int tile_x, int tile_y) {
-  // Vulkan clip space takes z in [0, w]; camera.h's projection is OpenGL's [−w, w] (its y is
-  // already down, as Vulkan's).
-  Eigen::Matrix4d z_remap = Eigen::Matrix4d::Identity();
-  z_remap(2, 2) = 0.5;
-  z_remap(2, 3) = 0.5;
-  const Eigen::Matrix4d w2c = c.world_to_camera.cast<double>();
-  const Eigen::Matrix4f clip = (z_remap * c.projection().cast<double>() * w2c).cast<float>();
-  gpu::ViewData d{};
-  std::memcpy(d.clip_from_world, clip.data(), sizeof d.clip_from_world);
-  const Eigen::Matrix4f cw = c.world_to_camera;
-  std::memcpy(d.camera_from_world, cw.data(), sizeof d.camera_from_world);
+// tan of half the field of view across (x) and down (y), the lens of the host stages.
+Eigen::Vector2f half_fov_tangents(const Camera& c) {
   const double t = std::tan(c.fov_y_deg * 3.14159265358979323846 / 360.0);
-  d.lens[0] = static_cast<float>(t * c.width / c.height);
-  d.lens[1] = static_cast<float>(t);
-  d.lens[2] = static_cast<float>(c.width);
-  d.lens[3] = static_cast<float>(c.height);
-  d.tile[0] = tile_x;
-  d.tile[1] = tile_y;
-  d.tile[2] = output_index;
-  return d;
+  return {static_cast<float>(t * c.width / c.height), static_cast<float>(t)};
 }
 
 // The more precise depth-only format the device can render to (Vulkan guarantees one of them).
@@ -149,7 +132,7 @@ class VulkanRenderer final : public Renderer {
   void ensure_atlas(int width, int height);
   void update_descriptors();
   struct Draw {
-    uint32_t first_index = 0, index_count = 0;
+    uint32_t first_vertex = 0, vertex_count = 0;  // in cull_vertices_, 3 per kept triangle
   };
   void begin_commands();
   void submit_and_wait();
@@ -173,7 +156,7 @@ class VulkanRenderer final : public Renderer {
   VkFence fence_ = VK_NULL_HANDLE;
 
   // Per-call scratch, grown on demand and reused.
-  Buffer joints_, views_, skinned_, ids_host_, cull_indices_;
+  Buffer joints_, skinned_, ids_host_, cull_vertices_;
   std::vector<CullScratch> cull_scratch_;                        // per thread
   std::vector<KeptTriangles> kept_;                                // per view
   std::vector<double> part_volumes_;                               // per closed part
@@ -360,8 +343,8 @@ void VulkanRenderer::create_pipelines() {
   stages[1].stage = VK_SHADER_STAGE_FRAGMENT_BIT;
   stages[1].module = fs;
   stages[1].pName = "main";
-  // Skinned vertices are (position, normal) pairs of vec4; the pass reads only the position.
-  VkVertexInputBindingDescription vbind{0, 32, VK_VERTEX_INPUT_RATE_VERTEX};
+  // The kept triangles' corners in clip space (triangle_cull.h DeviceVertex), 3 per triangle.
+  VkVertexInputBindingDescription vbind{0, sizeof(DeviceVertex), VK_VERTEX_INPUT_RATE_VERTEX};
   VkVertexInputAttributeDescription vattr{0, 0, VK_FORMAT_R32G32B32A32_SFLOAT, 0};
   VkPipelineVertexInputStateCreateInfo vin{VK_STRUCTURE_TYPE_PIPELINE_VERTEX_INPUT_STATE_CREATE_INFO};
   vin.vertexBindingDescriptionCount = 1;
@@ -482,7 +465,7 @@ void VulkanRenderer::ensure_atlas(int width, int height) {
 }
 
 void VulkanRenderer::update_descriptors() {
-  const VkBuffer buffers[kBindings] = {VK_NULL_HANDLE, joints_.buffer, skinned_.buffer, views_.buffer};
+  const VkBuffer buffers[kBindings] = {VK_NULL_HANDLE, joints_.buffer, skinned_.buffer};
   VkDescriptorBufferInfo binfo[kBindings];
   VkWriteDescriptorSet writes[kBindings];
   for (uint32_t i = kFirstBinding; i < kBindings; ++i) {
@@ -534,13 +517,12 @@ void VulkanRenderer::record_skin(const GpuMesh& mesh, const Framing& framing) {
   vkCmdBindVertexBuffers(c, 0, 1, &mesh.vertices.buffer, &zero);
   vkCmdDraw(c, mesh.vertex_count, 1, 0, 0);
   vkCmdEndRenderPass(c);
-  // The host culls with the skinned positions; the visibility pass reads them as vertices.
+  // The host culls, projects and resolves with the skinned positions.
   VkMemoryBarrier skinned{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
   skinned.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT;
-  skinned.dstAccessMask = VK_ACCESS_VERTEX_ATTRIBUTE_READ_BIT | VK_ACCESS_HOST_READ_BIT;
-  vkCmdPipelineBarrier(c, VK_PIPELINE_STAGE_VERTEX_SHADER_BIT,
-                       VK_PIPELINE_STAGE_VERTEX_INPUT_BIT | VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &skinned, 0, nullptr, 0,
-                       nullptr);
+  skinned.dstAccessMask = VK_ACCESS_HOST_READ_BIT;
+  vkCmdPipelineBarrier(c, VK_PIPELINE_STAGE_VERTEX_SHADER_BIT, VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &skinned, 0, nullptr,
+                       0, nullptr);
 }
 
 void VulkanRenderer::record_visibility(int n, int w, int h, const AtlasLayout& atlas, const std::vector<Draw>& draws) {
@@ -567,22 +549,19 @@ void VulkanRenderer::record_visibility(int n, int w, int h, const AtlasLayout& a
     rp.pClearValues = clears;
     vkCmdBeginRenderPass(c, &rp, VK_SUBPASS_CONTENTS_INLINE);
     vkCmdBindPipeline(c, VK_PIPELINE_BIND_POINT_GRAPHICS, visibility_);
-    const VkDeviceSize zero = 0;
-    vkCmdBindVertexBuffers(c, 0, 1, &skinned_.buffer, &zero);
     for (int k = 0; k < count; ++k) {
       const Draw& d = draws[first + k];
-      if (d.index_count == 0) continue;
+      if (d.vertex_count == 0) continue;
       const int x = (k % atlas.cols) * w, y = (k / atlas.cols) * h;
       VkViewport viewport{static_cast<float>(x), static_cast<float>(y), static_cast<float>(w), static_cast<float>(h), 0.0f, 1.0f};
       VkRect2D scissor{{x, y}, {static_cast<uint32_t>(w), static_cast<uint32_t>(h)}};
       vkCmdSetViewport(c, 0, 1, &viewport);
       vkCmdSetScissor(c, 0, 1, &scissor);
-      gpu::DrawPush dp{static_cast<uint32_t>(first + k)};
-      vkCmdPushConstants(c, pipeline_layout_, kAllStages, 0, sizeof dp, &dp);
-      // The view's list starts the bound index range, so gl_PrimitiveID (which lavapipe counts
-      // from firstIndex / 3, not from 0) is an index into this view's kept triangles either way.
-      vkCmdBindIndexBuffer(c, cull_indices_.buffer, VkDeviceSize{d.first_index} * 4, VK_INDEX_TYPE_UINT32);
-      vkCmdDrawIndexed(c, d.index_count, 1, 0, 0, 0);
+      // The view's corners start the bound vertex range (first vertex 0), so gl_PrimitiveID is
+      // an index into this view's kept triangles.
+      const VkDeviceSize offset = VkDeviceSize{d.first_vertex} * sizeof(DeviceVertex);
+      vkCmdBindVertexBuffers(c, 0, 1, &cull_vertices_.buffer, &offset);
+      vkCmdDraw(c, d.vertex_count, 1, 0, 0);
     }
     vkCmdEndRenderPass(c);
     timestamp();
@@ -655,8 +634,7 @@ std::vector<ViewImages> VulkanRenderer::render_skinned(const asset::Asset& asset
   if (uploaded) stats.upload_ms = ms(t_start, t0);
   const VkBufferUsageFlags storage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT;
   ensure_buffer(joints_, kMaxJoints * 64, VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT);
-  ensure_buffer(views_, n * sizeof(gpu::ViewData), storage);
-  ensure_buffer(skinned_, static_cast<VkDeviceSize>(mesh->vertex_count) * 32, storage | VK_BUFFER_USAGE_VERTEX_BUFFER_BIT);
+  ensure_buffer(skinned_, static_cast<VkDeviceSize>(mesh->vertex_count) * 32, storage);
   ensure_buffer(ids_host_, pixels * 4, VK_BUFFER_USAGE_TRANSFER_DST_BIT);
   ensure_atlas(atlas.cols * w, atlas.rows * h);
 
@@ -667,11 +645,8 @@ std::vector<ViewImages> VulkanRenderer::render_skinned(const asset::Asset& asset
     const Eigen::Matrix4f identity = Eigen::Matrix4f::Identity();
     std::memcpy(jm, identity.data(), 64);
   }
-  auto* vd = static_cast<gpu::ViewData*>(views_.mapped);
-  for (int v = 0; v < n; ++v) {
-    const int k = v % atlas.views_per_batch;
-    vd[v] = view_data(cameras[v], v, (k % atlas.cols) * w, (k / atlas.cols) * h);
-  }
+  std::vector<Eigen::Vector2f> lens(n);
+  for (int v = 0; v < n; ++v) lens[v] = half_fov_tangents(cameras[v]);
   update_descriptors();
 
   const int threads = std::min(n, resolve(config_.threads).render);
@@ -706,9 +681,9 @@ std::vector<ViewImages> VulkanRenderer::render_skinned(const asset::Asset& asset
   if (mesh->closed.count > 0)
     part_windings(skinned_host, mesh_indices, mesh->closed, part_volumes_, triangle_winding_);
   parallel_views([&](int v, int thread) {
-    CullView cv{cameras[v].world_to_camera, vd[v].lens[0], vd[v].lens[1], w, h, cameras[v].near_plane};
+    CullView cv{cameras[v].world_to_camera, lens[v].x(), lens[v].y(), w, h, cameras[v].near_plane,
+                cameras[v].far_plane};
     if (mesh->closed.count > 0) cv.triangle_winding = triangle_winding_.data();
-    cv.far_plane = cameras[v].far_plane;
     SmallTriangleTarget small;
     if (small_triangles) {
       small_ids_[v].assign(static_cast<size_t>(w) * h, 0u);
@@ -721,20 +696,16 @@ std::vector<ViewImages> VulkanRenderer::render_skinned(const asset::Asset& asset
   std::vector<Draw> draws(n);
   size_t total = 0;
   for (int v = 0; v < n; ++v) {
-    draws[v] = {static_cast<uint32_t>(total), static_cast<uint32_t>(3 * kept_[v].size())};
-    total += 3 * kept_[v].size();
+    draws[v] = {static_cast<uint32_t>(total), static_cast<uint32_t>(kept_[v].vertices().size())};
+    total += kept_[v].vertices().size();
   }
-  ensure_buffer(cull_indices_, std::max<size_t>(total, 3) * 4, VK_BUFFER_USAGE_INDEX_BUFFER_BIT);
-  // Survivors' vertex indices straight into the device-visible index buffer, views in parallel.
+  ensure_buffer(cull_vertices_, std::max<size_t>(total, 3) * sizeof(DeviceVertex), VK_BUFFER_USAGE_VERTEX_BUFFER_BIT);
+  // Survivors' corners into the device-visible vertex buffer, views in parallel.
   parallel_views([&](int v, int) {
-    uint32_t* dst = static_cast<uint32_t*>(cull_indices_.mapped) + draws[v].first_index;
-    const uint32_t* kept = kept_[v].data();
-    for (size_t k = 0, m = kept_[v].size(); k < m; ++k) {
-      const uint32_t* tri = mesh_indices + 3 * size_t{kept[k]};
-      dst[3 * k] = tri[0];
-      dst[3 * k + 1] = tri[1];
-      dst[3 * k + 2] = tri[2];
-    }
+    const std::vector<DeviceVertex>& corners = kept_[v].vertices();
+    if (!corners.empty())
+      std::memcpy(static_cast<DeviceVertex*>(cull_vertices_.mapped) + draws[v].first_vertex, corners.data(),
+                  corners.size() * sizeof(DeviceVertex));
   });
   const auto t_culled = Clock::now();
   stats.cull_ms = ms(t_skinned, t_culled);
@@ -775,8 +746,8 @@ std::vector<ViewImages> VulkanRenderer::render_skinned(const asset::Asset& asset
     rv.drawn = static_cast<uint32_t>(kept_[v].size());
     if (small_triangles) rv.small_ids = small_ids_[v].data();
     rv.camera_from_world = cameras[v].world_to_camera;
-    rv.tan_half_x = vd[v].lens[0];
-    rv.tan_half_y = vd[v].lens[1];
+    rv.tan_half_x = lens[v].x();
+    rv.tan_half_y = lens[v].y();
     rv.width = w;
     rv.height = h;
     resolve_view(rm, rv, options, out[v]);

@@ -5,8 +5,15 @@
 #include <cmath>
 #include <limits>
 #include <unordered_map>
+#include <utility>
+
+#if defined(__SSE__) || defined(__x86_64__)
+#include <xmmintrin.h>
+#endif
 
 #include <Eigen/Geometry>
+
+#include "render/ray_hit.h"
 
 namespace a3d::render {
 namespace {
@@ -20,34 +27,113 @@ inline float ceil_small(float v) {
   return f < v ? f + 1.0f : f;
 }
 
+// Every corner strictly inside Vulkan's depth range [0, 1] (else the device clips).
+inline bool inside_depth_range(const float* a, const float* b, const float* c) {
+  return a[3] > 0.0f && a[3] < 1.0f && b[3] > 0.0f && b[3] < 1.0f && c[3] > 0.0f && c[3] < 1.0f;
+}
+
 inline float min3(float a, float b, float c) { return std::min(a, std::min(b, c)); }
 inline float max3(float a, float b, float c) { return std::max(a, std::max(b, c)); }
 
-// Rasterises one small triangle (screen x, y, linear depth per corner) into the target at the
-// pixel centres of [kx0, kx1] × [ky0, ky1] (already inside the image).
-inline void raster_small(const float* a, const float* b, const float* c, float area, int kx0, int kx1, int ky0,
-                         int ky1, uint32_t id, int width, const SmallTriangleTarget& target) {
-  const float inv_area = 1.0f / area;
-  const float iza = 1.0f / a[2], izb = 1.0f / b[2], izc = 1.0f / c[2];
+// What the small-triangle raster needs besides the triangle's own corners.
+struct RasterContext {
+  const SmallTriangleTarget* target;
+  const float* skinned;
+  const uint32_t* indices;
+  Eigen::Matrix3f R;
+  Eigen::Vector3f T;
+  float tan_half_x, tan_half_y;
+  int width, height;
+  float cx, cy, inv_sx, inv_sy;  // window centre; camera-plane units per pixel
+};
+
+// Camera-space point of a corner from its window position and depth (the inverse of the cull's
+// projection), for the depth plane.
+inline Eigen::Vector3f unproject(const float* p, const RasterContext& r) {
+  return {(p[0] - r.cx) * r.inv_sx * p[2], -(p[1] - r.cy) * r.inv_sy * p[2], -p[2]};
+}
+
+// Depths closer than this (relative) are decided by the exact ray–triangle depth of ray_hit.h,
+// the resolve's own rule, so that host-against-host and host-against-device choices agree; the
+// plane depth below is far more accurate than this everywhere else.
+constexpr float kNearTie = 1e-3f;
+
+// Rasterises small triangle t (window x, y, linear depth per corner) into the target at the
+// covered pixel centres of [kx0, kx1] × [ky0, ky1] (a superset of its pixels, inside the image),
+// deciding coverage as lavapipe does (see SmallTriangleTarget).
+inline void raster_small(const float* a, const float* b, const float* c, int kx0, int kx1, int ky0, int ky1,
+                         uint32_t t, const RasterContext& r) {
+  int64_t X[3] = {snap_to_subpixel(a[0]), snap_to_subpixel(b[0]), snap_to_subpixel(c[0])};
+  int64_t Y[3] = {snap_to_subpixel(a[1]), snap_to_subpixel(b[1]), snap_to_subpixel(c[1])};
+  const int64_t snapped_area = (X[0] - X[1]) * (Y[2] - Y[0]) - (X[2] - X[0]) * (Y[0] - Y[1]);
+  if (snapped_area == 0) return;
+  if (snapped_area < 0) {  // the other winding: the same triangle with two corners swapped
+    std::swap(X[1], X[2]);
+    std::swap(Y[1], Y[2]);
+  }
+  // lavapipe's pixel box: centres from the lowest corner (inclusive) to below the highest
+  // (exclusive), which the top-left rule would exclude anyway.
+  constexpr int kOrder = 8;
+  kx0 = std::max<int>(kx0, static_cast<int>(std::min({X[0], X[1], X[2]}) >> kOrder));
+  kx1 = std::min<int>(kx1, static_cast<int>((std::max({X[0], X[1], X[2]}) - 1) >> kOrder));
+  ky0 = std::max<int>(ky0, static_cast<int>(std::min({Y[0], Y[1], Y[2]}) >> kOrder));
+  ky1 = std::min<int>(ky1, static_cast<int>((std::max({Y[0], Y[1], Y[2]}) - 1) >> kOrder));
+  // Edge i runs from corner i to corner i + 1; with this winding its function is positive inside.
+  // A centre on the edge counts when the edge is a left edge (y decreasing along it) or a
+  // horizontal top edge (x decreasing): the bias turns "> 0" into ">= 0" there.
+  int64_t dx[3], dy[3], e0[3];
+  for (int i = 0; i < 3; ++i) {
+    const int j = (i + 1) % 3;
+    dy[i] = Y[i] - Y[j];
+    dx[i] = X[i] - X[j];
+    const bool top_left = dy[i] < 0 || (dy[i] == 0 && dx[i] > 0);
+    // Value at the centre of pixel (kx0, ky0): dy·(X_i − px) − dx·(Y_i − py).
+    e0[i] = dy[i] * (X[i] - (int64_t{kx0} << kOrder)) - dx[i] * (Y[i] - (int64_t{ky0} << kOrder)) + top_left;
+  }
+  // Depth along a pixel's ray from the triangle's camera-space plane n·p = k: k / (n·ray).
+  const Eigen::Vector3f ca = unproject(a, r), cb = unproject(b, r), cc = unproject(c, r);
+  const Eigen::Vector3f n = (cb - ca).cross(cc - ca);
+  const float k = n.dot(ca), ax = n.x() * r.inv_sx, ay = -n.y() * r.inv_sy;
+  const float far_corner = max3(a[2], b[2], c[2]);
+  const SmallTriangleTarget& target = *r.target;
   for (int y = ky0; y <= ky1; ++y) {
-    const float py = y + 0.5f;
+    const int64_t ry = int64_t{y - ky0} << kOrder;
     for (int x = kx0; x <= kx1; ++x) {
-      const float px = x + 0.5f;
-      // Normalised edge functions = screen-space barycentrics of a, b, c (inclusive edges).
-      const float la = ((c[0] - b[0]) * (py - b[1]) - (c[1] - b[1]) * (px - b[0])) * inv_area;
-      const float lb = ((a[0] - c[0]) * (py - c[1]) - (a[1] - c[1]) * (px - c[0])) * inv_area;
-      const float lc = ((b[0] - a[0]) * (py - a[1]) - (b[1] - a[1]) * (px - a[0])) * inv_area;
-      if (la < 0.0f || lb < 0.0f || lc < 0.0f) continue;
-      const float z = 1.0f / (la * iza + lb * izb + lc * izc);
-      const size_t p = static_cast<size_t>(y) * width + x;
-      if (!(z < target.depth[p])) continue;
+      const int64_t rx = int64_t{x - kx0} << kOrder;
+      bool inside = true;
+      for (int i = 0; i < 3; ++i) inside &= e0[i] - dy[i] * rx + dx[i] * ry > 0;
+      if (!inside) continue;
+      float z = k / (ax * (x + 0.5f - r.cx) + ay * (y + 0.5f - r.cy) - n.z());
+      if (!(z > 0.0f && z <= far_corner * 2.0f)) z = far_corner;  // seen edge-on
+      const size_t p = static_cast<size_t>(y) * r.width + x;
+      const uint32_t other = target.ids[p];
+      if (other != 0 && std::abs(z - target.depth[p]) <= kNearTie * z) {
+        const Eigen::Vector3f d = pixel_ray(x, y, r.width, r.height, r.tan_half_x, r.tan_half_y);
+        auto hit = [&](uint32_t tri) {
+          const uint32_t* v = r.indices + 3 * size_t{tri};
+          return ray_hit(camera_point(r.R, r.T, r.skinned, v[0]), camera_point(r.R, r.T, r.skinned, v[1]),
+                         camera_point(r.R, r.T, r.skinned, v[2]), d);
+        };
+        if (!nearer_hit(hit(t), t, hit(other - 1), other - 1)) continue;
+      } else if (!(z < target.depth[p])) {
+        continue;
+      }
       target.depth[p] = z;
-      target.ids[p] = id;
+      target.ids[p] = t + 1;
     }
   }
 }
 
 }  // namespace
+
+int32_t snap_to_subpixel(float v) {
+  const float scaled = (v - 0.5f) * 256.0f;
+#if defined(__SSE__) || defined(__x86_64__)
+  return _mm_cvtss_si32(_mm_set_ss(scaled));  // the current rounding mode: nearest, ties to even
+#else
+  return static_cast<int32_t>(std::lrintf(scaled));
+#endif
+}
 
 void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* indices, size_t triangle_count,
                     const CullView& v, CullScratch& scratch, KeptTriangles& kept, const SmallTriangleTarget* small) {
@@ -56,62 +142,81 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
   const Eigen::Vector3f T = v.camera_from_world.topRightCorner<3, 1>();
   const float sx = 0.5f * v.width / v.tan_half_x, sy = 0.5f * v.height / v.tan_half_y;
   const float cx = 0.5f * v.width, cy = 0.5f * v.height;
+  // camera.h's projection remapped to Vulkan's depth range: z_ndc = depth_a / d + depth_b.
+  const float n = v.near_plane, f = v.far_plane;
+  const float p22 = -(f + n) / (f - n), p23 = -2.0f * f * n / (f - n);
+  const float depth_a = 0.5f * p23, depth_b = 0.5f - 0.5f * p22;
   // The bounding boxes below are clamped to [−1, size + 1]: every decision (empty range of pixel
   // centres, off-image, single candidate centre) is the same for a clamped box, and the clamp
   // keeps the cheap floor in range.
   const float lo = -1.0f, hi_x = static_cast<float>(v.width) + 1.0f, hi_y = static_cast<float>(v.height) + 1.0f;
-  scratch.screen.resize(3 * vertex_count);
+  scratch.screen.resize(4 * vertex_count);
   float* s = scratch.screen.data();
   float min_depth = std::numeric_limits<float>::infinity();
   for (size_t i = 0; i < vertex_count; ++i) {
     const Eigen::Vector3f c = R * Eigen::Map<const Eigen::Vector3f>(skinned + 8 * i) + T;
     const float z = -c.z();
     const float inv = z > 0.0f ? 1.0f / z : 0.0f;
-    s[3 * i] = cx + sx * c.x() * inv;
-    s[3 * i + 1] = cy - sy * c.y() * inv;
-    s[3 * i + 2] = z;
+    s[4 * i] = cx + sx * c.x() * inv;
+    s[4 * i + 1] = cy - sy * c.y() * inv;
+    s[4 * i + 2] = z;
+    s[4 * i + 3] = depth_a * inv + depth_b;
     min_depth = std::min(min_depth, z);
   }
   // Margin (pixels) for the rasteriser's snapping of vertices to 1/256 px: generous.
   constexpr float kMargin = 1.0f / 64.0f;
   const float near = v.near_plane * 1.0001f;
   const float max_x = static_cast<float>(v.width) - 0.5f, max_y = static_cast<float>(v.height) - 0.5f;
+  // A corner off the image (or within the margin of its border) makes lavapipe clip the
+  // triangle, which moves vertices (it has no guard band): such triangles stay with the device.
+  const float image_w = static_cast<float>(v.width), image_h = static_cast<float>(v.height);
+  // The device's position of vertex i: divided and snapped when beyond the near plane, else clip
+  // coordinates (camera.h's projection with Vulkan's depth range).
+  const float inv_half_w = 2.0f / v.width, inv_half_h = 2.0f / v.height;
+  auto device_vertex = [&](uint32_t i) -> DeviceVertex {
+    const float* p = s + 4 * size_t{i};
+    if (p[2] > near) {
+      // x_ndc such that the viewport transform x_ndc·W/2 + W/2 lands on the snapped position.
+      const float wx = static_cast<float>(snap_to_subpixel(p[0])) * (1.0f / 256.0f) + 0.5f;
+      const float wy = static_cast<float>(snap_to_subpixel(p[1])) * (1.0f / 256.0f) + 0.5f;
+      return {wx * inv_half_w - 1.0f, wy * inv_half_h - 1.0f, p[3], 1.0f};
+    }
+    const Eigen::Vector3f c = R * Eigen::Map<const Eigen::Vector3f>(skinned + 8 * size_t{i}) + T;
+    return {c.x() / v.tan_half_x, -c.y() / v.tan_half_y, 0.5f * (p22 * c.z() + p23) - 0.5f * c.z(), -c.z()};
+  };
   // Screen y points down, so a face wound counter-clockwise as seen from the camera has negative
   // area here; `back` is the sign of a back face's area.
   const bool backs_hidden = min_depth > near;
-  const float back = v.closed_winding != 0 && backs_hidden ? static_cast<float>(v.closed_winding) : 0.0f;
   const int8_t* per_triangle = backs_hidden ? v.triangle_winding : nullptr;
-  const bool two_sided = v.triangle_winding != nullptr && !backs_hidden;
   const float max_small = small ? static_cast<float>(small->max_centres) : 0.0f;
+  const RasterContext raster{small, skinned, indices, R, T, v.tan_half_x, v.tan_half_y, v.width, v.height,
+                             cx, cy, 1.0f / sx, 1.0f / sy};
   uint32_t* out = kept.reset(triangle_count);
+  std::vector<DeviceVertex>& device = kept.vertices();
   size_t count = 0;
   for (size_t t = 0; t < triangle_count; ++t) {
     const uint32_t i0 = indices[3 * t], i1 = indices[3 * t + 1], i2 = indices[3 * t + 2];
-    const float *a = s + 3 * size_t{i0}, *b = s + 3 * size_t{i1}, *c = s + 3 * size_t{i2};
+    const float *a = s + 4 * size_t{i0}, *b = s + 4 * size_t{i1}, *c = s + 4 * size_t{i2};
     bool keep = true;
-    const float back_t = per_triangle ? static_cast<float>(per_triangle[t]) : two_sided ? 0.0f : back;
     if (a[2] > near && b[2] > near && c[2] > near) {
+      const float back = per_triangle ? static_cast<float>(per_triangle[t]) : 0.0f;
       const float area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
       // Back faces and flat triangles first: on a closed mesh that is half of them, before
       // any bounding-box work.
-      if (area == 0.0f || area * back_t > 0.0f) {
-        out[count] = static_cast<uint32_t>(t);
-        continue;
-      }
-      const float x0 = std::clamp(min3(a[0], b[0], c[0]) - kMargin, lo, hi_x);
-      const float x1 = std::clamp(max3(a[0], b[0], c[0]) + kMargin, lo, hi_x);
-      const float y0 = std::clamp(min3(a[1], b[1], c[1]) - kMargin, lo, hi_y);
-      const float y1 = std::clamp(max3(a[1], b[1], c[1]) + kMargin, lo, hi_y);
+      if (area == 0.0f || area * back > 0.0f) continue;
+      const float bx0 = min3(a[0], b[0], c[0]) - kMargin, bx1 = max3(a[0], b[0], c[0]) + kMargin;
+      const float by0 = min3(a[1], b[1], c[1]) - kMargin, by1 = max3(a[1], b[1], c[1]) + kMargin;
+      const float x0 = std::clamp(bx0, lo, hi_x), x1 = std::clamp(bx1, lo, hi_x);
+      const float y0 = std::clamp(by0, lo, hi_y), y1 = std::clamp(by1, lo, hi_y);
       // Pixel centres k + 0.5 inside [x0, x1]: k from ceil(x0 − 0.5) to floor(x1 − 0.5).
       const float kx0 = ceil_small(x0 - 0.5f), kx1 = floor_small(x1 - 0.5f);
       const float ky0 = ceil_small(y0 - 0.5f), ky1 = floor_small(y1 - 0.5f);
       if (kx0 > kx1 || ky0 > ky1 || kx1 < 0.0f || ky1 < 0.0f || kx0 > max_x || ky0 > max_y) {
         keep = false;
-      } else if (small && (kx1 - kx0 + 1.0f) * (ky1 - ky0 + 1.0f) <= max_small && a[2] < v.far_plane &&
-                 b[2] < v.far_plane && c[2] < v.far_plane) {
-        raster_small(a, b, c, area, static_cast<int>(std::max(kx0, 0.0f)), static_cast<int>(std::min(kx1, max_x)),
-                     static_cast<int>(std::max(ky0, 0.0f)), static_cast<int>(std::min(ky1, max_y)),
-                     static_cast<uint32_t>(t) + 1, v.width, *small);
+      } else if (small && (kx1 - kx0 + 1.0f) * (ky1 - ky0 + 1.0f) <= max_small && bx0 > 0.0f && by0 > 0.0f &&
+                 bx1 < image_w && by1 < image_h && inside_depth_range(a, b, c)) {
+        raster_small(a, b, c, static_cast<int>(kx0), static_cast<int>(kx1), static_cast<int>(ky0),
+                     static_cast<int>(ky1), static_cast<uint32_t>(t), raster);
         keep = false;
       } else if (kx0 == kx1 && ky0 == ky1) {
         // One candidate centre: test it against the edges, widened by the margin.
@@ -125,8 +230,11 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
         keep = !(outside(a, b) || outside(b, c) || outside(c, a));
       }
     }
-    out[count] = static_cast<uint32_t>(t);
-    count += keep;
+    if (!keep) continue;
+    out[count++] = static_cast<uint32_t>(t);
+    device.push_back(device_vertex(i0));
+    device.push_back(device_vertex(i1));
+    device.push_back(device_vertex(i2));
   }
   kept.set_size(count);
 }
@@ -174,31 +282,6 @@ uint32_t find_root(std::vector<uint32_t>& parent, uint32_t x) {
 }
 
 }  // namespace
-
-int closed_winding(const std::vector<Eigen::Vector3f>& positions, const std::vector<uint32_t>& indices) {
-  const std::vector<uint32_t> weld = weld_by_position(positions);
-  // Closed and consistently wound: every directed edge occurs once and its reverse once.
-  std::vector<uint64_t> edges;
-  edges.reserve(indices.size());
-  double volume = 0;
-  for (size_t t = 0; t + 2 < indices.size(); t += 3) {
-    const uint32_t w[3] = {weld[indices[t]], weld[indices[t + 1]], weld[indices[t + 2]]};
-    if (w[0] == w[1] || w[1] == w[2] || w[2] == w[0]) return 0;
-    for (int k = 0; k < 3; ++k) edges.push_back(uint64_t{w[k]} << 32 | w[(k + 1) % 3]);
-    const Eigen::Vector3d a = positions[indices[t]].cast<double>(), b = positions[indices[t + 1]].cast<double>(),
-                          c = positions[indices[t + 2]].cast<double>();
-    volume += a.dot(b.cross(c));
-  }
-  if (edges.empty()) return 0;
-  std::sort(edges.begin(), edges.end());
-  for (size_t i = 0; i < edges.size(); ++i) {
-    if (i > 0 && edges[i] == edges[i - 1]) return 0;
-    const uint64_t reverse = edges[i] << 32 | edges[i] >> 32;
-    if (!std::binary_search(edges.begin(), edges.end(), reverse)) return 0;
-  }
-  if (volume == 0.0) return 0;
-  return volume > 0.0 ? 1 : -1;
-}
 
 ClosedParts closed_parts(const std::vector<Eigen::Vector3f>& positions, const std::vector<uint32_t>& indices) {
   const std::vector<uint32_t> weld = weld_by_position(positions);

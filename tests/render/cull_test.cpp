@@ -6,6 +6,7 @@
 #include <Eigen/Geometry>
 
 #include <array>
+#include <cmath>
 #include <limits>
 #include <random>
 #include <vector>
@@ -146,24 +147,45 @@ void cube(bool split, std::vector<Eigen::Vector3f>& pos, std::vector<uint32_t>& 
   }
 }
 
+// Skinned-vertex layout (position vec4 + normal vec4) of plain positions.
+std::vector<float> as_skinned(const std::vector<Eigen::Vector3f>& pos) {
+  std::vector<float> verts;
+  for (const auto& p : pos) verts.insert(verts.end(), {p.x(), p.y(), p.z(), 1, 0, 0, 1, 0});
+  return verts;
+}
+
+// The outward winding closed_parts + part_windings give a mesh's triangles: +1 / −1 when the
+// whole mesh is one closed part (the same for every triangle), 0 when no part is closed.
+int whole_mesh_winding(const std::vector<Eigen::Vector3f>& pos, const std::vector<uint32_t>& idx) {
+  const ClosedParts parts = closed_parts(pos, idx);
+  std::vector<double> volumes;
+  std::vector<int8_t> winding;
+  part_windings(as_skinned(pos).data(), idx.data(), parts, volumes, winding);
+  if (winding.empty()) return 0;
+  for (int8_t w : winding)
+    if (w != winding.front()) return 99;  // mixed: not one closed mesh
+  if (winding.front() != 0 && (parts.count != 1 || parts.closed_triangles != idx.size() / 3)) return 99;
+  return winding.front();
+}
+
 TEST(TriangleCull, ClosedWindingOfCubes) {
   std::vector<Eigen::Vector3f> pos;
   std::vector<uint32_t> idx;
   for (bool split : {false, true}) {
     cube(split, pos, idx);
-    EXPECT_EQ(closed_winding(pos, idx), 1) << "split " << split;
+    EXPECT_EQ(whole_mesh_winding(pos, idx), 1) << "split " << split;
     std::vector<uint32_t> flipped = idx;
     for (size_t t = 0; t < flipped.size(); t += 3) std::swap(flipped[t + 1], flipped[t + 2]);
-    EXPECT_EQ(closed_winding(pos, flipped), -1);
+    EXPECT_EQ(whole_mesh_winding(pos, flipped), -1);
     std::vector<uint32_t> open(idx.begin(), idx.end() - 6);  // one face missing
-    EXPECT_EQ(closed_winding(pos, open), 0);
+    EXPECT_EQ(whole_mesh_winding(pos, open), 0);
     std::vector<uint32_t> inconsistent = idx;
     std::swap(inconsistent[1], inconsistent[2]);  // one triangle wound the other way
-    EXPECT_EQ(closed_winding(pos, inconsistent), 0);
+    EXPECT_EQ(whole_mesh_winding(pos, inconsistent), 0);
   }
 }
 
-// A closed cube seen from outside: with the winding given, exactly the faces turned away from
+// A closed cube seen from outside: with its winding given, exactly the faces turned away from
 // the camera are dropped, and none when the cube reaches the near plane.
 TEST(TriangleCull, DropsBackFacesOfClosedMeshes) {
   std::vector<Eigen::Vector3f> pos;
@@ -177,12 +199,17 @@ TEST(TriangleCull, DropsBackFacesOfClosedMeshes) {
     verts[8 * i + 1] -= eye.y();
   }
   ASSERT_GT(signed_volume(verts.data(), idx.data(), idx.size() / 3), 0.0);
+  const ClosedParts parts = closed_parts(pos, idx);
+  std::vector<double> volumes;
+  std::vector<int8_t> winding;
+  part_windings(verts.data(), idx.data(), parts, volumes, winding);
+  ASSERT_EQ(winding, std::vector<int8_t>(12, 1));
   CullView view = test_view();
   CullScratch scratch;
   KeptTriangles kept;
   cull_triangles(verts.data(), pos.size(), idx.data(), idx.size() / 3, view, scratch, kept);
   EXPECT_EQ(kept.size(), 12u) << "two-sided keeps everything in view";
-  view.closed_winding = 1;
+  view.triangle_winding = winding.data();
   cull_triangles(verts.data(), pos.size(), idx.data(), idx.size() / 3, view, scratch, kept);
   // Seen from (1.5, 1.2, 6) relative to the cube: the +z, +x and +y faces face the camera.
   std::vector<uint32_t> expected;
@@ -194,10 +221,11 @@ TEST(TriangleCull, DropsBackFacesOfClosedMeshes) {
   ASSERT_EQ(expected.size(), 6u);
   ASSERT_EQ(kept.size(), expected.size());
   for (size_t k = 0; k < expected.size(); ++k) EXPECT_EQ(kept.data()[k], expected[k]);
-  view.closed_winding = -1;  // the other side out: the complementary faces
+  const std::vector<int8_t> other_side_out(12, -1);  // the complementary faces
+  view.triangle_winding = other_side_out.data();
   cull_triangles(verts.data(), pos.size(), idx.data(), idx.size() / 3, view, scratch, kept);
   EXPECT_EQ(kept.size(), 6u);
-  view.closed_winding = 1;
+  view.triangle_winding = winding.data();
   view.near_plane = 5.5f;  // cuts the cube open: back faces may show, keep all
   cull_triangles(verts.data(), pos.size(), idx.data(), idx.size() / 3, view, scratch, kept);
   EXPECT_EQ(kept.size(), 12u);
@@ -249,28 +277,77 @@ TEST(TriangleCull, ClosedPartsOfAMixedMesh) {
   EXPECT_EQ(std::vector<uint32_t>(kept.data(), kept.data() + kept.size()), two_sided);
 }
 
-// With a small-triangle target, every triangle covering a pixel centre is either kept for the
-// device or rasterised into the target, and each target pixel names the nearest covering
-// triangle among those the target received.
+// Vulkan's coverage rule, written independently of the cull from the spec's definition: the
+// corners snapped to 1/256 px (round to nearest even), a centre covered when strictly inside, or
+// on an edge that is a top edge (horizontal, the triangle below it) or a left edge (not
+// horizontal, the triangle to its right); nothing for zero area. y grows downwards.
+struct SpecTriangle {
+  int64_t x[3], y[3];  // 256 × (window coordinate − 0.5): the centre of pixel k is at 256·k
+  int64_t twice_area = 0;
+  bool covers(int px, int py) const {
+    if (twice_area == 0) return false;
+    const int64_t cx = int64_t{px} * 256, cy = int64_t{py} * 256;
+    const int64_t inward = twice_area > 0 ? 1 : -1;
+    for (int i = 0; i < 3; ++i) {
+      const int j = (i + 1) % 3;
+      const int64_t ex = x[j] - x[i], ey = y[j] - y[i];
+      const int64_t f = (ex * (cy - y[i]) - ey * (cx - x[i])) * inward;
+      if (f > 0) continue;
+      if (f < 0) return false;
+      const bool top = ey == 0 && ex * inward > 0;   // moving +y from the edge goes inside
+      const bool left = ey != 0 && -ey * inward > 0;  // moving +x from the edge goes inside
+      if (!top && !left) return false;
+    }
+    return true;
+  }
+  // On the boundary of the closed triangle: where the tie rules decide.
+  bool on_boundary(int px, int py) const {
+    if (twice_area == 0) return false;
+    const int64_t cx = int64_t{px} * 256, cy = int64_t{py} * 256;
+    bool zero = false;
+    for (int i = 0; i < 3; ++i) {
+      const int j = (i + 1) % 3;
+      const int64_t f = ((x[j] - x[i]) * (cy - y[i]) - (y[j] - y[i]) * (cx - x[i])) * (twice_area > 0 ? 1 : -1);
+      if (f < 0) return false;
+      zero |= f == 0;
+    }
+    return zero;
+  }
+};
+
+SpecTriangle spec_triangle(const float* a, const float* b, const float* c) {
+  SpecTriangle t;
+  const float* p[3] = {a, b, c};
+  for (int i = 0; i < 3; ++i) {
+    t.x[i] = static_cast<int64_t>(std::nearbyint((p[i][0] - 0.5f) * 256.0f));
+    t.y[i] = static_cast<int64_t>(std::nearbyint((p[i][1] - 0.5f) * 256.0f));
+  }
+  t.twice_area = (t.x[1] - t.x[0]) * (t.y[2] - t.y[0]) - (t.y[1] - t.y[0]) * (t.x[2] - t.x[0]);
+  return t;
+}
+
+// With a small-triangle target, every triangle covering a pixel centre (by the spec's rule on
+// the snapped corners) is either kept for the device or rasterised into the target, and each
+// target pixel names the nearest covering triangle among those the target received.
 TEST(TriangleCull, SmallTrianglesAreRasterisedExactly) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<float> pos(-3.0f, kW + 3.0f), size(0.05f, 4.0f), depth(1.0f, 3.0f);
   std::vector<float> verts;
   std::vector<uint32_t> idx;
-  std::vector<std::array<std::array<float, 2>, 3>> screen;
-  std::vector<std::array<float, 3>> depths;
-  for (int t = 0; t < 3000; ++t) {
+  const int count = 3000;
+  for (int t = 0; t < count; ++t) {
     const float cx = pos(rng), cy = pos(rng), s = size(rng);
-    std::array<std::array<float, 2>, 3> tri;
-    std::array<float, 3> z;
     for (int k = 0; k < 3; ++k) {
-      tri[k] = {cx + s * (rng() % 1000 / 500.0f - 1.0f), cy + s * (rng() % 1000 / 500.0f - 1.0f)};
-      z[k] = depth(rng);
-      push_vertex(verts, tri[k][0], tri[k][1], z[k]);
+      // Every fourth triangle on the 1/256 grid through pixel centres, so that centres fall on
+      // edges and corners and the tie rules decide.
+      float px = cx + s * (rng() % 1000 / 500.0f - 1.0f), py = cy + s * (rng() % 1000 / 500.0f - 1.0f);
+      if (t % 4 == 0) {
+        px = std::round(px) + 0.5f;
+        py = std::round(py) + 0.5f;
+      }
+      push_vertex(verts, px, py, depth(rng));
       idx.push_back(static_cast<uint32_t>(idx.size()));
     }
-    screen.push_back(tri);
-    depths.push_back(z);
   }
   std::vector<uint32_t> ids(kW * kH, 0);
   std::vector<float> zbuf(kW * kH, std::numeric_limits<float>::infinity());
@@ -278,46 +355,126 @@ TEST(TriangleCull, SmallTrianglesAreRasterisedExactly) {
   CullView view = test_view();
   CullScratch scratch;
   KeptTriangles kept;
-  cull_triangles(verts.data(), verts.size() / 8, idx.data(), idx.size() / 3, view, scratch, kept, &small);
-  // Brute force on the screen positions the cull computed (scratch), so that both sides decide
-  // centres on an edge from the same numbers.
-  for (size_t t = 0; t < screen.size(); ++t)
-    for (int k = 0; k < 3; ++k) {
-      screen[t][k] = {scratch.screen[3 * (3 * t + k)], scratch.screen[3 * (3 * t + k) + 1]};
-      depths[t][k] = scratch.screen[3 * (3 * t + k) + 2];
-    }
-  std::vector<bool> is_kept(screen.size(), false);
+  cull_triangles(verts.data(), verts.size() / 8, idx.data(), count, view, scratch, kept, &small);
+  // Brute force on the window positions the cull computed (scratch: x, y, depth, NDC depth).
+  auto corner = [&](int t, int k) { return scratch.screen.data() + 4 * (3 * t + k); };
+  std::vector<SpecTriangle> spec;
+  for (int t = 0; t < count; ++t) spec.push_back(spec_triangle(corner(t, 0), corner(t, 1), corner(t, 2)));
+  std::vector<bool> is_kept(count, false);
   for (size_t k = 0; k < kept.size(); ++k) is_kept[kept.data()[k]] = true;
   ASSERT_GT(kept.size(), 0u);
-  ASSERT_LT(kept.size(), screen.size() / 2) << "most triangles are small";
-  // Brute force: which triangles cover each centre, and the nearest one not kept.
-  int host_pixels = 0;
+  ASSERT_LT(kept.size(), count / 2u) << "most triangles are small";
+  int host_pixels = 0, on_edge = 0;
   for (int y = 0; y < kH; ++y)
     for (int x = 0; x < kW; ++x) {
       const float px = x + 0.5f, py = y + 0.5f;
       float nearest = std::numeric_limits<float>::infinity();
       bool covered_by_host_triangle = false;
-      for (size_t t = 0; t < screen.size(); ++t) {
-        const auto& p = screen[t];
-        auto edge = [&](int i, int j) {
-          return (p[j][0] - p[i][0]) * (py - p[i][1]) - (p[j][1] - p[i][1]) * (px - p[i][0]);
-        };
-        const float area = (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[1][1] - p[0][1]) * (p[2][0] - p[0][0]);
-        if (area == 0.0f) continue;
-        const float la = edge(1, 2) / area, lb = edge(2, 0) / area, lc = edge(0, 1) / area;
-        if (la < 0 || lb < 0 || lc < 0) continue;
+      for (int t = 0; t < count; ++t) {
+        on_edge += !is_kept[t] && spec[t].on_boundary(x, y);
+        if (!spec[t].covers(x, y)) continue;
         if (is_kept[t]) continue;  // the device draws it
         covered_by_host_triangle = true;
-        nearest = std::min(nearest, 1.0f / (la / depths[t][0] + lb / depths[t][1] + lc / depths[t][2]));
+        const float *a = corner(t, 0), *b = corner(t, 1), *c = corner(t, 2);
+        auto edge = [&](const float* p, const float* q) {
+          return (q[0] - p[0]) * (py - p[1]) - (q[1] - p[1]) * (px - p[0]);
+        };
+        const float area = edge(a, b) + edge(b, c) + edge(c, a);
+        const float la = edge(b, c) / area, lb = edge(c, a) / area, lc = edge(a, b) / area;
+        nearest = std::min(nearest, 1.0f / (la / a[2] + lb / b[2] + lc / c[2]));
       }
       const uint32_t id = ids[y * kW + x];
       EXPECT_EQ(id != 0, covered_by_host_triangle) << x << "," << y;
       if (id == 0) continue;
       ++host_pixels;
       EXPECT_FALSE(is_kept[id - 1]);
+      EXPECT_TRUE(spec[id - 1].covers(x, y)) << x << "," << y;
       EXPECT_NEAR(zbuf[y * kW + x], nearest, 1e-4f * nearest) << x << "," << y;
     }
   EXPECT_GT(host_pixels, 100);
+  EXPECT_GT(on_edge, 100) << "the tie rules must be exercised";
+}
+
+// Triangles sharing edges that run through pixel centres (a grid of squares, each split along a
+// diagonal, corners on pixel centres): the top-left rule gives every centre of the covered
+// region to exactly one triangle, whichever way the triangles are wound.
+TEST(TriangleCull, SharedEdgesCoverEachCentreOnce) {
+  std::vector<float> verts;
+  std::vector<uint32_t> idx;
+  const int x0 = 5, y0 = 4, cell = 3, cells = 8;
+  auto vertex = [&](int i, int j) {
+    push_vertex(verts, x0 + cell * i + 0.5f, y0 + cell * j + 0.5f, 2.0f);
+    return static_cast<uint32_t>(verts.size() / 8 - 1);
+  };
+  for (int j = 0; j < cells; ++j)
+    for (int i = 0; i < cells; ++i) {
+      const uint32_t a = vertex(i, j), b = vertex(i + 1, j), c = vertex(i + 1, j + 1), d = vertex(i, j + 1);
+      if ((i + j) % 2 == 0) {
+        idx.insert(idx.end(), {a, b, c, a, c, d});
+      } else {
+        idx.insert(idx.end(), {a, d, b, b, d, c});  // the other diagonal, the other winding
+      }
+    }
+  const size_t triangles = idx.size() / 3;
+  std::vector<int> coverage(kW * kH, 0);
+  CullView view = test_view();
+  CullScratch scratch;
+  KeptTriangles kept;
+  for (size_t t = 0; t < triangles; ++t) {
+    std::vector<uint32_t> ids(kW * kH, 0);
+    std::vector<float> zbuf(kW * kH, std::numeric_limits<float>::infinity());
+    SmallTriangleTarget all{ids.data(), zbuf.data(), 1 << 20};
+    cull_triangles(verts.data(), verts.size() / 8, idx.data() + 3 * t, 1, view, scratch, kept, &all);
+    ASSERT_EQ(kept.size(), 0u) << "inside the image: the host takes it";
+    for (int p = 0; p < kW * kH; ++p) coverage[p] += ids[p] != 0;
+  }
+  // The region: centres from the first row/column of corners (top, left: inclusive) to before
+  // the last (bottom, right: exclusive).
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) {
+      const bool inside = x >= x0 && x < x0 + cell * cells && y >= y0 && y < y0 + cell * cells;
+      EXPECT_EQ(coverage[y * kW + x], inside ? 1 : 0) << x << "," << y;
+    }
+}
+
+// What the device receives for a kept triangle beyond the near plane lands, after Vulkan's
+// viewport transform, on the host's snapped position; nearer triangles arrive in clip space.
+TEST(TriangleCull, DeviceVerticesLandOnTheSnappedPositions) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> pos(-30.0f, kW + 30.0f), depth(0.5f, 5.0f);
+  std::vector<float> verts;
+  std::vector<uint32_t> idx;
+  for (int t = 0; t < 500; ++t)
+    for (int k = 0; k < 3; ++k) {
+      push_vertex(verts, pos(rng), pos(rng) * kH / kW, t == 0 && k == 2 ? 0.05f : depth(rng));
+      idx.push_back(static_cast<uint32_t>(idx.size()));
+    }
+  CullView view = test_view();
+  CullScratch scratch;
+  KeptTriangles kept;
+  cull_triangles(verts.data(), verts.size() / 8, idx.data(), idx.size() / 3, view, scratch, kept);
+  ASSERT_GT(kept.size(), 100u);
+  ASSERT_EQ(kept.vertices().size(), 3 * kept.size());
+  ASSERT_EQ(kept.data()[0], 0u) << "the triangle reaching the near plane is kept";
+  for (size_t k = 0; k < kept.size(); ++k)
+    for (int c = 0; c < 3; ++c) {
+      const uint32_t i = idx[3 * kept.data()[k] + c];
+      const DeviceVertex& d = kept.vertices()[3 * k + c];
+      const float* s = scratch.screen.data() + 4 * i;
+      const float z = -verts[8 * i + 2];
+      if (z <= view.near_plane * 1.001f) {
+        EXPECT_FLOAT_EQ(d.w, z) << "clip space w is the depth";
+        continue;
+      }
+      ASSERT_EQ(d.w, 1.0f);
+      const float wx = (d.x + 1.0f) * 0.5f * kW, wy = (d.y + 1.0f) * 0.5f * kH;
+      EXPECT_EQ(snap_to_subpixel(wx), snap_to_subpixel(s[0]));
+      EXPECT_EQ(snap_to_subpixel(wy), snap_to_subpixel(s[1]));
+      EXPECT_NEAR(wx, s[0], 1.0f / 512.0f);
+      // camera.h's projection with Vulkan's [0, 1] depth: 0 at the near plane, 1 at the far.
+      const float n = view.near_plane, f = view.far_plane;
+      EXPECT_NEAR(d.z, (f / (f - n)) * (1.0f - n / z), 1e-6f);
+    }
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include "asset/animation.h"
 #include "asset/gltf_io.h"
 #include "asset/pose.h"
+#include "asset/sample.h"
 #include "core/error.h"
 #include "reference_raster.h"
 #include "render/camera.h"
@@ -391,6 +392,99 @@ void expect_identical(const std::vector<ViewImages>& a, const std::vector<ViewIm
     EXPECT_TRUE(same_pixels(a[v].triangle, b[v].triangle));
     EXPECT_TRUE(same_pixels(a[v].barycentric, b[v].barycentric));
   }
+}
+
+// Pixels where two images of one buffer differ (sizes and types must agree).
+int differing_pixels(const cv::Mat& a, const cv::Mat& b) {
+  if (a.size() != b.size() || a.type() != b.type()) return a.rows * a.cols + 1;
+  int count = 0;
+  const size_t px = a.elemSize();
+  for (int y = 0; y < a.rows; ++y)
+    for (int x = 0; x < a.cols; ++x) count += std::memcmp(a.ptr(y) + x * px, b.ptr(y) + x * px, px) != 0;
+  return count;
+}
+
+// The host rasterises small triangles with lavapipe's own coverage rule (triangle_cull.h
+// SmallTriangleTarget: 1/256 px snapping shared with the device, top-left rule in integers), so
+// which triangles the host takes must not change the silhouette, nor which triangles cover a
+// pixel. What can still differ is which of two overlapping triangles is in front where their
+// depths are nearly equal (two faces of an open sheet folding at a shared edge, or touching
+// parts): lavapipe's depth buffer evaluates each triangle's depth plane in float from the
+// framebuffer origin (≈1e-3 relative error on steep triangles), while the host decides such
+// near-ties by the exact ray–triangle depth the resolve uses. So: masks identical; where the
+// triangle ids differ the two depths are within 1e-3 of each other, the split names the nearer
+// triangle along the pixel's ray (on an exact tie the earlier), and such pixels are rare; where
+// the ids agree every buffer agrees bit for bit (the resolve rebuilds them from the triangle).
+// Closed meshes (back faces culled, so no folds) must agree exactly.
+TEST(RendererAssets, HostAndDeviceRasteriseTheSamePixels) {
+  ASSERT_NE(shared_renderer().info().driver.find("llvmpipe"), std::string::npos)
+      << "the contract is lavapipe's rule; this device is " << shared_renderer().info().driver;
+  struct Scene {
+    std::string name;
+    asset::Asset asset;
+    bool closed;
+  };
+  std::vector<Scene> scenes;
+  scenes.push_back({"Fox", load("khronos/Fox.glb"), true});
+  scenes.push_back({"CesiumMan", load("khronos/CesiumMan.glb"), true});
+  scenes.push_back({"Alpaca", load("quaternius/Alpaca.glb"), false});
+  scenes.push_back({"sample", asset::make_sample_asset(), false});
+  // Fine enough that nearly every triangle is small (as at the benchmark's 131k triangles).
+  scenes.push_back({"Alpaca subdivided twice", test::subdivide(test::subdivide(load("quaternius/Alpaca.glb"))), false});
+  const std::vector<int> thresholds = {0, 16, 64, 1 << 20};
+  std::vector<std::unique_ptr<Renderer>> renderers;
+  for (int centres : thresholds) {
+    render::RendererConfig config;
+    config.host_small_triangle_centres = centres;
+    renderers.push_back(Renderer::create(config));
+  }
+  const std::vector<Camera> cams = test_views(256);
+  size_t host_triangles = 0;
+  for (const Scene& scene : scenes) {
+    const asset::Asset& a = scene.asset;
+    std::vector<std::pair<std::string, asset::Pose>> poses = {{"rest", asset::rest_pose(a.tree)}};
+    if (!a.clips.empty()) {
+      const asset::AnimationClip& clip = a.clips.front();
+      poses.push_back({clip.name + " at 0.4", asset::sample_clip(a, clip, clip.start + 0.4f * clip.duration())});
+    }
+    const Framing f = rest_framing(a);
+    for (const auto& [pose_name, pose] : poses) {
+      const auto device_only = renderers[0]->render(a, pose, f, cams);
+      const size_t device_drawn = renderers[0]->last_stats().drawn_triangles;
+      for (size_t r = 1; r < renderers.size(); ++r) {
+        const auto split = renderers[r]->render(a, pose, f, cams);
+        host_triangles += device_drawn - renderers[r]->last_stats().drawn_triangles;
+        const std::string what = scene.name + " " + pose_name + ", " + std::to_string(thresholds[r]) + " centres";
+        int foreground = 0, differing = 0;
+        for (size_t v = 0; v < cams.size(); ++v) {
+          SCOPED_TRACE(what + ", view " + std::to_string(v));
+          const ViewImages &d = device_only[v], &s = split[v];
+          EXPECT_EQ(differing_pixels(s.mask, d.mask), 0);
+          foreground += cv::countNonZero(d.mask);
+          for (int y = 0; y < d.mask.rows; ++y)
+            for (int x = 0; x < d.mask.cols; ++x) {
+              const int td = d.triangle.at<int32_t>(y, x), ts = s.triangle.at<int32_t>(y, x);
+              if (td == ts) {
+                EXPECT_EQ(std::memcmp(&s.barycentric.at<cv::Vec2f>(y, x), &d.barycentric.at<cv::Vec2f>(y, x), 8), 0);
+                EXPECT_EQ(std::memcmp(&s.depth.at<float>(y, x), &d.depth.at<float>(y, x), 4), 0);
+                EXPECT_EQ(s.color.at<cv::Vec4b>(y, x), d.color.at<cv::Vec4b>(y, x));
+                continue;
+              }
+              ++differing;
+              const float zd = d.depth.at<float>(y, x), zs = s.depth.at<float>(y, x);
+              EXPECT_LE(std::abs(zs - zd), 1e-3f * zd) << "not a near-tie at " << x << "," << y;
+              EXPECT_TRUE(zs < zd || (zs == zd && ts < td))
+                  << "at " << x << "," << y << " the split names triangle " << ts << " at depth " << zs
+                  << ", the device triangle " << td << " at the nearer " << zd;
+            }
+        }
+        std::printf("%s: %d of %d foreground pixels name another triangle\n", what.c_str(), differing, foreground);
+        if (scene.closed) EXPECT_EQ(differing, 0) << what;
+        EXPECT_LE(differing, foreground / 2000) << what;
+      }
+    }
+  }
+  EXPECT_GT(host_triangles, 100000u) << "the host must have taken over many triangles";
 }
 
 // The host stages split views over ThreadSettings::render threads; neither the thread count

@@ -8,10 +8,3 @@ struct VertexIn {
   vec4 weights0;
   vec4 weights1;
 };
-
-struct ViewData {
-  mat4 clip_from_world;    // Vulkan clip space (z in [0, w], y down) of the framed world
-  mat4 camera_from_world;  // camera.h world_to_camera
-  vec4 lens;               // tan(fov_x / 2), tan(fov_y / 2), width, height
-  ivec4 tile;              // x, y of the view's tile in the atlas; index of the view in the output
-};
