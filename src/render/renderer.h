@@ -44,14 +44,17 @@ struct RendererConfig {
   int max_atlas_size = 8192;
   size_t max_total_pixels = size_t{1} << 25;  // per request, all views (bounds the read-back)
   // Triangles whose bounding box holds at most this many pixel centres are rasterised by the
-  // host during the cull instead of by the device (0: the device draws every survivor; < 0: 16
-  // on a CPU device such as lavapipe, 0 on a GPU). lavapipe's front end costs ~200 ns per
-  // triangle per view whatever the triangle's size, so on fine meshes nearly all of its work
-  // was triangles covering a few pixels: 16 is 2.5–3× faster there (benchmarks/render/REPORT.md).
-  // Not the default: the host tests pixel centres with the reference's inclusive rule, lavapipe
-  // with its own fill rule and snapping, so a few silhouette pixels per view differ, and that was
-  // enough to move the classical matcher's Fox Walk test below its 80 % bound on one view.
-  int host_small_triangle_centres = 0;
+  // host during the cull instead of by the device (0: the device draws every survivor; < 0,
+  // the default: 16 on a CPU device such as lavapipe, 0 on a GPU). lavapipe's front end costs
+  // ~200 ns per triangle per view whatever the triangle's size, so on fine meshes nearly all of
+  // its work was triangles covering a few pixels: 16 is 2.5–3× faster there
+  // (benchmarks/render/REPORT.md). The host decides coverage with lavapipe's own rule (see
+  // triangle_cull.h SmallTriangleTarget), so on lavapipe the threshold changes no silhouette
+  // pixel and no pixel's set of covering triangles; only where two overlapping triangles are
+  // within 1e-3 in depth may another of the two be named (≈1 pixel in 10^4 on open meshes, none
+  // on closed ones), the host's being the nearer along the pixel's ray. On another device the
+  // host's rule is still Vulkan's, but that device's snapping and depth precision are its own.
+  int host_small_triangle_centres = -1;
   // Process-wide malloc tuning (trim threshold 1 GiB, mmap threshold 32 MiB): lavapipe allocates
   // and frees its binning memory on every flush, and with glibc's defaults those pages go back
   // to the kernel and fault in again each frame, which cost 3-4x the rasterisation itself here.
