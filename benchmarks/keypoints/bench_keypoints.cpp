@@ -56,16 +56,26 @@ constexpr PairSpec kPairs[] = {
     {"CesiumMan 1.8", "khronos/CesiumMan.glb", "", 1.8f},
 };
 
-const test::RenderPair& textured_pair(size_t index) {
-  static std::unique_ptr<render::Renderer> renderer = render::Renderer::create();
-  static std::map<size_t, test::RenderPair> pairs;
-  auto it = pairs.find(index);
+// `host_split`: the renderer rasterises small triangles on the host (RendererConfig::
+// host_small_triangle_centres = 16), which changes a few silhouette pixels per view: the
+// matcher's results should not hinge on them.
+const test::RenderPair& textured_pair(size_t index, bool host_split = false) {
+  static std::unique_ptr<render::Renderer> renderers[2];
+  static std::map<std::pair<size_t, bool>, test::RenderPair> pairs;
+  auto it = pairs.find({index, host_split});
   if (it == pairs.end()) {
+    if (!renderers[host_split]) {
+      render::RendererConfig config;
+      config.host_small_triangle_centres = host_split ? 16 : 0;
+      renderers[host_split] = render::Renderer::create(config);
+    }
     const PairSpec& spec = kPairs[index];
     asset::Asset a = std::string(spec.asset).empty()
                          ? asset::make_sample_asset()
                          : asset::load_asset_file(test::shared_path(std::string("assets/") + spec.asset));
-    it = pairs.emplace(index, test::make_render_pair(*renderer, std::move(a), spec.clip, spec.time)).first;
+    it = pairs.emplace(std::make_pair(index, host_split),
+                       test::make_render_pair(*renderers[host_split], std::move(a), spec.clip, spec.time))
+             .first;
   }
   return it->second;
 }
@@ -111,16 +121,17 @@ void report_per_view(benchmark::State& state, const test::RenderPair& p,
 }
 
 const char* stage_name(int64_t stage) {
-  return stage == 0 ? " unverified" : stage == 1 ? " verified" : " verified+guided";
+  return stage == 0 ? " unverified" : stage == 1 ? " verified" : " default (verified+flow seeds+guided)";
 }
 
-// Arguments: pair index, detector (0 SIFT, 1 AKAZE), stage (0 raw matches, 1 local verification,
-// 2 verification + guided matching = the default).
+// Arguments: pair index, detector (0 SIFT, 1 AKAZE), stage (0 raw matches, 1 local verification
+// of the detector's matches, 2 the default: + flow seeds in sparse views + guided matching).
 void BM_ClassicalPairs(benchmark::State& state) {
   const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
   keypoints::ClassicalOptions o;
   o.detector = state.range(1) == 0 ? keypoints::ClassicalOptions::Detector::kSift : keypoints::ClassicalOptions::Detector::kAkaze;
   o.verify_locally = state.range(2) != 0;
+  o.flow_seeds = state.range(2) >= 2;
   if (state.range(2) < 2) o.guided.rounds = 0;
   const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
   report_per_view(state, p, views);
@@ -137,6 +148,7 @@ void BM_Classical(benchmark::State& state) {
   keypoints::ClassicalOptions o;
   o.detector = state.range(0) == 0 ? keypoints::ClassicalOptions::Detector::kSift : keypoints::ClassicalOptions::Detector::kAkaze;
   o.verify_locally = state.range(1) != 0;
+  o.flow_seeds = state.range(1) >= 2;
   if (state.range(1) < 2) o.guided.rounds = 0;
   const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
   report(state, p, views);
@@ -160,29 +172,73 @@ BENCHMARK(BM_ClassicalTuning)
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 
-// Per view of each pair with the default matcher: "matches:inlier ratio" for each view in the
-// label, to see which views miss the target and why.
+// Per view of each pair: "matches:inlier ratio" for each view in the label, to see which views
+// miss the target and why. Arguments: pair index; stage (0 verified, 1 + guided matching without
+// flow seeds = the previous default, 2 the default = + flow seeds in views with < 30 verified
+// detector matches, 3 + flow seeds in every view); flow round-trip tolerance ×10 px and flow
+// upscale (0 = default); the seeds' texture floors: contrast and corner gradient ×10 (−1 =
+// default); renderer (0 default, 1 host small-triangle split).
 void BM_ClassicalPerView(benchmark::State& state) {
-  const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
+  const auto& p = textured_pair(static_cast<size_t>(state.range(0)), state.range(6) != 0);
   keypoints::ClassicalOptions o;
-  if (state.range(1) == 0) o.guided.rounds = 0;
+  const int64_t stage = state.range(1);
+  if (stage == 0) o.guided.rounds = 0;
+  o.flow_seeds = stage >= 2;
+  if (stage == 3) o.flow_below_verified = 0;
+  if (state.range(2) > 0) o.flow.max_round_trip_px = static_cast<float>(state.range(2)) / 10.0f;
+  if (state.range(3) > 0) o.flow.upscale = static_cast<float>(state.range(3));
+  if (state.range(4) >= 0) o.flow.min_patch_contrast = static_cast<float>(state.range(4));
+  if (state.range(5) >= 0) o.flow.min_corner_gradient = static_cast<float>(state.range(5)) / 10.0f;
   const auto views = timed(state, [&] { return keypoints::match_classical(p.sources, p.targets, p.geometry, o); });
   report_per_view(state, p, views);
-  std::string label = std::string(kPairs[state.range(0)].label) + stage_name(state.range(1) + 1) + ":";
+  static const char* const kStages[] = {" verified", " verified+guided", " + flow seeds (sparse views)",
+                                        " + flow seeds (every view)"};
+  std::string label = std::string(kPairs[state.range(0)].label) + kStages[stage] +
+                      (state.range(6) ? " host-split render" : "") + ":";
   for (const auto& v : views) {
-    int inliers = 0;
-    for (const auto& c : v.pairs) {
-      const auto truth = test::true_target_position(p, v.view, c.surface);
-      if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
-    }
+    const test::InlierCount c = test::count_inliers(p, {v});
     char cell[48];
-    std::snprintf(cell, sizeof cell, " %zu:%.2f", v.pairs.size(), v.pairs.empty() ? 0.0 : double(inliers) / v.pairs.size());
+    std::snprintf(cell, sizeof cell, " %zu:%.2f", c.matches, c.ratio());
     label += cell;
   }
   state.SetLabel(label);
 }
 BENCHMARK(BM_ClassicalPerView)
-    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0, 1}})
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0, 1, 2, 3}, {0}, {0}, {-1}, {-1}, {0, 1}})
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {2, 3}, {5, 20}, {1, 2}, {-1, 0}, {-1, 10}, {0}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
+
+// The flow seeds alone, before any verification: per view "seeds:inlier ratio". Arguments: pair
+// index, round-trip tolerance ×10 px, upscale, grid step px, texture floors (contrast, corner
+// gradient ×10; −1 = defaults, which are off).
+void BM_FlowSeeds(benchmark::State& state) {
+  const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
+  keypoints::FlowSeedOptions o;
+  o.max_round_trip_px = static_cast<float>(state.range(1)) / 10.0f;
+  o.upscale = static_cast<float>(state.range(2));
+  o.grid_step_px = static_cast<float>(state.range(3));
+  if (state.range(4) >= 0) o.min_patch_contrast = static_cast<float>(state.range(4));
+  if (state.range(5) >= 0) o.min_corner_gradient = static_cast<float>(state.range(5)) / 10.0f;
+  const auto views = timed(state, [&] {
+    std::vector<keypoints::ViewCorrespondences> out;
+    for (size_t v = 0; v < p.sources.size(); ++v)
+      out.push_back({static_cast<int>(v), keypoints::flow_seeds(p.sources[v], p.targets[v].image, p.targets[v].mask,
+                                                                p.geometry, o)});
+    return out;
+  });
+  report(state, p, views);
+  std::string label = std::string(kPairs[state.range(0)].label) + ":";
+  for (const auto& v : views) {
+    const test::InlierCount c = test::count_inliers(p, {v});
+    char cell[48];
+    std::snprintf(cell, sizeof cell, " %zu:%.2f", c.matches, c.ratio());
+    label += cell;
+  }
+  state.SetLabel(label);
+}
+BENCHMARK(BM_FlowSeeds)
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {5, 10, 20}, {1, 2}, {4}, {-1, 6}, {-1, 10}})
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 

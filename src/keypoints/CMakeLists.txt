@@ -4,7 +4,9 @@ set(A3D_KEYPOINTS_SOURCES
   correspondence.cpp
   lifting.cpp
   masks.cpp
+  texture.cpp
   local_consistency.cpp
+  flow_seeds.cpp
   guided_matching.cpp
   classical.cpp
   features.cpp

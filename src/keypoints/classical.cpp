@@ -134,7 +134,19 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
       lifted_pairs.push_back(make_correspondence(*lifted, m.target_px, std::clamp(1.0f - m.ratio, 0.0f, 1.0f)));
     }
     const size_t lifted_count = lifted_pairs.size();
+    const bool may_seed = o.verify_locally && o.flow_seeds;
+    const std::vector<Correspondence> detector_pairs = may_seed ? lifted_pairs : std::vector<Correspondence>{};
     out.pairs = o.verify_locally ? verified(std::move(lifted_pairs), geometry, tmask, o.local) : std::move(lifted_pairs);
+    size_t seed_count = 0;
+    if (may_seed && (o.flow_below_verified <= 0 || static_cast<int>(out.pairs.size()) < o.flow_below_verified)) {
+      // The detector's matches are verified again together with the seeds: either may support
+      // the other, and the detector's set alone was too sparse to vouch for much.
+      std::vector<Correspondence> pool = detector_pairs;
+      const auto seeds = flow_seeds(sources[v], targets[v].image, tmask, geometry, o.flow, o.lift);
+      seed_count = seeds.size();
+      pool.insert(pool.end(), seeds.begin(), seeds.end());
+      out.pairs = verified(std::move(pool), geometry, tmask, o.local);
+    }
     const size_t verified_count = out.pairs.size();
     for (int round = 0; o.verify_locally && round < o.guided.rounds; ++round) {
       auto added = guided_matches(sources[v], targets[v].image, tmask_tolerant, geometry, out.pairs, o.guided,
@@ -143,8 +155,8 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
       out.pairs.insert(out.pairs.end(), std::make_move_iterator(added.begin()), std::make_move_iterator(added.end()));
       out.pairs = verified(std::move(out.pairs), geometry, tmask, o.local);
     }
-    spdlog::debug("keypoints: classical view {}: {} matches, {} lifted, {} verified, {} after guided matching", v,
-                  matches.size(), lifted_count, verified_count, out.pairs.size());
+    spdlog::debug("keypoints: classical view {}: {} matches, {} lifted, {} flow seeds, {} verified, {} after "
+                  "guided matching", v, matches.size(), lifted_count, seed_count, verified_count, out.pairs.size());
     views.push_back(std::move(out));
   }
   return views;

@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 
 #include "keypoints/correspondence.h"
+#include "keypoints/flow_seeds.h"
 #include "keypoints/guided_matching.h"
 #include "keypoints/lifting.h"
 #include "keypoints/local_consistency.h"
@@ -35,6 +36,14 @@ struct ClassicalOptions {
   // Densification after verification (guided_matching.h; needs verify_locally): each round adds
   // NCC matches predicted by the verified matches' local affine maps, then verifies all again.
   GuidedMatchingOptions guided;
+  // Dense seeds from optical flow (flow_seeds.h) for views the detector leaves sparse: when a
+  // view has fewer than `flow_below_verified` verified detector matches (0 = always), the seeds
+  // are added and verified together with the detector's matches, and the verified seeds are kept
+  // as matches (guided matching then grows from all of them). Where the detector found enough,
+  // the seeds' extra matches measured no better and sometimes worse (REPORT.md).
+  bool flow_seeds = true;
+  int flow_below_verified = 30;
+  FlowSeedOptions flow;
   LiftOptions lift;
 };
 

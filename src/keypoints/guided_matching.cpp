@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
+#include <utility>
 
 #include <Eigen/Dense>
 #include <opencv2/imgproc.hpp>
@@ -10,6 +12,7 @@
 
 #include "core/error.h"
 #include "keypoints/masks.h"
+#include "keypoints/texture.h"
 
 namespace a3d::keypoints {
 namespace {
@@ -52,17 +55,6 @@ float parabola_vertex(float left, float centre, float right) {
   return std::clamp(0.5f * (left - right) / curvature, -0.5f, 0.5f);
 }
 
-// The grey-level standard deviation of a (2r+1)² box from integral images.
-float box_stddev(const cv::Mat& sum, const cv::Mat& sqsum, int x, int y, int r) {
-  const int x0 = x - r, y0 = y - r, x1 = x + r + 1, y1 = y + r + 1;
-  const auto box = [&](const cv::Mat& m) {
-    return m.at<double>(y1, x1) - m.at<double>(y0, x1) - m.at<double>(y1, x0) + m.at<double>(y0, x0);
-  };
-  const double n = double((2 * r + 1) * (2 * r + 1));
-  const double mean = box(sum) / n;
-  return static_cast<float>(std::sqrt(std::max(0.0, box(sqsum) / n - mean * mean)));
-}
-
 // Why candidates were not kept, for the debug log.
 struct Rejections {
   int candidates = 0, flat = 0, unlifted = 0, far = 0, no_model = 0, outside = 0, weak = 0, kept = 0;
@@ -76,6 +68,71 @@ void check(const GuidedMatchingOptions& o) {
                      o.search_radius_px);
   if (!(o.min_ncc > 0.0f && o.min_ncc <= 1.0f)) invalid_argument("guided matching: min NCC {} outside (0, 1]", o.min_ncc);
   if (!(o.max_reach_px > 0.0f)) invalid_argument("guided matching: reach {} must be positive", o.max_reach_px);
+}
+
+// The correlation step of guided matching: the source patch around a pixel, resampled into the
+// target's frame by a local linear map, searched for by normalised cross-correlation in a small
+// window around a target position.
+class PatchCorrelator {
+ public:
+  PatchCorrelator(const SourceView& source, const cv::Mat& target_image, const GuidedMatchingOptions& o)
+      : o_(o) {
+    const int width = source.colour.cols, height = source.colour.rows;
+    const float scale = static_cast<float>(std::max(width, height)) / 256.0f;
+    r_ = std::max(1, static_cast<int>(std::lround(o.patch_radius_px * scale)));
+    w_ = std::max(1, static_cast<int>(std::lround(o.search_radius_px * scale)));
+    // Colour triples what a patch says: on smooth textures a grey patch correlates with chance
+    // offsets far more often.
+    if (o.colour) {
+      to_rgb(source.colour).convertTo(source_, CV_32FC3);
+      to_rgb(target_image).convertTo(target_, CV_32FC3);
+    } else {
+      to_gray(source.colour).convertTo(source_, CV_32F);
+      to_gray(target_image).convertTo(target_, CV_32F);
+    }
+  }
+  int margin() const { return r_ + w_ + 2; }
+
+  // The sub-pixel correlation peak near `around` for source pixel `s` under `linear`, with its
+  // score; nothing when the peak is weak, ambiguous or on the window's rim.
+  std::optional<std::pair<Eigen::Vector2f, float>> locate(const Eigen::Vector2f& s, const Eigen::Matrix2f& linear,
+                                                          const Eigen::Vector2f& around) {
+    // Template pixel (u, v) is the target offset (u − r, v − r) from `around`, i.e. source
+    // s + L⁻¹·offset.
+    const Eigen::Matrix2f inverse = linear.inverse();
+    const Eigen::Vector2f offset = s - Eigen::Vector2f(0.5f, 0.5f) - inverse * Eigen::Vector2f(float(r_), float(r_));
+    const cv::Matx23d to_source(inverse(0, 0), inverse(0, 1), offset.x(), inverse(1, 0), inverse(1, 1), offset.y());
+    cv::warpAffine(source_, templ_, to_source, cv::Size(2 * r_ + 1, 2 * r_ + 1), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                   cv::BORDER_REPLICATE);
+    const cv::Size window(2 * (r_ + w_) + 1, 2 * (r_ + w_) + 1);
+    cv::getRectSubPix(target_, window, cv::Point2f(around.x() - 0.5f, around.y() - 0.5f), region_, CV_32F);
+    cv::matchTemplate(region_, templ_, scores_, cv::TM_CCOEFF_NORMED);
+    const Peak peak = find_peak(scores_);
+    // A peak on the window's rim may be the slope of a better one outside it.
+    if (peak.x == 0 || peak.y == 0 || peak.x == scores_.cols - 1 || peak.y == scores_.rows - 1 ||
+        peak.score < o_.min_ncc || peak.score - peak.second < o_.min_peak_margin)
+      return std::nullopt;
+    const auto at = [&](int dx, int dy) { return scores_.at<float>(peak.y + dy, peak.x + dx); };
+    const Eigen::Vector2f found =
+        around + Eigen::Vector2f(float(peak.x - w_) + parabola_vertex(at(-1, 0), at(0, 0), at(1, 0)),
+                                 float(peak.y - w_) + parabola_vertex(at(0, -1), at(0, 0), at(0, 1)));
+    return std::make_pair(found, peak.score);
+  }
+
+ private:
+  const GuidedMatchingOptions& o_;
+  int r_ = 1, w_ = 1;
+  cv::Mat source_, target_, templ_, region_, scores_;
+};
+
+// The linear part of a local affine when it is a plausible local motion: not mirrored, not
+// collapsed, not exploded.
+std::optional<Eigen::Matrix2f> plausible_linear(const std::optional<LocalAffine>& affine) {
+  if (!affine) return std::nullopt;
+  const Eigen::Matrix2f linear = affine->leftCols<2>();
+  const float det = linear.determinant();
+  if (!(det > 0.1f && det < 10.0f)) return std::nullopt;
+  return linear;
 }
 
 }  // namespace
@@ -104,40 +161,13 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
   const int width = ids.cols, height = ids.rows, view_size = std::max(width, height);
   const float scale = static_cast<float>(view_size) / 256.0f;
   const int r = std::max(1, static_cast<int>(std::lround(o.patch_radius_px * scale)));
-  const int w = std::max(1, static_cast<int>(std::lround(o.search_radius_px * scale)));
   const int step = std::max(1, static_cast<int>(std::lround(o.grid_step_px * scale)));
   const float reach = o.max_reach_px * scale;
 
-  cv::Mat source_grey, target_grey, source_match, target_match;
+  cv::Mat source_grey;
   to_gray(source.colour).convertTo(source_grey, CV_32F);
-  // Colour triples what a patch says: on smooth textures a grey patch correlates with chance
-  // offsets far more often.
-  if (o.colour) {
-    to_rgb(source.colour).convertTo(source_match, CV_32FC3);
-    to_rgb(target_image).convertTo(target_match, CV_32FC3);
-  } else {
-    source_match = source_grey;
-    to_gray(target_image).convertTo(target_match, CV_32F);
-  }
-  cv::Mat sum, sqsum;
-  cv::integral(source_grey, sum, sqsum, CV_64F, CV_64F);
-  // Structure tensor per pixel, boxed over the patch: its smaller eigenvalue says whether the
-  // patch pins a position in both directions (a corner or blob) or only across an edge, where a
-  // match can slide along the edge.
-  cv::Mat gx, gy;
-  cv::Sobel(source_grey, gx, CV_32F, 1, 0, 3, 1.0 / 8.0);
-  cv::Sobel(source_grey, gy, CV_32F, 0, 1, 3, 1.0 / 8.0);
-  cv::Mat gxx, gyy, gxy;
-  const cv::Size box_size(2 * std::max(1, static_cast<int>(std::lround(o.patch_radius_px * scale))) + 1,
-                          2 * std::max(1, static_cast<int>(std::lround(o.patch_radius_px * scale))) + 1);
-  cv::boxFilter(gx.mul(gx), gxx, CV_32F, box_size);
-  cv::boxFilter(gy.mul(gy), gyy, CV_32F, box_size);
-  cv::boxFilter(gx.mul(gy), gxy, CV_32F, box_size);
-  const auto min_gradient = [&](int x, int y) {
-    const float a = gxx.at<float>(y, x), b = gxy.at<float>(y, x), c = gyy.at<float>(y, x);
-    const float half_trace = 0.5f * (a + c), root = std::sqrt(0.25f * (a - c) * (a - c) + b * b);
-    return std::sqrt(std::max(0.0f, half_trace - root));
-  };
+  const TextureMeasure texture(source_grey, r);
+  PatchCorrelator correlator(source, target_image, o);
   Rejections why;
   // A candidate's whole patch must be on the surface: a patch that mixes in background would be
   // compared against whatever lies behind the target.
@@ -154,14 +184,12 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
   basis.reserve(verified.size());
   for (const Correspondence& c : verified) basis.push_back({c.source_px, c.target_px, neighbourhood_of(c, geometry)});
 
-  const int margin = r + w + 2;
-  const cv::Size patch(2 * r + 1, 2 * r + 1), window(2 * (r + w) + 1, 2 * (r + w) + 1);
-  cv::Mat templ, region, scores;
+  const int margin = correlator.margin();
   for (int y = step / 2; y < height; y += step) {
     for (int x = step / 2; x < width; x += step) {
       if (!on_surface.at<uint8_t>(y, x) || matched.at<uint8_t>(y, x)) continue;
       ++why.candidates;
-      if (box_stddev(sum, sqsum, x, y, r) < o.min_patch_contrast || min_gradient(x, y) < o.min_corner_gradient) {
+      if (!texture.textured(x, y, o.min_patch_contrast, o.min_corner_gradient)) {
         ++why.flat;
         continue;
       }
@@ -188,9 +216,8 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
         continue;
       }
       const auto affine = fit_local_affine(basis, where, view_size, local);
-      const Eigen::Matrix2f linear = affine ? Eigen::Matrix2f(affine->leftCols<2>()) : Eigen::Matrix2f::Zero();
-      const float det = linear.determinant();
-      if (!(det > 0.1f && det < 10.0f)) {  // no model, or a mirrored or collapsed map: no local motion
+      const auto linear = plausible_linear(affine);
+      if (!linear) {  // no model, or a mirrored or collapsed map: no local motion
         ++why.no_model;
         continue;
       }
@@ -202,38 +229,24 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
         continue;
       }
 
-      // The source patch resampled into the target's frame: template pixel (u, v) is the target
-      // offset (u − r, v − r) from the predicted position, i.e. source s + L⁻¹·offset.
-      const Eigen::Matrix2f inverse = linear.inverse();
-      const Eigen::Vector2f offset = s - Eigen::Vector2f(0.5f, 0.5f) - inverse * Eigen::Vector2f(float(r), float(r));
-      const cv::Matx23d to_source(inverse(0, 0), inverse(0, 1), offset.x(), inverse(1, 0), inverse(1, 1), offset.y());
-      cv::warpAffine(source_match, templ, to_source, patch, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
-                     cv::BORDER_REPLICATE);
-      cv::getRectSubPix(target_match, window, cv::Point2f(predicted.x() - 0.5f, predicted.y() - 0.5f), region, CV_32F);
-      cv::matchTemplate(region, templ, scores, cv::TM_CCOEFF_NORMED);
-      const Peak peak = find_peak(scores);
-      // A peak on the window's rim may be the slope of a better one outside it.
-      if (peak.x == 0 || peak.y == 0 || peak.x == scores.cols - 1 || peak.y == scores.rows - 1 ||
-          peak.score < o.min_ncc || peak.score - peak.second < o.min_peak_margin) {
+      const auto peak = correlator.locate(s, *linear, predicted);
+      if (!peak) {
         ++why.weak;
         continue;
       }
-      const auto at = [&](int dx, int dy) { return scores.at<float>(peak.y + dy, peak.x + dx); };
-      const Eigen::Vector2f found =
-          predicted + Eigen::Vector2f(float(peak.x - w) + parabola_vertex(at(-1, 0), at(0, 0), at(1, 0)),
-                                      float(peak.y - w) + parabola_vertex(at(0, -1), at(0, 0), at(0, 1)));
+      const Eigen::Vector2f found = peak->first;
       const int tx = static_cast<int>(found.x()), ty = static_cast<int>(found.y());
       if (tx < 0 || ty < 0 || tx >= width || ty >= height || !target_mask.at<uint8_t>(ty, tx)) {
         ++why.outside;
         continue;
       }
       ++why.kept;
-      out.push_back(make_correspondence(*lifted, found, std::clamp(peak.score, 0.0f, 1.0f)));
+      out.push_back(make_correspondence(*lifted, found, std::clamp(peak->second, 0.0f, 1.0f)));
     }
   }
   spdlog::debug("keypoints: guided matching from {} matches: {} candidates, {} flat, {} not lifted, {} far, {} "
                 "without a local model, {} outside the target, {} weak or ambiguous, {} kept",
-                verified.size(), why.candidates, why.flat, why.unlifted, why.far, why.no_model, why.outside, why.weak,
+                basis.size(), why.candidates, why.flat, why.unlifted, why.far, why.no_model, why.outside, why.weak,
                 why.kept);
   return out;
 }

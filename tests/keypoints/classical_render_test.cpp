@@ -77,10 +77,38 @@ TEST_F(ClassicalOnRenders, CesiumManFramesGiveManyAccurateMatchesPerView) {
   }
 }
 
+// The Fox's end-on view (5) of this frame keeps only 16 verified detector matches; the flow seeds
+// give it its basis (benchmarks/keypoints/REPORT.md).
+TEST_F(ClassicalOnRenders, KhronosFoxSurveyFrameGivesManyAccurateMatchesPerView) {
+  const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/Fox.glb")), "Survey", 1.5f);
+  const auto views = match_classical(p.sources, p.targets, p.geometry);
+  expect_accurate(p, views, 50, 0.8);
+  // Only the sparse views are seeded: every other view is exactly what the matcher gives without seeds.
+  ClassicalOptions unseeded;
+  unseeded.flow_seeds = false;
+  const auto without = match_classical(p.sources, p.targets, p.geometry, unseeded);
+  ClassicalOptions verified_only = unseeded;
+  verified_only.guided.rounds = 0;
+  const auto detector = match_classical(p.sources, p.targets, p.geometry, verified_only);
+  int seeded = 0;
+  for (size_t v = 0; v < views.size(); ++v) {
+    if (static_cast<int>(detector[v].pairs.size()) < ClassicalOptions{}.flow_below_verified) {
+      ++seeded;
+      EXPECT_GT(views[v].pairs.size(), 2 * without[v].pairs.size()) << "view " << v;
+      continue;
+    }
+    ASSERT_EQ(views[v].pairs.size(), without[v].pairs.size()) << "view " << v;
+    for (size_t i = 0; i < views[v].pairs.size(); ++i)
+      EXPECT_EQ(views[v].pairs[i].target_px, without[v].pairs[i].target_px) << "view " << v << " match " << i;
+  }
+  EXPECT_GE(seeded, 1);
+}
+
 TEST_F(ClassicalOnRenders, GuidedMatchingMultipliesTheVerifiedMatchesAtAHighInlierRatio) {
   const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/CesiumMan.glb")), "", 0.6f);
   ClassicalOptions verified_only;
   verified_only.guided.rounds = 0;
+  verified_only.flow_seeds = false;
   const auto before = test::count_inliers(p, match_classical(p.sources, p.targets, p.geometry, verified_only));
   const auto after = test::count_inliers(p, match_classical(p.sources, p.targets, p.geometry));
   EXPECT_GT(after.matches, 2 * before.matches);
