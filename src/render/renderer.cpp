@@ -8,6 +8,7 @@
 #include <functional>
 #include <limits>
 #include <mutex>
+#include <string_view>
 #include <thread>
 
 #include <malloc.h>
@@ -184,8 +185,16 @@ VulkanRenderer::VulkanRenderer(const RendererConfig& config)
     fail(ErrorCode::kUnavailable, "Vulkan device '{}' allows uniform buffers of {} bytes, the joint palette needs {}",
          dev_.properties().deviceName, lim.maxUniformBufferRange, kMaxJoints * 64);
   depth_format_ = pick_depth_format(dev_);
+  // Auto: the host takes small triangles on lavapipe, whose coverage rule it reproduces (8
+  // sub-pixel bits, triangle_cull.h); any other device draws everything itself.
+  const bool lavapipe_rule = std::string_view(dev_.properties().deviceName).find("llvmpipe") != std::string_view::npos &&
+                             lim.subPixelPrecisionBits == 8;
   small_centres_ = config.host_small_triangle_centres >= 0 ? config.host_small_triangle_centres
-                   : dev_.properties().deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU ? 16 : 0;
+                   : dev_.properties().deviceType == VK_PHYSICAL_DEVICE_TYPE_CPU && lavapipe_rule ? 16 : 0;
+  if (small_centres_ > 0 && !lavapipe_rule)
+    spdlog::warn("render: the host rasterises triangles of <= {} pixel centres with lavapipe's rule, but '{}' "
+                 "({} sub-pixel bits) may snap differently: a few edge pixels can differ from its own render",
+                 small_centres_, dev_.properties().deviceName, lim.subPixelPrecisionBits);
   create_layouts();
   create_pipelines();
   VkCommandPoolCreateInfo pinfo{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};

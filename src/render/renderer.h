@@ -45,7 +45,7 @@ struct RendererConfig {
   size_t max_total_pixels = size_t{1} << 25;  // per request, all views (bounds the read-back)
   // Triangles whose bounding box holds at most this many pixel centres are rasterised by the
   // host during the cull instead of by the device (0: the device draws every survivor; < 0,
-  // the default: 16 on a CPU device such as lavapipe, 0 on a GPU). lavapipe's front end costs
+  // the default: 16 on lavapipe, 0 on any other device, GPUs included). lavapipe's front end costs
   // ~200 ns per triangle per view whatever the triangle's size, so on fine meshes nearly all of
   // its work was triangles covering a few pixels: 16 is 2.5–3× faster there
   // (benchmarks/render/REPORT.md). The host decides coverage with lavapipe's own rule (see

@@ -487,6 +487,23 @@ TEST(RendererAssets, HostAndDeviceRasteriseTheSamePixels) {
   EXPECT_GT(host_triangles, 100000u) << "the host must have taken over many triangles";
 }
 
+// The default (host_small_triangle_centres < 0) hands small triangles to the host on lavapipe,
+// and that changes no pixel of a closed mesh.
+TEST(Renderer, DefaultLetsTheHostRasteriseSmallTrianglesOnLavapipe) {
+  ASSERT_NE(shared_renderer().info().driver.find("llvmpipe"), std::string::npos);
+  const asset::Asset a = load("khronos/CesiumMan.glb");
+  const Framing f = rest_framing(a);
+  const std::vector<Camera> cams = render::reference_views(4, 128);
+  render::RendererConfig device_only;
+  device_only.host_small_triangle_centres = 0;
+  auto split = Renderer::create({});
+  auto all_device = Renderer::create(device_only);
+  const auto s = split->render(a, asset::rest_pose(a.tree), f, cams);
+  const auto d = all_device->render(a, asset::rest_pose(a.tree), f, cams);
+  EXPECT_LT(split->last_stats().drawn_triangles * 4, all_device->last_stats().drawn_triangles);
+  expect_identical(s, d, "default vs device only");
+}
+
 // The host stages split views over ThreadSettings::render threads; neither the thread count
 // nor what was rendered before may change a single pixel.
 TEST(Renderer, ThreadCountAndCallHistoryDoNotChangeAPixel) {
