@@ -40,8 +40,12 @@ struct CullView {
 // - triangles with zero snapped area cover nothing; both windings are drawn;
 // - a triangle that would be clipped (any vertex off the image, before the near plane or beyond
 //   the far plane) stays with the device, whose clipper moves vertices.
-// Among host triangles the nearest linear depth (perspective-correct at the pixel centre) wins,
-// ties keep the earlier triangle. The resolve merges these pixels with the device's by exact depth.
+// Among host triangles the nearest linear depth along the pixel's ray wins; depths within 1e-3 of
+// each other are decided by the resolve's exact ray–triangle depth (ray_hit.h), ties keeping the
+// earlier triangle. The resolve merges these pixels with the device's by that same rule.
+// (lavapipe's depth buffer is the one thing not reproduced: it evaluates each depth plane in
+// float from the framebuffer origin, so where two overlapping triangles are that close in depth
+// it may name the other one; benchmarks/render/REPORT.md, session 5.)
 struct SmallTriangleTarget {
   uint32_t* ids = nullptr;  // width × height: mesh triangle + 1, 0 = none (cleared by the caller)
   float* depth = nullptr;   // width × height: linear depth of ids (+inf where none)
