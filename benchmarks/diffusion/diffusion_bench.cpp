@@ -6,6 +6,7 @@
 //   bench_diffusion --case sgemm
 //   bench_diffusion --case micro          (f32 vs bf16 conv / matmul kernels of the issue)
 //   bench_diffusion --case accuracy-unet|accuracy-vae|accuracy-text --batch N   (bf16 vs f32 error)
+//   bench_diffusion --case accuracy-ddim --batch V [--steps 10]   (V views, CFG 7.5, then decode)
 //   any case: --precision f32|bf16|auto   (default f32)
 //   any case: --profile trace.json   (libtorch's op profiler around the measured runs; a Chrome
 //             trace, summarised by benchmarks/diffusion/profile_summary.py)
@@ -31,6 +32,7 @@
 #include <torch/csrc/autograd/profiler_legacy.h>
 
 #include "diffusion/config.h"
+#include "diffusion/ddim.h"
 #include "diffusion/model.h"
 #include "diffusion/torch_threads.h"
 
@@ -334,6 +336,45 @@ int main(int argc, char** argv) {
   if (which == "sgemm") return 0;
 
   const ModelConfig config = full_size_config();
+  if (which == "accuracy-ddim") {
+    // A whole short sampling run: bf16 errors of every step feed the next one, so this is the
+    // number that says whether bf16 changes what a generation produces.
+    at::NoGradGuard no_grad;
+    ModelParts parts;
+    parts.tokenizer = false;
+    parts.text = false;
+    parts.vae_encoder = false;
+    const int64_t views = std::min<int64_t>(batch, 8), steps = get(o, "steps", 10);
+    at::manual_seed(0);
+    const at::Tensor x_T = at::randn({views, 4, 32, 32});
+    const at::Tensor ctx = at::randn({1, 77, config.unet.context_dim}).expand({views, 77, config.unet.context_dim}).contiguous();
+    const at::Tensor null_ctx = at::randn({1, 77, config.unet.context_dim}).expand({views, 77, config.unet.context_dim}).contiguous();
+    const at::Tensor cam = at::randn({views, config.unet.camera_dim});
+    std::vector<at::Tensor> latents, images;
+    std::vector<double> seconds;
+    for (const Precision p : {Precision::kF32, Precision::kBF16}) {
+      parts.precision = p;
+      const MvDreamModel model = MvDreamModel::random(config, 1234, parts);
+      DdimOptions d;
+      d.steps = static_cast<int>(steps);
+      d.guidance = 7.5;
+      const auto t0 = Clock::now();
+      const DdimTrajectory run = ddim_sample(model.unet(), model.schedule(), x_T, Conditioning{ctx, cam, views},
+                                             Conditioning{null_ctx, cam, views}, d);
+      seconds.push_back(seconds_since(t0));
+      latents.push_back(run.result);
+      images.push_back(model.decode_latents(run.result));
+      std::printf("ddim %s: %lld views, %lld steps, CFG 7.5: %.1f s (%.2f s per step)\n", to_string(p).c_str(),
+                  static_cast<long long>(views), static_cast<long long>(steps), seconds.back(), seconds.back() / steps);
+      std::fflush(stdout);
+    }
+    print_error("ddim final latent, " + std::to_string(steps) + " steps", latents[1], latents[0]);
+    print_error("ddim decoded images", images[1], images[0]);
+    const double mse = (images[1].clamp(-1, 1) - images[0].clamp(-1, 1)).pow(2).mean().item<double>() / 4.0;
+    std::printf("accuracy ddim decoded PSNR (images in [0,1]) %.2f dB\n", 10.0 * std::log10(1.0 / mse));
+    std::printf("peak RSS %.2f GB\n", peak_rss_gb());
+    return 0;
+  }
   if (which == "accuracy-unet" || which == "accuracy-vae" || which == "accuracy-text") {
     at::NoGradGuard no_grad;
     ModelParts parts;

@@ -5,7 +5,7 @@
 // both printed: on a shared machine the CPU-time ratio is the one that means something.
 //
 //   bench_rsactrl [--views 8] [--threads 2] [--groups G] [--skip-steps] [--skip-straightforward-step]
-//                 [--skip-vae] [--bf16] [--one-group]
+//                 [--skip-vae] [--bf16] [--one-group] [--skip-attention]
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
@@ -55,7 +55,7 @@ struct Timing {
 int main(int argc, char** argv) {
   int views = 8, threads = 2;
   bool skip_steps = false, skip_straightforward_step = false, skip_vae = false, bf16 = false,
-       one_group = false;
+       one_group = false, skip_attention = false;
   // Guidance branches timed in section 1: the two branches are independent groups of the same
   // calls (projections and attention), so time is linear in them; on a loaded machine time one.
   int64_t timed_groups = 2;
@@ -65,6 +65,7 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--threads") && i + 1 < argc) threads = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--skip-steps")) skip_steps = true;
     else if (!std::strcmp(argv[i], "--skip-vae")) skip_vae = true;
+    else if (!std::strcmp(argv[i], "--skip-attention")) skip_attention = true;
     else if (!std::strcmp(argv[i], "--bf16")) bf16 = true;
     else if (!std::strcmp(argv[i], "--one-group")) one_group = true;
     else if (!std::strcmp(argv[i], "--skip-straightforward-step")) skip_straightforward_step = true;
@@ -78,97 +79,99 @@ int main(int argc, char** argv) {
   fmt::print("# RSActrl benchmark: V = {}, {} threads, section 1 times {} of {} guidance groups\n\n",
              V, threads, timed_groups, G);
 
-  // 1. The whole attn1 call (norm1 + to_q/to_k/to_v + core + to_out) of one articulation UNet
-  // call, level by level (mvdream-spec §2.12 layer counts at 32×32 latents), with the chunk size
-  // the UNet would pick.
-  const std::vector<Level> levels = {{"32x32", 1024, 320, 6}, {"16x16", 256, 640, 5},
-                                     {"8x8", 64, 1280, 4}, {"4x4", 16, 1280, 1}};
-  Timing eff_total, ref_total, plain_total, core_eff_total, core_ref_total, core_src_total;
-  std::vector<std::string> core_rows;
-  fmt::print("| level | layers | hidden per call | efficient s/layer (cpu) | straightforward s/layer "
-             "(cpu) | plain 2V-frame s/layer (cpu) | ratio wall | ratio cpu |\n"
-             "|---|---|---|---|---|---|---|---|\n");
-  at::manual_seed(0);
-  for (const Level& lv : levels) {
-    const int64_t T = N * lv.tokens;
-    const RandomAttn1 attn1(lv.channels, lv.channels / 64);
-    const SelfAttentionOps ops = attn1.ops();
-    const at::Tensor hidden = at::randn({timed_groups, T, lv.channels});
-    // The chunk the UNet picks for the full call (same score-matrix budget).
-    const int64_t chunk = choose_query_chunk(G * attn1.heads, T, T, int64_t{256} << 20);
-    auto time_it = [&](auto&& fn) {
-      if (lv.tokens < 1024) fn();  // warm-up (allocator, OpenMP pool); level 0 is long enough
-      const int reps = lv.tokens >= 256 ? 1 : (lv.tokens >= 64 ? 2 : 10);
-      const double w0 = wall_seconds(), c0 = process_cpu_seconds();
-      for (int r = 0; r < reps; ++r) fn();
-      return Timing{group_scale * (wall_seconds() - w0) / reps, group_scale * (process_cpu_seconds() - c0) / reps};
-    };
-    const Timing eff = time_it([&] {
-      return rsactrl_self_attention_call(hidden, ops, V, lv.tokens, true, RewireForm::kEfficient, chunk);
-    });
-    const Timing ref = time_it([&] {
-      return rsactrl_self_attention_call(hidden, ops, V, lv.tokens, true, RewireForm::kStraightforward,
-                                         chunk);
-    });
-    const Timing plain = time_it([&] {
-      const at::Tensor x = ops.norm(hidden);
-      return ops.output(attention(ops.query(x), ops.key(x), ops.value(x), 0.125, chunk));
-    });
-    // The attention core alone (q, k, v already projected), split into the part both forms share
-    // (source frames attending to the source frames) and the rewired articulation part.
-    const at::Tensor q = at::randn({timed_groups * attn1.heads, T, 64}), k = at::randn_like(q),
-                     v = at::randn_like(q);
-    auto source_rows = [&](const at::Tensor& x) {
-      return x.view({x.size(0), V, 2, lv.tokens, 64}).select(2, 0).reshape({x.size(0), V * lv.tokens, 64});
-    };
-    const at::Tensor qs = source_rows(q), ks = source_rows(k), vs = source_rows(v);
-    const Timing core_eff = time_it([&] {
-      return rsactrl_self_attention(q, k, v, V, lv.tokens, true, RewireForm::kEfficient, chunk);
-    });
-    const Timing core_ref = time_it([&] {
-      return rsactrl_self_attention(q, k, v, V, lv.tokens, true, RewireForm::kStraightforward, chunk);
-    });
-    const Timing core_src = time_it([&] { return attention(qs, ks, vs, 0.125, chunk); });
-    const Timing art_eff{core_eff.wall - core_src.wall, core_eff.cpu - core_src.cpu};
-    const Timing art_ref{core_ref.wall - core_src.wall, core_ref.cpu - core_src.cpu};
-    core_rows.push_back(fmt::format(
-        "| {} | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.2f}x | {:.2f}x | {:.2f}x |",
-        lv.name, core_eff.wall, core_eff.cpu, core_ref.wall, core_ref.cpu, core_src.wall, core_src.cpu,
-        core_ref.cpu / core_eff.cpu, art_ref.wall / art_eff.wall, art_ref.cpu / art_eff.cpu));
-    for (auto [total, t] : {std::pair{&core_eff_total, core_eff}, {&core_ref_total, core_ref},
-                            {&core_src_total, core_src}}) {
-      total->wall += t.wall * lv.layers;
-      total->cpu += t.cpu * lv.layers;
+  if (!skip_attention) {
+    // 1. The whole attn1 call (norm1 + to_q/to_k/to_v + core + to_out) of one articulation UNet
+    // call, level by level (mvdream-spec §2.12 layer counts at 32×32 latents), with the chunk size
+    // the UNet would pick.
+    const std::vector<Level> levels = {{"32x32", 1024, 320, 6}, {"16x16", 256, 640, 5},
+                                       {"8x8", 64, 1280, 4}, {"4x4", 16, 1280, 1}};
+    Timing eff_total, ref_total, plain_total, core_eff_total, core_ref_total, core_src_total;
+    std::vector<std::string> core_rows;
+    fmt::print("| level | layers | hidden per call | efficient s/layer (cpu) | straightforward s/layer "
+               "(cpu) | plain 2V-frame s/layer (cpu) | ratio wall | ratio cpu |\n"
+               "|---|---|---|---|---|---|---|---|\n");
+    at::manual_seed(0);
+    for (const Level& lv : levels) {
+      const int64_t T = N * lv.tokens;
+      const RandomAttn1 attn1(lv.channels, lv.channels / 64);
+      const SelfAttentionOps ops = attn1.ops();
+      const at::Tensor hidden = at::randn({timed_groups, T, lv.channels});
+      // The chunk the UNet picks for the full call (same score-matrix budget).
+      const int64_t chunk = choose_query_chunk(G * attn1.heads, T, T, int64_t{256} << 20);
+      auto time_it = [&](auto&& fn) {
+        if (lv.tokens < 1024) fn();  // warm-up (allocator, OpenMP pool); level 0 is long enough
+        const int reps = lv.tokens >= 256 ? 1 : (lv.tokens >= 64 ? 2 : 10);
+        const double w0 = wall_seconds(), c0 = process_cpu_seconds();
+        for (int r = 0; r < reps; ++r) fn();
+        return Timing{group_scale * (wall_seconds() - w0) / reps, group_scale * (process_cpu_seconds() - c0) / reps};
+      };
+      const Timing eff = time_it([&] {
+        return rsactrl_self_attention_call(hidden, ops, V, lv.tokens, true, RewireForm::kEfficient, chunk);
+      });
+      const Timing ref = time_it([&] {
+        return rsactrl_self_attention_call(hidden, ops, V, lv.tokens, true, RewireForm::kStraightforward,
+                                           chunk);
+      });
+      const Timing plain = time_it([&] {
+        const at::Tensor x = ops.norm(hidden);
+        return ops.output(attention(ops.query(x), ops.key(x), ops.value(x), 0.125, chunk));
+      });
+      // The attention core alone (q, k, v already projected), split into the part both forms share
+      // (source frames attending to the source frames) and the rewired articulation part.
+      const at::Tensor q = at::randn({timed_groups * attn1.heads, T, 64}), k = at::randn_like(q),
+                       v = at::randn_like(q);
+      auto source_rows = [&](const at::Tensor& x) {
+        return x.view({x.size(0), V, 2, lv.tokens, 64}).select(2, 0).reshape({x.size(0), V * lv.tokens, 64});
+      };
+      const at::Tensor qs = source_rows(q), ks = source_rows(k), vs = source_rows(v);
+      const Timing core_eff = time_it([&] {
+        return rsactrl_self_attention(q, k, v, V, lv.tokens, true, RewireForm::kEfficient, chunk);
+      });
+      const Timing core_ref = time_it([&] {
+        return rsactrl_self_attention(q, k, v, V, lv.tokens, true, RewireForm::kStraightforward, chunk);
+      });
+      const Timing core_src = time_it([&] { return attention(qs, ks, vs, 0.125, chunk); });
+      const Timing art_eff{core_eff.wall - core_src.wall, core_eff.cpu - core_src.cpu};
+      const Timing art_ref{core_ref.wall - core_src.wall, core_ref.cpu - core_src.cpu};
+      core_rows.push_back(fmt::format(
+          "| {} | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.2f}x | {:.2f}x | {:.2f}x |",
+          lv.name, core_eff.wall, core_eff.cpu, core_ref.wall, core_ref.cpu, core_src.wall, core_src.cpu,
+          core_ref.cpu / core_eff.cpu, art_ref.wall / art_eff.wall, art_ref.cpu / art_eff.cpu));
+      for (auto [total, t] : {std::pair{&core_eff_total, core_eff}, {&core_ref_total, core_ref},
+                              {&core_src_total, core_src}}) {
+        total->wall += t.wall * lv.layers;
+        total->cpu += t.cpu * lv.layers;
+      }
+      for (auto [total, t] : {std::pair{&eff_total, eff}, {&ref_total, ref}, {&plain_total, plain}}) {
+        total->wall += t.wall * lv.layers;
+        total->cpu += t.cpu * lv.layers;
+      }
+      fmt::print("| {} | {} | [{}, {}, {}] | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.2f}x | "
+                 "{:.2f}x |\n", lv.name, lv.layers, G, T, lv.channels, eff.wall, eff.cpu, ref.wall, ref.cpu,
+                 plain.wall, plain.cpu, ref.wall / eff.wall, ref.cpu / eff.cpu);
+      std::fflush(stdout);
     }
-    for (auto [total, t] : {std::pair{&eff_total, eff}, {&ref_total, ref}, {&plain_total, plain}}) {
-      total->wall += t.wall * lv.layers;
-      total->cpu += t.cpu * lv.layers;
-    }
-    fmt::print("| {} | {} | [{}, {}, {}] | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.3f} ({:.3f}) | {:.2f}x | "
-               "{:.2f}x |\n", lv.name, lv.layers, G, T, lv.channels, eff.wall, eff.cpu, ref.wall, ref.cpu,
-               plain.wall, plain.cpu, ref.wall / eff.wall, ref.cpu / eff.cpu);
+    fmt::print("\nattn1 calls per articulation UNet call: efficient {:.2f} s (cpu {:.2f}), straightforward "
+               "{:.2f} s (cpu {:.2f}); ratio {:.2f}x wall, {:.2f}x cpu; plain 2V-frame attn1 {:.2f} s (cpu {:.2f})\n",
+               eff_total.wall, eff_total.cpu, ref_total.wall, ref_total.cpu, ref_total.wall / eff_total.wall,
+               ref_total.cpu / eff_total.cpu, plain_total.wall, plain_total.cpu);
+    fmt::print("\nAttention core only (q, k, v projected), s/layer (cpu); the source part is the same in both "
+               "forms, the articulation part is what the rewiring changes:\n\n"
+               "| level | efficient | straightforward | source part | ratio cpu | articulation part ratio wall | "
+               "articulation part ratio cpu |\n|---|---|---|---|---|---|---|\n");
+    for (const std::string& row : core_rows) fmt::print("{}\n", row);
+    const double art_eff_cpu = core_eff_total.cpu - core_src_total.cpu, art_ref_cpu = core_ref_total.cpu - core_src_total.cpu;
+    const double art_eff_wall = core_eff_total.wall - core_src_total.wall,
+                 art_ref_wall = core_ref_total.wall - core_src_total.wall;
+    fmt::print("\nattention core per articulation UNet call: efficient {:.2f} s (cpu {:.2f}), straightforward {:.2f} s "
+               "(cpu {:.2f}), source part {:.2f} s (cpu {:.2f}); whole core ratio {:.2f}x cpu; rewired articulation "
+               "attention ratio {:.2f}x wall, {:.2f}x cpu (FLOP ratio V = {})\n",
+               core_eff_total.wall, core_eff_total.cpu, core_ref_total.wall, core_ref_total.cpu, core_src_total.wall,
+               core_src_total.cpu, core_ref_total.cpu / core_eff_total.cpu, art_ref_wall / art_eff_wall,
+               art_ref_cpu / art_eff_cpu, V);
+    fmt::print("peak RSS after attention: {:.2f} GB\n\n", peak_rss_gb());
     std::fflush(stdout);
   }
-  fmt::print("\nattn1 calls per articulation UNet call: efficient {:.2f} s (cpu {:.2f}), straightforward "
-             "{:.2f} s (cpu {:.2f}); ratio {:.2f}x wall, {:.2f}x cpu; plain 2V-frame attn1 {:.2f} s (cpu {:.2f})\n",
-             eff_total.wall, eff_total.cpu, ref_total.wall, ref_total.cpu, ref_total.wall / eff_total.wall,
-             ref_total.cpu / eff_total.cpu, plain_total.wall, plain_total.cpu);
-  fmt::print("\nAttention core only (q, k, v projected), s/layer (cpu); the source part is the same in both "
-             "forms, the articulation part is what the rewiring changes:\n\n"
-             "| level | efficient | straightforward | source part | ratio cpu | articulation part ratio wall | "
-             "articulation part ratio cpu |\n|---|---|---|---|---|---|---|\n");
-  for (const std::string& row : core_rows) fmt::print("{}\n", row);
-  const double art_eff_cpu = core_eff_total.cpu - core_src_total.cpu, art_ref_cpu = core_ref_total.cpu - core_src_total.cpu;
-  const double art_eff_wall = core_eff_total.wall - core_src_total.wall,
-               art_ref_wall = core_ref_total.wall - core_src_total.wall;
-  fmt::print("\nattention core per articulation UNet call: efficient {:.2f} s (cpu {:.2f}), straightforward {:.2f} s "
-             "(cpu {:.2f}), source part {:.2f} s (cpu {:.2f}); whole core ratio {:.2f}x cpu; rewired articulation "
-             "attention ratio {:.2f}x wall, {:.2f}x cpu (FLOP ratio V = {})\n",
-             core_eff_total.wall, core_eff_total.cpu, core_ref_total.wall, core_ref_total.cpu, core_src_total.wall,
-             core_src_total.cpu, core_ref_total.cpu / core_eff_total.cpu, art_ref_wall / art_eff_wall,
-             art_ref_cpu / art_eff_cpu, V);
-  fmt::print("peak RSS after attention: {:.2f} GB\n\n", peak_rss_gb());
-  std::fflush(stdout);
   if (skip_steps) return 0;
 
   if (one_group) {
