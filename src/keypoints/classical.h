@@ -37,7 +37,7 @@ struct ClassicalOptions {
   // NCC matches predicted by the verified matches' local affine maps, then verifies all again.
   GuidedMatchingOptions guided;
   // Dense seeds from optical flow (flow_seeds.h) for views the detector leaves sparse: when a
-  // view has fewer than `flow_below_verified` verified detector matches (0 = always), the seeds
+  // view has fewer than `flow_below_verified` verified detector matches (≤ 0: every view), the seeds
   // are added and verified together with the detector's matches, and the verified seeds are kept
   // as matches (guided matching then grows from all of them). Where the detector found enough,
   // the seeds' extra matches measured no better and sometimes worse (REPORT.md).

@@ -93,7 +93,8 @@ std::vector<Correspondence> flow_seeds(const SourceView& source, const cv::Mat& 
       const cv::Vec2f f = sample(forward, ux, uy);
       const float tx = ux + f[0], ty = uy + f[1];
       const cv::Vec2f b = sample(backward, tx, ty);
-      if (std::hypot(f[0] + b[0], f[1] + b[1]) / o.upscale > round_trip) {
+      const float error = std::hypot(f[0] + b[0], f[1] + b[1]) / o.upscale;
+      if (error > round_trip) {
         ++inconsistent;
         continue;
       }
@@ -108,7 +109,6 @@ std::vector<Correspondence> flow_seeds(const SourceView& source, const cv::Mat& 
         ++unlifted;
         continue;
       }
-      const float error = std::hypot(f[0] + b[0], f[1] + b[1]) / o.upscale;
       out.push_back(make_correspondence(*lifted, target_px, std::clamp(1.0f - error / round_trip, 0.0f, 1.0f)));
     }
   }
