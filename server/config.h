@@ -25,7 +25,8 @@ struct ServerConfig {
   int intra_op_threads = 0;   // libtorch/OpenMP threads per heavy slot; 0 = cores / heavy_slots
   int render_threads = 0;     // lavapipe threads; 0 = all cores
   // RendererConfig::host_small_triangle_centres: triangles covering at most this many pixel
-  // centres are rasterised by the host cull; -1 = the renderer's choice for its device, 0 = none.
+  // centres are rasterised by the host cull; -1 = the renderer's choice (16 on lavapipe, else 0),
+  // 0 = none.
   int render_host_small_triangles = -1;
   int solve_threads = 1;      // Ceres threads per solve
   int max_queue = 64;         // queued (not yet running) jobs before RESOURCE_EXHAUSTED
