@@ -27,11 +27,6 @@ inline float ceil_small(float v) {
   return f < v ? f + 1.0f : f;
 }
 
-// Every corner strictly inside Vulkan's depth range [0, 1] (else the device clips).
-inline bool inside_depth_range(const float* a, const float* b, const float* c) {
-  return a[3] > 0.0f && a[3] < 1.0f && b[3] > 0.0f && b[3] < 1.0f && c[3] > 0.0f && c[3] < 1.0f;
-}
-
 inline float min3(float a, float b, float c) { return std::min(a, std::min(b, c)); }
 inline float max3(float a, float b, float c) { return std::max(a, std::max(b, c)); }
 
@@ -79,7 +74,7 @@ inline void raster_small(const float* a, const float* b, const float* c, int kx0
   ky0 = std::max<int>(ky0, static_cast<int>(std::min({Y[0], Y[1], Y[2]}) >> kOrder));
   ky1 = std::min<int>(ky1, static_cast<int>((std::max({Y[0], Y[1], Y[2]}) - 1) >> kOrder));
   // Edge i runs from corner i to corner i + 1; with this winding its function is positive inside.
-  // A centre on the edge counts when the edge is a left edge (y decreasing along it) or a
+  // A centre on the edge counts when the edge is a left edge (y increasing along it) or a
   // horizontal top edge (x decreasing): the bias turns "> 0" into ">= 0" there.
   int64_t dx[3], dy[3], e0[3];
   for (int i = 0; i < 3; ++i) {
@@ -90,20 +85,29 @@ inline void raster_small(const float* a, const float* b, const float* c, int kx0
     // Value at the centre of pixel (kx0, ky0): dy·(X_i − px) − dx·(Y_i − py).
     e0[i] = dy[i] * (X[i] - (int64_t{kx0} << kOrder)) - dx[i] * (Y[i] - (int64_t{ky0} << kOrder)) + top_left;
   }
-  // Depth along a pixel's ray from the triangle's camera-space plane n·p = k: k / (n·ray).
-  const Eigen::Vector3f ca = unproject(a, r), cb = unproject(b, r), cc = unproject(c, r);
-  const Eigen::Vector3f n = (cb - ca).cross(cc - ca);
-  const float k = n.dot(ca), ax = n.x() * r.inv_sx, ay = -n.y() * r.inv_sy;
-  const float far_corner = max3(a[2], b[2], c[2]);
+  // Depth along a pixel's ray from the triangle's camera-space plane n·p = k: k / (n·ray), set
+  // up at the first covered centre (most candidates of tiny triangles are not covered).
+  bool plane_ready = false;
+  float k = 0, ax = 0, ay = 0, nz = 0, far_corner = 0;
   const SmallTriangleTarget& target = *r.target;
+  const int64_t step_x[3] = {-(dy[0] << kOrder), -(dy[1] << kOrder), -(dy[2] << kOrder)};
+  const int64_t step_y[3] = {dx[0] << kOrder, dx[1] << kOrder, dx[2] << kOrder};
   for (int y = ky0; y <= ky1; ++y) {
-    const int64_t ry = int64_t{y - ky0} << kOrder;
-    for (int x = kx0; x <= kx1; ++x) {
-      const int64_t rx = int64_t{x - kx0} << kOrder;
-      bool inside = true;
-      for (int i = 0; i < 3; ++i) inside &= e0[i] - dy[i] * rx + dx[i] * ry > 0;
-      if (!inside) continue;
-      float z = k / (ax * (x + 0.5f - r.cx) + ay * (y + 0.5f - r.cy) - n.z());
+    int64_t e[3];
+    for (int i = 0; i < 3; ++i) e[i] = e0[i] + step_y[i] * (y - ky0);
+    for (int x = kx0; x <= kx1; ++x, e[0] += step_x[0], e[1] += step_x[1], e[2] += step_x[2]) {
+      if (e[0] <= 0 || e[1] <= 0 || e[2] <= 0) continue;
+      if (!plane_ready) {
+        const Eigen::Vector3f ca = unproject(a, r), cb = unproject(b, r), cc = unproject(c, r);
+        const Eigen::Vector3f n = (cb - ca).cross(cc - ca);
+        k = n.dot(ca);
+        ax = n.x() * r.inv_sx;
+        ay = -n.y() * r.inv_sy;
+        nz = n.z();
+        far_corner = max3(a[2], b[2], c[2]);
+        plane_ready = true;
+      }
+      float z = k / (ax * (x + 0.5f - r.cx) + ay * (y + 0.5f - r.cy) - nz);
       if (!(z > 0.0f && z <= far_corner * 2.0f)) z = far_corner;  // seen edge-on
       const size_t p = static_cast<size_t>(y) * r.width + x;
       const uint32_t other = target.ids[p];
@@ -150,17 +154,16 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
   // centres, off-image, single candidate centre) is the same for a clamped box, and the clamp
   // keeps the cheap floor in range.
   const float lo = -1.0f, hi_x = static_cast<float>(v.width) + 1.0f, hi_y = static_cast<float>(v.height) + 1.0f;
-  scratch.screen.resize(4 * vertex_count);
+  scratch.screen.resize(3 * vertex_count);
   float* s = scratch.screen.data();
   float min_depth = std::numeric_limits<float>::infinity();
   for (size_t i = 0; i < vertex_count; ++i) {
     const Eigen::Vector3f c = R * Eigen::Map<const Eigen::Vector3f>(skinned + 8 * i) + T;
     const float z = -c.z();
     const float inv = z > 0.0f ? 1.0f / z : 0.0f;
-    s[4 * i] = cx + sx * c.x() * inv;
-    s[4 * i + 1] = cy - sy * c.y() * inv;
-    s[4 * i + 2] = z;
-    s[4 * i + 3] = depth_a * inv + depth_b;
+    s[3 * i] = cx + sx * c.x() * inv;
+    s[3 * i + 1] = cy - sy * c.y() * inv;
+    s[3 * i + 2] = z;
     min_depth = std::min(min_depth, z);
   }
   // Margin (pixels) for the rasteriser's snapping of vertices to 1/256 px: generous.
@@ -173,13 +176,21 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
   // The device's position of vertex i: divided and snapped when beyond the near plane, else clip
   // coordinates (camera.h's projection with Vulkan's depth range).
   const float inv_half_w = 2.0f / v.width, inv_half_h = 2.0f / v.height;
+  auto ndc_depth = [&](float d) { return depth_a / d + depth_b; };
+  // Beyond the near plane (checked by the caller) the NDC depth is above 0; below 1 for sure up to
+  // half the far plane, else computed as the device will receive it.
+  const float surely_inside_far = 0.5f * f;
+  auto inside_depth_range = [&](const float* a, const float* b, const float* c) {
+    const float d = max3(a[2], b[2], c[2]);
+    return d < surely_inside_far || (ndc_depth(a[2]) < 1.0f && ndc_depth(b[2]) < 1.0f && ndc_depth(c[2]) < 1.0f);
+  };
   auto device_vertex = [&](uint32_t i) -> DeviceVertex {
-    const float* p = s + 4 * size_t{i};
+    const float* p = s + 3 * size_t{i};
     if (p[2] > near) {
       // x_ndc such that the viewport transform x_ndc·W/2 + W/2 lands on the snapped position.
       const float wx = static_cast<float>(snap_to_subpixel(p[0])) * (1.0f / 256.0f) + 0.5f;
       const float wy = static_cast<float>(snap_to_subpixel(p[1])) * (1.0f / 256.0f) + 0.5f;
-      return {wx * inv_half_w - 1.0f, wy * inv_half_h - 1.0f, p[3], 1.0f};
+      return {wx * inv_half_w - 1.0f, wy * inv_half_h - 1.0f, ndc_depth(p[2]), 1.0f};
     }
     const Eigen::Vector3f c = R * Eigen::Map<const Eigen::Vector3f>(skinned + 8 * size_t{i}) + T;
     return {c.x() / v.tan_half_x, -c.y() / v.tan_half_y, 0.5f * (p22 * c.z() + p23) - 0.5f * c.z(), -c.z()};
@@ -196,7 +207,7 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
   size_t count = 0;
   for (size_t t = 0; t < triangle_count; ++t) {
     const uint32_t i0 = indices[3 * t], i1 = indices[3 * t + 1], i2 = indices[3 * t + 2];
-    const float *a = s + 4 * size_t{i0}, *b = s + 4 * size_t{i1}, *c = s + 4 * size_t{i2};
+    const float *a = s + 3 * size_t{i0}, *b = s + 3 * size_t{i1}, *c = s + 3 * size_t{i2};
     bool keep = true;
     if (a[2] > near && b[2] > near && c[2] > near) {
       const float back = per_triangle ? static_cast<float>(per_triangle[t]) : 0.0f;
@@ -211,15 +222,9 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
       // Pixel centres k + 0.5 inside [x0, x1]: k from ceil(x0 − 0.5) to floor(x1 − 0.5).
       const float kx0 = ceil_small(x0 - 0.5f), kx1 = floor_small(x1 - 0.5f);
       const float ky0 = ceil_small(y0 - 0.5f), ky1 = floor_small(y1 - 0.5f);
-      if (kx0 > kx1 || ky0 > ky1 || kx1 < 0.0f || ky1 < 0.0f || kx0 > max_x || ky0 > max_y) {
-        keep = false;
-      } else if (small && (kx1 - kx0 + 1.0f) * (ky1 - ky0 + 1.0f) <= max_small && bx0 > 0.0f && by0 > 0.0f &&
-                 bx1 < image_w && by1 < image_h && inside_depth_range(a, b, c)) {
-        raster_small(a, b, c, static_cast<int>(kx0), static_cast<int>(kx1), static_cast<int>(ky0),
-                     static_cast<int>(ky1), static_cast<uint32_t>(t), raster);
-        keep = false;
-      } else if (kx0 == kx1 && ky0 == ky1) {
-        // One candidate centre: test it against the edges, widened by the margin.
+      // One candidate centre: it cannot be covered when it lies outside an edge by more than
+      // the margin (snapping moves corners by at most 1/512 px). Most tiny triangles end here.
+      auto single_centre_outside = [&] {
         const float px = kx0 + 0.5f, py = ky0 + 0.5f;
         const float sign = area > 0.0f ? 1.0f : -1.0f;
         auto outside = [&](const float* p, const float* q) {
@@ -227,7 +232,17 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
           const float e = sign * (ex * (py - p[1]) - ey * (px - p[0]));
           return e < -kMargin * (std::abs(ex) + std::abs(ey));
         };
-        keep = !(outside(a, b) || outside(b, c) || outside(c, a));
+        return outside(a, b) || outside(b, c) || outside(c, a);
+      };
+      if (kx0 > kx1 || ky0 > ky1 || kx1 < 0.0f || ky1 < 0.0f || kx0 > max_x || ky0 > max_y) {
+        keep = false;
+      } else if (kx0 == kx1 && ky0 == ky1 && single_centre_outside()) {
+        keep = false;
+      } else if (small && (kx1 - kx0 + 1.0f) * (ky1 - ky0 + 1.0f) <= max_small && bx0 > 0.0f && by0 > 0.0f &&
+                 bx1 < image_w && by1 < image_h && inside_depth_range(a, b, c)) {
+        raster_small(a, b, c, static_cast<int>(kx0), static_cast<int>(kx1), static_cast<int>(ky0),
+                     static_cast<int>(ky1), static_cast<uint32_t>(t), raster);
+        keep = false;
       }
     }
     if (!keep) continue;

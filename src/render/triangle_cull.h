@@ -66,7 +66,7 @@ int32_t snap_to_subpixel(float v);
 
 // Scratch reused across calls so the culling itself does not page memory in every frame.
 struct CullScratch {
-  std::vector<float> screen;  // per vertex: window x, y (pixels), linear depth, Vulkan NDC depth
+  std::vector<float> screen;  // per vertex: window x, y (pixels), linear depth
 };
 
 // Kept mesh triangle indices of one view, and their corners as the device draws them. Grown

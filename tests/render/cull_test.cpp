@@ -356,8 +356,8 @@ TEST(TriangleCull, SmallTrianglesAreRasterisedExactly) {
   CullScratch scratch;
   KeptTriangles kept;
   cull_triangles(verts.data(), verts.size() / 8, idx.data(), count, view, scratch, kept, &small);
-  // Brute force on the window positions the cull computed (scratch: x, y, depth, NDC depth).
-  auto corner = [&](int t, int k) { return scratch.screen.data() + 4 * (3 * t + k); };
+  // Brute force on the window positions the cull computed (scratch: x, y, depth).
+  auto corner = [&](int t, int k) { return scratch.screen.data() + 3 * (3 * t + k); };
   std::vector<SpecTriangle> spec;
   for (int t = 0; t < count; ++t) spec.push_back(spec_triangle(corner(t, 0), corner(t, 1), corner(t, 2)));
   std::vector<bool> is_kept(count, false);
@@ -460,7 +460,7 @@ TEST(TriangleCull, DeviceVerticesLandOnTheSnappedPositions) {
     for (int c = 0; c < 3; ++c) {
       const uint32_t i = idx[3 * kept.data()[k] + c];
       const DeviceVertex& d = kept.vertices()[3 * k + c];
-      const float* s = scratch.screen.data() + 4 * i;
+      const float* s = scratch.screen.data() + 3 * i;
       const float z = -verts[8 * i + 2];
       if (z <= view.near_plane * 1.001f) {
         EXPECT_FLOAT_EQ(d.w, z) << "clip space w is the depth";
