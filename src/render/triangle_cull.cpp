@@ -166,6 +166,8 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
     s[3 * i + 2] = z;
     min_depth = std::min(min_depth, z);
   }
+  // Window coordinates whose 1/256 px fixed point fits comfortably in 32 bits.
+  constexpr float kSnappable = float(1 << 22);
   // Margin (pixels) for the rasteriser's snapping of vertices to 1/256 px: generous.
   constexpr float kMargin = 1.0f / 64.0f;
   const float near = v.near_plane * 1.0001f;
@@ -188,8 +190,11 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
     const float* p = s + 3 * size_t{i};
     if (p[2] > near) {
       // x_ndc such that the viewport transform x_ndc·W/2 + W/2 lands on the snapped position.
-      const float wx = static_cast<float>(snap_to_subpixel(p[0])) * (1.0f / 256.0f) + 0.5f;
-      const float wy = static_cast<float>(snap_to_subpixel(p[1])) * (1.0f / 256.0f) + 0.5f;
+      // Far off the image (only on triangles the device clips) snapping would overflow and
+      // matters to no one.
+      const bool snappable = std::abs(p[0]) < kSnappable && std::abs(p[1]) < kSnappable;
+      const float wx = snappable ? static_cast<float>(snap_to_subpixel(p[0])) * (1.0f / 256.0f) + 0.5f : p[0];
+      const float wy = snappable ? static_cast<float>(snap_to_subpixel(p[1])) * (1.0f / 256.0f) + 0.5f : p[1];
       return {wx * inv_half_w - 1.0f, wy * inv_half_h - 1.0f, ndc_depth(p[2]), 1.0f};
     }
     const Eigen::Vector3f c = R * Eigen::Map<const Eigen::Vector3f>(skinned + 8 * size_t{i}) + T;

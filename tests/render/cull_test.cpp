@@ -446,7 +446,9 @@ TEST(TriangleCull, DeviceVerticesLandOnTheSnappedPositions) {
   std::vector<uint32_t> idx;
   for (int t = 0; t < 500; ++t)
     for (int k = 0; k < 3; ++k) {
-      push_vertex(verts, pos(rng), pos(rng) * kH / kW, t == 0 && k == 2 ? 0.05f : depth(rng));
+      // Triangle 1 reaches far off the image (beyond where snapping fits 32 bits).
+      const float px = t == 1 && k == 0 ? 3e7f : pos(rng);
+      push_vertex(verts, px, pos(rng) * kH / kW, t == 0 && k == 2 ? 0.05f : depth(rng));
       idx.push_back(static_cast<uint32_t>(idx.size()));
     }
   CullView view = test_view();
@@ -456,6 +458,7 @@ TEST(TriangleCull, DeviceVerticesLandOnTheSnappedPositions) {
   ASSERT_GT(kept.size(), 100u);
   ASSERT_EQ(kept.vertices().size(), 3 * kept.size());
   ASSERT_EQ(kept.data()[0], 0u) << "the triangle reaching the near plane is kept";
+  ASSERT_EQ(kept.data()[1], 1u) << "the huge triangle is kept";
   for (size_t k = 0; k < kept.size(); ++k)
     for (int c = 0; c < 3; ++c) {
       const uint32_t i = idx[3 * kept.data()[k] + c];
@@ -468,6 +471,10 @@ TEST(TriangleCull, DeviceVerticesLandOnTheSnappedPositions) {
       }
       ASSERT_EQ(d.w, 1.0f);
       const float wx = (d.x + 1.0f) * 0.5f * kW, wy = (d.y + 1.0f) * 0.5f * kH;
+      if (std::abs(s[0]) > 1e6f) {
+        EXPECT_NEAR(wx, s[0], 1e-5f * std::abs(s[0])) << "unsnapped, but where it is";
+        continue;
+      }
       EXPECT_EQ(snap_to_subpixel(wx), snap_to_subpixel(s[0]));
       EXPECT_EQ(snap_to_subpixel(wy), snap_to_subpixel(s[1]));
       EXPECT_NEAR(wx, s[0], 1.0f / 512.0f);
