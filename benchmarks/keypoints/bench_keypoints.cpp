@@ -99,6 +99,18 @@ void report(benchmark::State& state, const test::RenderPair& p, const std::vecto
   state.counters["inlier_ratio"] = count.ratio();
 }
 
+// Per view " matches:inlier ratio", for a benchmark's label.
+std::string per_view_cells(const test::RenderPair& p, const std::vector<keypoints::ViewCorrespondences>& views) {
+  std::string cells;
+  for (const auto& v : views) {
+    const test::InlierCount c = test::count_inliers(p, {v});
+    char cell[48];
+    std::snprintf(cell, sizeof cell, " %zu:%.2f", c.matches, c.ratio());
+    cells += cell;
+  }
+  return cells;
+}
+
 // The per-view target: at least 50 matches and 80 % of them within 3 px.
 void report_per_view(benchmark::State& state, const test::RenderPair& p,
                      const std::vector<keypoints::ViewCorrespondences>& views) {
@@ -193,15 +205,9 @@ void BM_ClassicalPerView(benchmark::State& state) {
   report_per_view(state, p, views);
   static const char* const kStages[] = {" verified", " verified+guided", " + flow seeds (sparse views)",
                                         " + flow seeds (every view)"};
-  std::string label = std::string(kPairs[state.range(0)].label) + kStages[stage] +
+  const std::string label = std::string(kPairs[state.range(0)].label) + kStages[stage] +
                       (state.range(6) ? " host-split render" : "") + ":";
-  for (const auto& v : views) {
-    const test::InlierCount c = test::count_inliers(p, {v});
-    char cell[48];
-    std::snprintf(cell, sizeof cell, " %zu:%.2f", c.matches, c.ratio());
-    label += cell;
-  }
-  state.SetLabel(label);
+  state.SetLabel(label + per_view_cells(p, views));
 }
 BENCHMARK(BM_ClassicalPerView)
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0, 1, 2, 3}, {0}, {0}, {-1}, {-1}, {0, 1}})
@@ -228,14 +234,8 @@ void BM_FlowSeeds(benchmark::State& state) {
     return out;
   });
   report(state, p, views);
-  std::string label = std::string(kPairs[state.range(0)].label) + ":";
-  for (const auto& v : views) {
-    const test::InlierCount c = test::count_inliers(p, {v});
-    char cell[48];
-    std::snprintf(cell, sizeof cell, " %zu:%.2f", c.matches, c.ratio());
-    label += cell;
-  }
-  state.SetLabel(label);
+  const std::string label = std::string(kPairs[state.range(0)].label) + ":";
+  state.SetLabel(label + per_view_cells(p, views));
 }
 BENCHMARK(BM_FlowSeeds)
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {5, 10, 20}, {1, 2}, {4}, {-1, 6}, {-1, 10}})

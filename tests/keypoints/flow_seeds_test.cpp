@@ -7,50 +7,18 @@
 #include "core/error.h"
 #include "keypoints/flow_seeds.h"
 #include "keypoints/local_consistency.h"
+#include "warped_texture.h"
 
 namespace a3d::keypoints {
 namespace {
 
-constexpr int kSize = 256;
+using test::kSceneSize;
+using test::smooth_texture;
+using Scene = test::WarpedTexture;
+constexpr int kSize = kSceneSize;
 
-cv::Mat smooth_texture(unsigned seed) {
-  cv::Mat coarse(kSize / 8, kSize / 8, CV_8UC3);
-  cv::RNG rng(seed);
-  rng.fill(coarse, cv::RNG::UNIFORM, 0, 256);
-  cv::Mat fine;
-  cv::resize(coarse, fine, cv::Size(kSize, kSize), 0, 0, cv::INTER_CUBIC);
-  return fine;
-}
-
-struct Scene {
-  SourceView source;
-  cv::Mat target, target_mask;
-  LocalAffine truth;  // source px → target px (camera.h pixel convention)
-};
-
-// The texture rotated by 4° and shifted by (6, −4) px, inside a 24-px border ("surface": one
-// triangle, no geometry).
-Scene make_scene() {
-  Scene s;
-  s.source.colour = smooth_texture(5);
-  s.source.mask = cv::Mat(kSize, kSize, CV_8UC1, cv::Scalar(0));
-  s.source.mask(cv::Rect(24, 24, kSize - 48, kSize - 48)).setTo(255);
-  s.source.triangle_ids = cv::Mat(kSize, kSize, CV_32SC1, cv::Scalar(-1));
-  s.source.triangle_ids.setTo(0, s.source.mask);
-  s.source.barycentrics = cv::Mat(kSize, kSize, CV_32FC2, cv::Scalar(0.25f, 0.25f));
-  s.source.camera.width = s.source.camera.height = kSize;
-  const float a = 4.0f * 3.14159265f / 180.0f;
-  const Eigen::Vector2f centre(128, 128), shift(6.0f, -4.0f);
-  Eigen::Matrix2f linear;
-  linear << std::cos(a), -std::sin(a), std::sin(a), std::cos(a);
-  s.truth.leftCols<2>() = linear;
-  s.truth.col(2) = centre + shift - linear * centre;
-  const Eigen::Vector2f index_shift = s.truth.col(2) + (linear - Eigen::Matrix2f::Identity()) * Eigen::Vector2f(0.5f, 0.5f);
-  const cv::Matx23d to_target(linear(0, 0), linear(0, 1), index_shift.x(), linear(1, 0), linear(1, 1), index_shift.y());
-  cv::warpAffine(s.source.colour, s.target, to_target, s.source.colour.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-  cv::warpAffine(s.source.mask, s.target_mask, to_target, s.source.colour.size(), cv::INTER_NEAREST);
-  return s;
-}
+// The texture rotated by 4° and shifted by (6, −4) px.
+Scene make_scene() { return test::warped_texture(5, 4.0f, 1.0f, Eigen::Vector2f(6.0f, -4.0f)); }
 
 TEST(FlowSeeds, LandWhereTheTrueMotionSendsTheirSourcePixels) {
   const Scene s = make_scene();

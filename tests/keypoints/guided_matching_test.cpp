@@ -6,53 +6,22 @@
 
 #include "core/error.h"
 #include "keypoints/guided_matching.h"
+#include "warped_texture.h"
 
 namespace a3d::keypoints {
 namespace {
 
-constexpr int kSize = 256;
+using test::smooth_texture;
 
-// Blobs a few pixels wide, like a texture seen at render resolution.
-cv::Mat smooth_texture(unsigned seed) {
-  cv::Mat coarse(kSize / 8, kSize / 8, CV_8UC3);
-  cv::RNG rng(seed);
-  rng.fill(coarse, cv::RNG::UNIFORM, 0, 256);
-  cv::Mat fine;
-  cv::resize(coarse, fine, cv::Size(kSize, kSize), 0, 0, cv::INTER_CUBIC);
-  return fine;
-}
-
-struct Scene {
-  SourceView source;
-  cv::Mat target, target_mask;
-  LocalAffine truth;  // source px → target px (camera.h pixel convention)
+struct Scene : test::WarpedTexture {
   std::vector<Correspondence> seeds;
 };
 
 Eigen::Vector2f moved(const Scene& s, const Eigen::Vector2f& p) { return apply(s.truth, p); }
 
-// The texture rotated by 8°, scaled by 1.05 and shifted; all of it inside a 24-px border is
-// "surface" (one triangle; no geometry, so neighbourhoods are measured in the render).
+// The texture rotated by 8°, scaled by 1.05 and shifted by (4, −3) px, with a few exact seeds.
 Scene make_scene() {
-  Scene s;
-  s.source.colour = smooth_texture(11);
-  s.source.mask = cv::Mat(kSize, kSize, CV_8UC1, cv::Scalar(0));
-  s.source.mask(cv::Rect(24, 24, kSize - 48, kSize - 48)).setTo(255);
-  s.source.triangle_ids = cv::Mat(kSize, kSize, CV_32SC1, cv::Scalar(-1));
-  s.source.triangle_ids.setTo(0, s.source.mask);
-  s.source.barycentrics = cv::Mat(kSize, kSize, CV_32FC2, cv::Scalar(0.25f, 0.25f));
-  s.source.camera.width = s.source.camera.height = kSize;
-  const float a = 8.0f * 3.14159265f / 180.0f, k = 1.05f;
-  const Eigen::Vector2f centre(128, 128), shift(4.0f, -3.0f);
-  Eigen::Matrix2f linear;
-  linear << k * std::cos(a), -k * std::sin(a), k * std::sin(a), k * std::cos(a);
-  s.truth.leftCols<2>() = linear;
-  s.truth.col(2) = centre + shift - linear * centre;
-  // OpenCV works on pixel indices; camera.h pixel centres are at index + 0.5.
-  const Eigen::Vector2f index_shift = s.truth.col(2) + (linear - Eigen::Matrix2f::Identity()) * Eigen::Vector2f(0.5f, 0.5f);
-  const cv::Matx23d to_target(linear(0, 0), linear(0, 1), index_shift.x(), linear(1, 0), linear(1, 1), index_shift.y());
-  cv::warpAffine(s.source.colour, s.target, to_target, s.source.colour.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-  cv::warpAffine(s.source.mask, s.target_mask, to_target, s.source.colour.size(), cv::INTER_NEAREST);
+  Scene s{test::warped_texture(11, 8.0f, 1.05f, Eigen::Vector2f(4.0f, -3.0f)), {}};
   for (int y = 60; y <= 196; y += 34)
     for (int x = 60; x <= 196; x += 34) {
       Correspondence c;
