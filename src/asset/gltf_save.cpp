@@ -36,8 +36,12 @@ tinygltf::Model self_contained_copy(const GltfDocument& doc) {
 }
 
 bool same(const Eigen::Vector3f& a, const Eigen::Vector3f& b) { return (a - b).cwiseAbs().maxCoeff() <= 1e-7f; }
+// Component-wise on the unit quaternions (q and −q are the same rotation). A test on |a·b| would
+// be ill-conditioned: 1 − cos(θ/2) ≈ θ²/8 stays below float resolution up to θ ≈ 1 mrad, so small
+// solved rotations were taken for rest and not written.
 bool same(const Eigen::Quaternionf& a, const Eigen::Quaternionf& b) {
-  return std::abs(std::abs(a.normalized().dot(b.normalized())) - 1.0f) <= 1e-7f;
+  const Eigen::Vector4f u = a.normalized().coeffs(), v = b.normalized().coeffs();
+  return std::min((u - v).cwiseAbs().maxCoeff(), (u + v).cwiseAbs().maxCoeff()) <= 1e-7f;
 }
 
 void check_pose(const Asset& asset, const Pose& pose, size_t index) {

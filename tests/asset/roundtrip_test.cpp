@@ -118,6 +118,25 @@ INSTANTIATE_TEST_SUITE_P(Assets, RoundTrip,
                            return n;
                          });
 
+// A solve can turn a joint by a fraction of a milliradian; that rotation must be written, not
+// taken for rest (a lever of half the diagonal turns 1e-4 rad into 5e-5 of the diagonal).
+TEST(PosedSave, KeepsRotationsOfAFractionOfAMilliradian) {
+  const Asset a = make_sample_asset();
+  Pose pose = rest_pose(a.tree);
+  for (const auto& j : a.skeleton.joints)
+    pose.local[j.node].rotation =
+        (pose.local[j.node].rotation * Eigen::Quaternionf(Eigen::AngleAxisf(2e-4f, Eigen::Vector3f::UnitX()))).normalized();
+  const auto expected = posed_vertices(a, pose);
+  const auto rest = posed_vertices(a, rest_pose(a.tree));
+  const float diagonal = bounds(expected).diagonal();
+  float moved = 0;
+  for (size_t v = 0; v < rest.size(); ++v) moved = std::max(moved, (expected[v] - rest[v]).norm());
+  ASSERT_GT(moved, 1e-4f * diagonal);  // the pose is measurably off rest
+  const Asset b = load_asset_bytes(save_posed_glb(a, pose), "posed.glb");
+  const auto at_rest = posed_vertices(b, rest_pose(b.tree));
+  for (size_t v = 0; v < expected.size(); ++v) ASSERT_LE((at_rest[v] - expected[v]).norm(), 1e-6f * diagonal) << v;
+}
+
 TEST(PosedSave, SeveralPosesBecomeKeyframes) {
   const Asset a = make_sample_asset();
   const AnimationClip* walk = find_clip(a, "walk");
