@@ -128,7 +128,6 @@ class IterationReporter final : public ceres::IterationCallback {
   void set_offset(int offset) { offset_ = offset; }
   // Asked after every accepted step (the parameter blocks then hold it): true ends the stage.
   void set_stop_rule(std::function<bool(const ceres::IterationSummary&)> rule) { stop_rule_ = std::move(rule); }
-  bool stopped_by_rule() const { return stopped_by_rule_; }
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
     const int iteration = offset_ + s.iteration;
     if (verbose_)
@@ -141,10 +140,8 @@ class IterationReporter final : public ceres::IterationCallback {
       progress_(e);
     }
     if (cancel_.cancelled()) return ceres::SOLVER_ABORT;
-    if (stop_rule_ && s.iteration > 0 && s.step_is_successful && stop_rule_(s)) {
-      stopped_by_rule_ = true;
+    if (stop_rule_ && s.iteration > 0 && s.step_is_successful && stop_rule_(s))
       return ceres::SOLVER_TERMINATE_SUCCESSFULLY;
-    }
     return ceres::SOLVER_CONTINUE;
   }
 
@@ -156,7 +153,6 @@ class IterationReporter final : public ceres::IterationCallback {
   bool verbose_;
   StageClock clock_;
   std::function<bool(const ceres::IterationSummary&)> stop_rule_;
-  bool stopped_by_rule_ = false;
 };
 
 // Keeps the shared joint frames current: Ceres calls this before it evaluates residuals at a new
@@ -418,14 +414,13 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   const double first_scale = two_stages ? o.first_stage_prior_scale : 1.0;
   // Ceres' cost is ½Σρ(r²), so a step moves the mean squared pixel error by about 2Δcost/N.
   const double min_cost_change = 0.5 * o.min_mean_squared_change_px2 * static_cast<double>(blocks.size());
-  bool reached_rms = false;
-  auto polished = [&](const ceres::IterationSummary& s) {
-    if (o.stop_at_rms_px > 0 && summarize_errors(pixel_errors(nullptr)).rms_px <= o.stop_at_rms_px)
-      return reached_rms = true;
-    return s.cost_change < min_cost_change;
-  };
   // The rules that read the accepted iterate need it in the parameter blocks.
   const bool stop_at_rms = o.stop_at_rms_px > 0;
+  bool reached_rms = false;
+  auto polished = [&](const ceres::IterationSummary& s) {
+    if (stop_at_rms && summarize_errors(pixel_errors(nullptr)).rms_px <= o.stop_at_rms_px) return reached_rms = true;
+    return s.cost_change < min_cost_change;
+  };
   bool noise_rule_fired = false;
   if (two_stages) {
     scale_priors(first_scale);
