@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
@@ -47,13 +48,7 @@ std::vector<Correspondence> flow_seeds(const SourceView& source, const cv::Mat& 
                                        const cv::Mat& target_mask, const SourceGeometry& geometry,
                                        const FlowSeedOptions& o, const LiftOptions& lift) {
   check(o);
-  if (source.triangle_ids.type() != CV_32SC1 || source.colour.size() != source.triangle_ids.size())
-    invalid_argument("flow seeds: the source needs a CV_32SC1 triangle-id buffer of its render's size");
-  if (target_image.size() != source.colour.size() || target_mask.size() != source.colour.size() ||
-      target_mask.type() != CV_8UC1)
-    invalid_argument("flow seeds: target image {}x{} and CV_8UC1 mask {}x{} must match the {}x{} render",
-                     target_image.cols, target_image.rows, target_mask.cols, target_mask.rows, source.colour.cols,
-                     source.colour.rows);
+  check_view_pair("flow seeds", source, target_image, target_mask);
   const cv::Mat& ids = source.triangle_ids;
   const int width = ids.cols, height = ids.rows;
   const float scale = static_cast<float>(std::max(width, height)) / 256.0f;
@@ -69,14 +64,16 @@ std::vector<Correspondence> flow_seeds(const SourceView& source, const cv::Mat& 
   dis->calc(s, t, forward);
   dis->calc(t, s, backward);
 
-  cv::Mat source_grey;
-  to_gray(source.colour).convertTo(source_grey, CV_32F);
-  const TextureMeasure texture(source_grey, r);
+  // The texture floors are off by default; their image measures are made only when one is set.
+  std::optional<TextureMeasure> texture;
+  if (o.min_patch_contrast > 0.0f || o.min_corner_gradient > 0.0f) {
+    cv::Mat source_grey;
+    to_gray(source.colour).convertTo(source_grey, CV_32F);
+    texture.emplace(source_grey, r);
+  }
   // A seed's whole patch must be on the surface, like a guided-matching candidate: near the
   // silhouette the flow follows the outline, not the surface.
-  cv::Mat on_surface;
-  cv::dilate(ids < 0, on_surface, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
-  on_surface = on_surface == 0;
+  const cv::Mat on_surface = patches_on_surface(ids, r);
 
   std::vector<Correspondence> out;
   int candidates = 0, flat = 0, inconsistent = 0, outside = 0, unlifted = 0;
@@ -84,7 +81,7 @@ std::vector<Correspondence> flow_seeds(const SourceView& source, const cv::Mat& 
     for (int x = step / 2; x < width; x += step) {
       if (!on_surface.at<uint8_t>(y, x)) continue;
       ++candidates;
-      if (!texture.textured(x, y, o.min_patch_contrast, o.min_corner_gradient)) {
+      if (texture && !texture->textured(x, y, o.min_patch_contrast, o.min_corner_gradient)) {
         ++flat;
         continue;
       }

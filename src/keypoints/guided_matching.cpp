@@ -148,13 +148,7 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
                                            const GuidedMatchingOptions& o, const LocalConsistencyOptions& local,
                                            const LiftOptions& lift) {
   check(o);
-  if (source.triangle_ids.type() != CV_32SC1 || source.colour.size() != source.triangle_ids.size())
-    invalid_argument("guided matching: the source needs a CV_32SC1 triangle-id buffer of its render's size");
-  if (target_image.size() != source.colour.size() || target_mask.size() != source.colour.size() ||
-      target_mask.type() != CV_8UC1)
-    invalid_argument("guided matching: target image {}x{} and CV_8UC1 mask {}x{} must match the {}x{} render",
-                     target_image.cols, target_image.rows, target_mask.cols, target_mask.rows, source.colour.cols,
-                     source.colour.rows);
+  check_view_pair("guided matching", source, target_image, target_mask);
   std::vector<Correspondence> out;
   if (o.rounds == 0 || static_cast<int>(verified.size()) < local.min_support) return out;
   const cv::Mat& ids = source.triangle_ids;
@@ -169,11 +163,8 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
   const TextureMeasure texture(source_grey, r);
   PatchCorrelator correlator(source, target_image, o);
   Rejections why;
-  // A candidate's whole patch must be on the surface: a patch that mixes in background would be
-  // compared against whatever lies behind the target.
-  cv::Mat background = (ids < 0), on_surface;
-  cv::dilate(background, on_surface, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * r + 1, 2 * r + 1)));
-  on_surface = on_surface == 0;
+  // A candidate's whole patch must be on the surface.
+  const cv::Mat on_surface = patches_on_surface(ids, r);
   // Pixels already matched are not candidates again.
   cv::Mat matched(height, width, CV_8UC1, cv::Scalar(0));
   for (const Correspondence& c : verified)

@@ -31,6 +31,24 @@ cv::Mat dilate_mask(const cv::Mat& mask, int radius) {
   return out;
 }
 
+cv::Mat patches_on_surface(const cv::Mat& triangle_ids, int radius) {
+  cv::Mat near_background;
+  cv::dilate(triangle_ids < 0, near_background,
+             cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * radius + 1, 2 * radius + 1)));
+  return near_background == 0;
+}
+
+void check_view_pair(const char* who, const SourceView& source, const cv::Mat& target_image,
+                     const cv::Mat& target_mask) {
+  if (source.triangle_ids.type() != CV_32SC1 || source.colour.size() != source.triangle_ids.size())
+    invalid_argument("{}: the source needs a CV_32SC1 triangle-id buffer of its render's size", who);
+  if (target_image.size() != source.colour.size() || target_mask.size() != source.colour.size() ||
+      target_mask.type() != CV_8UC1)
+    invalid_argument("{}: target image {}x{} and CV_8UC1 mask {}x{} must match the {}x{} render", who,
+                     target_image.cols, target_image.rows, target_mask.cols, target_mask.rows, source.colour.cols,
+                     source.colour.rows);
+}
+
 cv::Mat foreground_from_background(const cv::Mat& image, int tolerance) {
   const cv::Mat rgb = to_rgb(image);
   std::vector<uint8_t> border[3];

@@ -25,4 +25,14 @@ cv::Mat to_rgb(const cv::Mat& rgb_or_rgba);
 // The mask grown by `radius` pixels (0 = unchanged copy).
 cv::Mat dilate_mask(const cv::Mat& mask, int radius);
 
+// Pixels whose whole (2·radius + 1)² patch lies on the surface (triangle id ≥ 0): a patch that
+// mixes in background would be compared against whatever lies behind the target.
+cv::Mat patches_on_surface(const cv::Mat& triangle_ids, int radius);
+
+// The checks every per-view matching step makes of its input (`who` starts the message): a
+// CV_32SC1 triangle-id buffer of the render's size, and a target image and CV_8UC1 mask of that
+// size. Throws kInvalidArgument.
+void check_view_pair(const char* who, const SourceView& source, const cv::Mat& target_image,
+                     const cv::Mat& target_mask);
+
 }  // namespace a3d::keypoints
