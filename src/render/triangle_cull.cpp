@@ -158,7 +158,7 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
   float* s = scratch.screen.data();
   float min_depth = std::numeric_limits<float>::infinity();
   for (size_t i = 0; i < vertex_count; ++i) {
-    const Eigen::Vector3f c = R * Eigen::Map<const Eigen::Vector3f>(skinned + 8 * i) + T;
+    const Eigen::Vector3f c = camera_point(R, T, skinned, static_cast<uint32_t>(i));
     const float z = -c.z();
     const float inv = z > 0.0f ? 1.0f / z : 0.0f;
     s[3 * i] = cx + sx * c.x() * inv;
@@ -197,7 +197,7 @@ void cull_triangles(const float* skinned, size_t vertex_count, const uint32_t* i
       const float wy = snappable ? static_cast<float>(snap_to_subpixel(p[1])) * (1.0f / 256.0f) + 0.5f : p[1];
       return {wx * inv_half_w - 1.0f, wy * inv_half_h - 1.0f, ndc_depth(p[2]), 1.0f};
     }
-    const Eigen::Vector3f c = R * Eigen::Map<const Eigen::Vector3f>(skinned + 8 * size_t{i}) + T;
+    const Eigen::Vector3f c = camera_point(R, T, skinned, i);
     return {c.x() / v.tan_half_x, -c.y() / v.tan_half_y, 0.5f * (p22 * c.z() + p23) - 0.5f * c.z(), -c.z()};
   };
   // Screen y points down, so a face wound counter-clockwise as seen from the camera has negative
