@@ -16,6 +16,9 @@ foreach(module core imgproc imgcodecs features2d calib3d flann video)
 endforeach()
 find_package(Vulkan REQUIRED)
 find_package(Torch REQUIRED)  # Debian's libtorch-dev ships TorchConfig.cmake
+# oneDNN, the library Debian's libtorch runs its convolutions on (libdnnl-dev; the same libdnnl.so.2
+# libtorch links): the attention products call it directly for bf16 inputs with f32 scores.
+find_package(dnnl CONFIG REQUIRED)
 find_package(GTest)
 find_package(benchmark)
 

@@ -11,13 +11,14 @@
 
 namespace a3d::diffusion {
 
-// softmax(q·kᵀ·scale)·v with q [B, T, D], k and v [B, S, D] → [B, T, D] in v's dtype. Each of the
-// B rows is processed in query tiles whose scores fit the last-level cache (16 MB of f32 scores)
-// and never exceed what `query_chunk` queries of all B rows would hold (0 = no limit), so no score
-// matrix larger than one tile is ever materialised; rows of softmax attention are independent, so the result does not depend on the
-// tiling beyond floating-point reduction order. Reduced-precision inputs (bf16, f16) get their scores and softmax in f32, as the
-// reference computes q·kᵀ in f32: a bf16 score keeps 8 bits, which flattens a softmax over logits
-// of a few hundred.
+// softmax(q·kᵀ·scale)·v with q [B, T, D], k and v [B, S, D], S ≥ 1, f32 or bf16 → [B, T, D] in v's
+// dtype, on oneDNN. Each of the B rows is processed in query tiles whose scores fit the last-level
+// cache (16 MB of f32 scores) and never exceed what `query_chunk` queries of all B rows would hold
+// (0 = no limit), so no score matrix larger than one tile is ever materialised; rows of softmax
+// attention are independent, so the result does not depend on the tiling beyond floating-point
+// reduction order. bf16 inputs get their scores and softmax in f32 (bf16 products, f32
+// accumulation), as the reference computes q·kᵀ in f32: a bf16 score keeps 8 bits, which flattens
+// a softmax over logits of a few hundred. The probabilities are rounded once, for p·v.
 at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v, double scale,
                      int64_t query_chunk);
 
