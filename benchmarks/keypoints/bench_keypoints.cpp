@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 #include <cstdlib>
 #include <map>
@@ -19,6 +20,7 @@
 #include "keypoints/classical.h"
 #include "keypoints/features_torch.h"
 #include "keypoints/superanimal.h"
+#include "pipeline/articulate.h"
 #include "render_pairs.h"
 #include "support/test_support.h"
 
@@ -59,22 +61,26 @@ constexpr PairSpec kPairs[] = {
 // `host_split`: the renderer rasterises small triangles on the host (RendererConfig::
 // host_small_triangle_centres = 16), which changes a few silhouette pixels per view: the
 // matcher's results should not hinge on them.
-const test::RenderPair& textured_pair(size_t index, bool host_split = false) {
+render::Renderer& pair_renderer(bool host_split) {
   static std::unique_ptr<render::Renderer> renderers[2];
+  if (!renderers[host_split]) {
+    render::RendererConfig config;
+    config.host_small_triangle_centres = host_split ? 16 : 0;
+    renderers[host_split] = render::Renderer::create(config);
+  }
+  return *renderers[host_split];
+}
+
+const test::RenderPair& textured_pair(size_t index, bool host_split = false) {
   static std::map<std::pair<size_t, bool>, test::RenderPair> pairs;
   auto it = pairs.find({index, host_split});
   if (it == pairs.end()) {
-    if (!renderers[host_split]) {
-      render::RendererConfig config;
-      config.host_small_triangle_centres = host_split ? 16 : 0;
-      renderers[host_split] = render::Renderer::create(config);
-    }
     const PairSpec& spec = kPairs[index];
     asset::Asset a = std::string(spec.asset).empty()
                          ? asset::make_sample_asset()
                          : asset::load_asset_file(test::shared_path(std::string("assets/") + spec.asset));
     it = pairs.emplace(std::make_pair(index, host_split),
-                       test::make_render_pair(*renderers[host_split], std::move(a), spec.clip, spec.time))
+                       test::make_render_pair(pair_renderer(host_split), std::move(a), spec.clip, spec.time))
              .first;
   }
   return it->second;
@@ -256,6 +262,102 @@ void BM_GuidedTuning(benchmark::State& state) {
 }
 BENCHMARK(BM_GuidedTuning)
     ->ArgsProduct({{3, 4, 5, 6, 8, 9}, {0, 1}, {85, 90}, {5, 7}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1);
+
+// Pose-guided re-matching, wired as the pipeline wires it (pipeline/articulate.h): the default
+// matcher, the annealed robust solve, the solved pose's prediction of every source pixel, the
+// re-matching of every view against it, and the second solve. Label: per view
+// "matches:inlier ratio" before → after. Counters: views on target before and after, the radius,
+// CPU ms per view of the extra stage (prediction + re-matching; not the second solve), the pose
+// error (MPJPE % of the diagonal) of the first and second solve, and how far the prediction is
+// from the truth (median over the source pixels of a 4-px grid that are visible in both).
+// Arguments: pair index; radius in noise scales ×10 (0 = default); minimum radius ×10 px (0 =
+// default); texture floors (contrast, corner gradient ×10; −1 = default); second solve (0 default,
+// 1 the first solve's whole annealed schedule).
+void BM_PoseGuided(benchmark::State& state) {
+  const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
+  pipeline::ArticulateOptions options;
+  if (state.range(1) > 0) options.rematch.radius_noise_scales = static_cast<double>(state.range(1)) / 10.0;
+  if (state.range(2) > 0) options.rematch.min_radius_px = static_cast<double>(state.range(2)) / 10.0;
+  if (state.range(3) >= 0) options.rematch.matching.min_patch_contrast = static_cast<float>(state.range(3));
+  if (state.range(4) >= 0) options.rematch.matching.min_corner_gradient = static_cast<float>(state.range(4)) / 10.0f;
+  // The second solve: 0 the default, 1 the whole annealed schedule again from the first pose.
+  if (state.range(5) == 1) options.rematch.resolve_loss_scales_px = options.loss_scales_px;
+  const keypoints::ClassicalOptions classical = options.keypoints.classical;
+  const auto before = keypoints::match_classical(p.sources, p.targets, p.geometry, classical);
+  std::vector<keypoints::ViewCorrespondences> after;
+  solve::SolveResult first, second, same_again;
+  double radius = 0, extra_cpu_s = 0, wall_s = 0;
+  std::vector<keypoints::DensePrediction> predictions;
+  for (auto _ : state) {
+    first = pipeline::solve_correspondences(p.asset, p.framing, p.cameras, before, options.loss_scales_px,
+                                            options.solve);
+    const std::clock_t cpu0 = std::clock();
+    const auto wall0 = std::chrono::steady_clock::now();
+    radius = pipeline::rematch_radius_px(first, options.rematch);
+    predictions = pipeline::predict_source_pixels(pair_renderer(false), p.asset, p.framing, p.cameras, p.sources, first,
+                                                  options.render, options.rematch.visibility_tolerance_px);
+    after = pipeline::rematch_views(p.sources, p.targets, p.geometry, before, predictions, radius, options.rematch,
+                                    classical);
+    extra_cpu_s += double(std::clock() - cpu0) / CLOCKS_PER_SEC;
+    wall_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    second = pipeline::solve_correspondences(p.asset, p.framing, p.cameras, after,
+                                             options.rematch.resolve_loss_scales_px, options.solve, &first.pose);
+  }
+  // The second solve on the matches as they were: what the extra round does without re-matching.
+  same_again = pipeline::solve_correspondences(p.asset, p.framing, p.cameras, before,
+                                               options.rematch.resolve_loss_scales_px, options.solve, &first.pose);
+  const double views = double(p.sources.size()), iterations = double(state.iterations());
+  auto on_target = [&](const std::vector<keypoints::ViewCorrespondences>& set) {
+    int n = 0;
+    for (const auto& v : set) {
+      const test::InlierCount c = test::count_inliers(p, {v});
+      n += c.matches >= 50 && c.ratio() >= 0.8;
+    }
+    return n;
+  };
+  // The prediction's own error against the truth (never used by the stage itself).
+  std::vector<double> prediction_error;
+  for (size_t v = 0; v < p.sources.size(); ++v)
+    for (int y = 2; y < p.sources[v].triangle_ids.rows; y += 4)
+      for (int x = 2; x < p.sources[v].triangle_ids.cols; x += 4) {
+        if (!predictions[v].visible.at<uint8_t>(y, x)) continue;
+        const int t = p.sources[v].triangle_ids.at<int32_t>(y, x);
+        const cv::Vec2f b = p.sources[v].barycentrics.at<cv::Vec2f>(y, x);
+        const auto truth = test::true_target_position(p, static_cast<int>(v), {static_cast<uint32_t>(t), b[0], b[1]});
+        if (!truth) continue;
+        const cv::Vec2f q = predictions[v].target_px.at<cv::Vec2f>(y, x);
+        prediction_error.push_back((*truth - Eigen::Vector2f(q[0], q[1])).norm());
+      }
+  std::sort(prediction_error.begin(), prediction_error.end());
+  const auto quantile = [&](double q) {
+    return prediction_error.empty() ? -1.0 : prediction_error[size_t(q * double(prediction_error.size() - 1))];
+  };
+  state.counters["views_on_target_before"] = on_target(before);
+  state.counters["views_on_target_after"] = on_target(after);
+  state.counters["radius_px"] = radius;
+  state.counters["extra_cpu_ms_per_view"] = 1e3 * extra_cpu_s / iterations / views;
+  state.counters["extra_wall_ms_per_view"] = 1e3 * wall_s / iterations / views;
+  state.counters["mpjpe_first"] = pipeline::pose_error(p.asset, first.pose, p.target_pose).mpjpe_percent;
+  state.counters["mpjpe_second"] = pipeline::pose_error(p.asset, second.pose, p.target_pose).mpjpe_percent;
+  state.counters["mpjpe_resolve_unmatched"] = pipeline::pose_error(p.asset, same_again.pose, p.target_pose).mpjpe_percent;
+  state.counters["prediction_err_median_px"] = quantile(0.5);
+  state.counters["prediction_err_p90_px"] = quantile(0.9);
+  std::string cells;
+  for (size_t v = 0; v < before.size(); ++v) {
+    const test::InlierCount b = test::count_inliers(p, {before[v]}), a = test::count_inliers(p, {after[v]});
+    char cell[64];
+    std::snprintf(cell, sizeof cell, " %zu:%.2f>%zu:%.2f", b.matches, b.ratio(), a.matches, a.ratio());
+    cells += cell;
+  }
+  state.SetLabel(std::string(kPairs[state.range(0)].label) + ":" + cells);
+}
+BENCHMARK(BM_PoseGuided)
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {-1}, {-1}, {0, 1}})
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {20, 40}, {0}, {-1}, {-1}, {0}})
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {60, 100, 150}, {-1, 0}, {-1, 0}, {0}})
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {0}, {0}, {0}})
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 

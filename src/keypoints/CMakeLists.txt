@@ -7,7 +7,9 @@ set(A3D_KEYPOINTS_SOURCES
   texture.cpp
   local_consistency.cpp
   flow_seeds.cpp
+  patch_correlator.cpp
   guided_matching.cpp
+  pose_guided.cpp
   classical.cpp
   features.cpp
   superanimal.cpp

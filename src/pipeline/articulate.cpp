@@ -1,13 +1,18 @@
 #include "pipeline/articulate.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <functional>
+#include <limits>
 
 #include <spdlog/spdlog.h>
 
 #include "asset/animation.h"
 #include "asset/pose.h"
 #include "keypoints/lifting.h"
+#include "keypoints/guided_matching.h"
+#include "keypoints/masks.h"
 #include "core/error.h"
 #include "pipeline/contact_sheet.h"
 #include "pipeline/job.h"
@@ -20,16 +25,15 @@ namespace {
 // pose) and include wrong matches. One solve with a tight robust scale would treat every right
 // match as an outlier at the start, so the scale is annealed: each round starts from the previous
 // pose with a smaller scale and drops the pairs that are still far off (more than three scales).
-solve::SolveResult solve_annealed(solve::SolveInput input, const ArticulateOptions& options,
-                                  const CancellationToken& cancel,
+solve::SolveResult solve_annealed(solve::SolveInput input, const std::vector<double>& scales,
+                                  const solve::SolveOptions& options, const CancellationToken& cancel,
                                   const std::function<void(double, const ProgressEvent&)>& progress) {
-  const std::vector<double>& scales = options.loss_scales_px;
   if (scales.empty()) invalid_argument("at least one robust loss scale is needed");
   solve::SolveResult result;
   asset::Pose start;
-  const int max_iterations = std::max(1, options.solve.max_iterations);
+  const int max_iterations = std::max(1, options.max_iterations);
   for (size_t round = 0; round < scales.size(); ++round) {
-    solve::SolveOptions o = options.solve;
+    solve::SolveOptions o = options;
     o.loss_scale_px = scales[round];
     if (round > 0) {
       start = result.pose;
@@ -50,6 +54,30 @@ solve::SolveResult solve_annealed(solve::SolveInput input, const ArticulateOptio
     if (round > 0) result.before = first_before;  // report against the rest pose, not the round's start
   }
   return result;
+}
+
+solve::SolveInput solve_input(const asset::Asset& asset, const render::Framing& framing,
+                              const std::vector<render::Camera>& cameras,
+                              const std::vector<keypoints::ViewCorrespondences>& views) {
+  solve::SolveInput input;
+  input.asset = &asset;
+  input.framing = framing;
+  for (const auto& view : views) {
+    solve::ViewObservations obs;
+    obs.camera = cameras.at(view.view);
+    for (const auto& pair : view.pairs) obs.correspondences.push_back({pair.surface, pair.target_px, pair.confidence});
+    input.views.push_back(std::move(obs));
+  }
+  return input;
+}
+
+// The camera that sees the framed scene rotated by the view's root rotation about the framed
+// origin (the solve's model, solve/reprojection_cost.h): world_to_camera · R.
+render::Camera rotated_camera(render::Camera camera, const Eigen::Quaternionf& rotation) {
+  Eigen::Matrix4f r = Eigen::Matrix4f::Identity();
+  r.topLeftCorner<3, 3>() = rotation.normalized().toRotationMatrix();
+  camera.world_to_camera = camera.world_to_camera * r;
+  return camera;
 }
 
 }  // namespace
@@ -137,20 +165,45 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
   cancel.throw_if_cancelled("articulate");
 
   plan.report(stages.solve, 0, "solving the pose");
-  solve::SolveInput input;
-  input.asset = &asset;
-  input.framing = result.framing;
-  for (const auto& view : result.correspondences.views) {
-    solve::ViewObservations obs;
-    obs.camera = result.cameras.at(view.view);
-    for (const auto& pair : view.pairs) obs.correspondences.push_back({pair.surface, pair.target_px, pair.confidence});
-    input.views.push_back(std::move(obs));
-  }
+  const bool rematch = options.rematch.enabled && result.correspondences.method == keypoints::Method::kClassical &&
+                       !options.rematch.resolve_loss_scales_px.empty();
+  // With re-matching the first solve takes the first half of the solve stage's progress.
+  const double first_share = rematch ? 0.5 : 1.0;
+  solve::SolveInput input = solve_input(asset, result.framing, result.cameras, result.correspondences.views);
   result.solve = run_stage("solve", result.timings, [&] {
-    return solve_annealed(input, options, cancel, [&](double fraction, const ProgressEvent& e) {
-      plan.report(stages.solve, fraction, e.message, e);
-    });
+    return solve_annealed(input, options.loss_scales_px, options.solve, cancel,
+                          [&](double fraction, const ProgressEvent& e) {
+                            plan.report(stages.solve, first_share * fraction, e.message, e);
+                          });
   });
+  if (rematch) {
+    cancel.throw_if_cancelled("articulate");
+    plan.report(stages.solve, first_share, "re-matching against the solved pose");
+    result.correspondences.views = run_stage("rematch", result.timings, [&] {
+      const double radius = rematch_radius_px(result.solve, options.rematch);
+      const auto predictions = predict_source_pixels(renderer, asset, result.framing, result.cameras, sources,
+                                                     result.solve, options.render,
+                                                     options.rematch.visibility_tolerance_px);
+      auto views = rematch_views(sources, targets, geometry, result.correspondences.views, predictions, radius,
+                                 options.rematch, options.keypoints.classical);
+      size_t before = result.correspondences.total_pairs(), after = 0;
+      for (const auto& v : views) after += v.pairs.size();
+      spdlog::info("articulate: pose-guided re-matching within {:.2f} px: {} → {} correspondences", radius, before,
+                   after);
+      if (after == 0) fail(ErrorCode::kFailedPrecondition, "no correspondence agrees with the solved pose");
+      return views;
+    });
+    const asset::Pose first_pose = result.solve.pose;
+    input = solve_input(asset, result.framing, result.cameras, result.correspondences.views);
+    input.initial = &first_pose;
+    result.solve = run_stage("solve", result.timings, [&] {
+      return solve_annealed(input, options.rematch.resolve_loss_scales_px, options.solve, cancel,
+                            [&](double fraction, const ProgressEvent& e) {
+                              plan.report(stages.solve, first_share + (1.0 - first_share) * fraction, e.message, e);
+                            });
+    });
+    result.solve.before = solve::reprojection_stats(asset, result.framing, input.views, asset::rest_pose(asset.tree));
+  }
   // The annealed rounds drop pairs; report the final error over every correspondence found.
   result.solve.after = solve::reprojection_stats(asset, result.framing, input.views, result.solve.pose);
   result.pose = result.solve.pose;
@@ -218,6 +271,126 @@ std::vector<keypoints::TargetView> render_clip_targets(render::Renderer& rendere
   std::vector<keypoints::TargetView> targets;
   for (const auto& r : renders) targets.push_back({r.color, r.mask});
   return targets;
+}
+
+solve::SolveResult solve_correspondences(const asset::Asset& asset, const render::Framing& framing,
+                                         const std::vector<render::Camera>& cameras,
+                                         const std::vector<keypoints::ViewCorrespondences>& views,
+                                         const std::vector<double>& loss_scales_px,
+                                         const solve::SolveOptions& options, const asset::Pose* initial,
+                                         const CancellationToken& cancel, const ProgressFn& progress) {
+  solve::SolveInput input = solve_input(asset, framing, cameras, views);
+  input.initial = initial;
+  return solve_annealed(std::move(input), loss_scales_px, options, cancel,
+                        [&](double, const ProgressEvent& e) {
+                          if (progress) progress(e);
+                        });
+}
+
+double rematch_radius_px(const solve::SolveResult& solved, const RematchOptions& options) {
+  if (!(options.radius_noise_scales > 0) || !(options.min_radius_px > 0))
+    invalid_argument("re-matching radius: noise scales {} and minimum {} px must be positive",
+                     options.radius_noise_scales, options.min_radius_px);
+  std::vector<double> errors;
+  for (const auto& view : solved.final_errors_px) errors.insert(errors.end(), view.begin(), view.end());
+  if (errors.empty()) return options.min_radius_px;
+  std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
+  // The distance of a 2D error with σ per coordinate has median σ·√(2 ln 2) (Rayleigh).
+  const double sigma = errors[errors.size() / 2] / std::sqrt(2.0 * std::log(2.0));
+  return std::max(options.min_radius_px, options.radius_noise_scales * sigma);
+}
+
+std::vector<keypoints::DensePrediction> predict_source_pixels(render::Renderer& renderer, const asset::Asset& asset,
+                                                              const render::Framing& framing,
+                                                              const std::vector<render::Camera>& cameras,
+                                                              const std::vector<keypoints::SourceView>& sources,
+                                                              const solve::SolveResult& solved,
+                                                              const render::RenderOptions& render_options,
+                                                              double visibility_tolerance_px) {
+  if (sources.size() != cameras.size())
+    invalid_argument("prediction: {} source views for {} cameras", sources.size(), cameras.size());
+  std::vector<render::Camera> seen_from;
+  for (size_t v = 0; v < cameras.size(); ++v)
+    seen_from.push_back(v < solved.view_root_rotations.size() ? rotated_camera(cameras[v], solved.view_root_rotations[v])
+                                                               : cameras[v]);
+  const auto posed_renders = renderer.render(asset, solved.pose, framing, seen_from, render_options);
+  const keypoints::SourceGeometry posed = framed_geometry(asset, solved.pose, framing);
+  std::vector<keypoints::DensePrediction> out;
+  for (size_t v = 0; v < sources.size(); ++v) {
+    const keypoints::SourceView& source = sources[v];
+    const render::Camera& camera = seen_from[v];
+    const render::ViewImages& posed_view = posed_renders[v];
+    keypoints::DensePrediction p;
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    p.target_px = cv::Mat(source.triangle_ids.size(), CV_32FC2, cv::Scalar(nan, nan));
+    p.visible = cv::Mat(source.triangle_ids.size(), CV_8UC1, cv::Scalar(0));
+    const float tolerance = static_cast<float>(visibility_tolerance_px) / camera.focal_px();
+    for (int y = 0; y < source.triangle_ids.rows; ++y) {
+      for (int x = 0; x < source.triangle_ids.cols; ++x) {
+        const int triangle = source.triangle_ids.at<int32_t>(y, x);
+        if (triangle < 0) continue;
+        const cv::Vec2f b = source.barycentrics.at<cv::Vec2f>(y, x);
+        const Eigen::Vector3f point =
+            keypoints::surface_position(posed, {static_cast<uint32_t>(triangle), b[0], b[1]});
+        const Eigen::Vector2f px = camera.project(point);
+        p.target_px.at<cv::Vec2f>(y, x) = cv::Vec2f(px.x(), px.y());
+        asset::SurfacePoint there;
+        if (!posed_view.surface_point(static_cast<int>(std::floor(px.x())), static_cast<int>(std::floor(px.y())),
+                                      &there))
+          continue;
+        // The render shows some surface at the pixel; the point is visible if it is that surface.
+        if ((keypoints::surface_position(posed, there) - point).norm() <= tolerance * camera.depth(point))
+          p.visible.at<uint8_t>(y, x) = 255;
+      }
+    }
+    out.push_back(std::move(p));
+  }
+  return out;
+}
+
+std::vector<keypoints::ViewCorrespondences> rematch_views(const std::vector<keypoints::SourceView>& sources,
+                                                          const std::vector<keypoints::TargetView>& targets,
+                                                          const keypoints::SourceGeometry& geometry,
+                                                          const std::vector<keypoints::ViewCorrespondences>& views,
+                                                          const std::vector<keypoints::DensePrediction>& predictions,
+                                                          double radius_px, const RematchOptions& options,
+                                                          const keypoints::ClassicalOptions& classical,
+                                                          std::vector<keypoints::RematchCounts>* counts) {
+  if (predictions.size() != sources.size() || targets.size() != sources.size())
+    invalid_argument("re-matching: {} predictions and {} targets for {} source views", predictions.size(),
+                     targets.size(), sources.size());
+  keypoints::PoseGuidedOptions matching = options.matching;
+  matching.radius_px = static_cast<float>(radius_px);
+  // Every match's distance from its own prediction: the evidence the other views give.
+  std::vector<std::vector<keypoints::PoseEvidence>> per_view(views.size());
+  for (size_t i = 0; i < views.size(); ++i) {
+    const size_t v = static_cast<size_t>(views[i].view);
+    if (v >= sources.size()) invalid_argument("re-matching: view {} of {}", views[i].view, sources.size());
+    for (const auto& c : views[i].pairs) {
+      const int x = static_cast<int>(c.source_px.x()), y = static_cast<int>(c.source_px.y());
+      if (x < 0 || y < 0 || x >= predictions[v].target_px.cols || y >= predictions[v].target_px.rows) continue;
+      const cv::Vec2f p = predictions[v].target_px.at<cv::Vec2f>(y, x);
+      if (!std::isfinite(p[0]) || !std::isfinite(p[1])) continue;
+      per_view[i].push_back({keypoints::neighbourhood_of(c, geometry),
+                             (Eigen::Vector2f(p[0], p[1]) - c.target_px).norm()});
+    }
+  }
+  std::vector<keypoints::ViewCorrespondences> out;
+  if (counts) counts->clear();
+  for (size_t i = 0; i < views.size(); ++i) {
+    const auto& view = views[i];
+    const size_t v = static_cast<size_t>(view.view);
+    std::vector<keypoints::PoseEvidence> others;
+    for (size_t j = 0; j < views.size(); ++j)
+      if (j != i) others.insert(others.end(), per_view[j].begin(), per_view[j].end());
+    const cv::Mat mask = keypoints::dilate_mask(keypoints::target_mask(targets[v], v), classical.target_mask_dilate_px);
+    keypoints::RematchCounts c;
+    out.push_back({view.view, keypoints::rematch_with_prediction(sources[v], targets[v].image, mask, geometry, view.pairs,
+                                                                 predictions[v], geometry.empty() ? nullptr : &others,
+                                                                 matching, classical.local, classical.lift, &c)});
+    if (counts) counts->push_back(c);
+  }
+  return out;
 }
 
 PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth) {

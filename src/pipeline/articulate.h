@@ -20,11 +20,31 @@
 #include "core/error.h"
 #include "core/progress.h"
 #include "keypoints/correspond.h"
+#include "keypoints/pose_guided.h"
 #include "render/camera.h"
 #include "render/renderer.h"
 #include "solve/solve.h"
 
 namespace a3d::pipeline {
+
+// Pose-guided re-matching (keypoints/pose_guided.h) between two solves: the first solve's pose
+// predicts where every source pixel lands in each target; matches far from their prediction are
+// dropped, new ones are searched for around the predictions, and the pose is solved again from the
+// first one with the re-matched set. Only for the classical matcher, whose correlation assumes the
+// target shows the asset's own texture.
+struct RematchOptions {
+  bool enabled = false;
+  // The radius is this many noise scales of the first solve (σ̂ per image coordinate, from the
+  // median residual of the pairs its last round kept), and at least `min_radius_px`.
+  double radius_noise_scales = 3.0;
+  double min_radius_px = 3.0;
+  // A predicted point counts as visible when the solved pose's render shows a surface point
+  // within this many pixels' worth (at the point's depth) of it at the predicted pixel.
+  double visibility_tolerance_px = 2.0;
+  keypoints::PoseGuidedOptions matching;
+  // Robust scales of the second solve (empty = keep the first solve's pose).
+  std::vector<double> resolve_loss_scales_px{3.0};
+};
 
 struct ArticulateOptions {
   int views = 8;            // reference view set (render::reference_views)
@@ -36,6 +56,7 @@ struct ArticulateOptions {
   // Robust-loss scales of successive solve rounds (each from the previous pose, dropping pairs
   // still further off than three scales); see solve_annealed in articulate.cpp.
   std::vector<double> loss_scales_px{32.0, 8.0, 3.0};
+  RematchOptions rematch;
   asset::SaveOptions save;
 };
 
@@ -98,6 +119,43 @@ asset::Pose clip_pose(const asset::Asset& asset, const std::string& clip_name, f
 
 // How far a solved pose is from a known one: mean joint and vertex position errors as % of the
 // rest-pose bounding-box diagonal.
+// The pieces of the solve → predict → re-match → solve wiring, public so that the keypoints
+// benchmark measures exactly what the job runs.
+//
+// The annealed robust solve of per-view correspondences (each round from the previous pose, with
+// the next robust scale, dropping pairs further off than three scales); from `initial` (nullptr =
+// rest).
+solve::SolveResult solve_correspondences(const asset::Asset& asset, const render::Framing& framing,
+                                         const std::vector<render::Camera>& cameras,
+                                         const std::vector<keypoints::ViewCorrespondences>& views,
+                                         const std::vector<double>& loss_scales_px,
+                                         const solve::SolveOptions& options, const asset::Pose* initial = nullptr,
+                                         const CancellationToken& cancel = {}, const ProgressFn& progress = {});
+
+// The re-matching radius from the solve's residual scale (RematchOptions).
+double rematch_radius_px(const solve::SolveResult& solved, const RematchOptions& options);
+
+// Per view, where the solved pose (with its per-view root rotation) puts every source pixel's
+// surface point, and whether the solved pose's render shows that point there.
+std::vector<keypoints::DensePrediction> predict_source_pixels(render::Renderer& renderer, const asset::Asset& asset,
+                                                              const render::Framing& framing,
+                                                              const std::vector<render::Camera>& cameras,
+                                                              const std::vector<keypoints::SourceView>& sources,
+                                                              const solve::SolveResult& solved,
+                                                              const render::RenderOptions& render_options,
+                                                              double visibility_tolerance_px);
+
+// Every view re-matched against its prediction within `radius_px` (the classical options give the
+// target-mask tolerance, the verification and the lifting).
+std::vector<keypoints::ViewCorrespondences> rematch_views(const std::vector<keypoints::SourceView>& sources,
+                                                          const std::vector<keypoints::TargetView>& targets,
+                                                          const keypoints::SourceGeometry& geometry,
+                                                          const std::vector<keypoints::ViewCorrespondences>& views,
+                                                          const std::vector<keypoints::DensePrediction>& predictions,
+                                                          double radius_px, const RematchOptions& options,
+                                                          const keypoints::ClassicalOptions& classical,
+                                                          std::vector<keypoints::RematchCounts>* counts = nullptr);
+
 struct PoseError {
   double mpjpe_percent = 0;
   double vertex_percent = 0;

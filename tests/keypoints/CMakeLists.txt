@@ -2,12 +2,12 @@
 # with Debian's python3-torch (seeded random weights); a CTest fixture runs it before them.
 a3d_add_test(test_keypoints
   SOURCES superanimal_test.cpp features_test.cpp features_torch_test.cpp local_consistency_test.cpp
-          guided_matching_test.cpp flow_seeds_test.cpp
+          guided_matching_test.cpp flow_seeds_test.cpp pose_guided_test.cpp
   LIBS a3d_keypoints)
 
 a3d_add_test(test_keypoints_render
-  SOURCES classical_render_test.cpp render_pairs.cpp
-  LIBS a3d_keypoints a3d_render a3d_asset)
+  SOURCES classical_render_test.cpp pose_guided_render_test.cpp render_pairs.cpp
+  LIBS a3d_keypoints a3d_render a3d_asset a3d_pipeline)
 
 # The interpreter that has torch: Debian's python3-torch lives in the system interpreter, which a
 # user-level python3 (pyenv, venv) earlier on PATH may hide.

@@ -75,6 +75,43 @@ TEST_F(PipelineTest, RecoversAWalkFrameFromRenderedTargets) {
   EXPECT_EQ(result.joint_rotations.size(), asset_->skeleton.joints.size());
 }
 
+TEST_F(PipelineTest, PoseGuidedRematchingKeepsTheWalkFrameRecovery) {
+  // The optional solve → predict → re-match → solve wiring (off by default: on the keypoint
+  // benchmark's pairs it puts more views on target but the second pose is not better,
+  // benchmarks/keypoints/REPORT.md). Here it must keep the recovery of the default job.
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  options.rematch.enabled = true;
+  const auto targets = render_clip_targets(*renderer_, *asset_, "walk", 0.25f, options);
+  std::vector<std::string> stages;
+  double last_fraction = -1;
+  bool fraction_monotonic = true;
+  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options, {}, {},
+                                            [&](const ProgressEvent& e) {
+                                              if (stages.empty() || stages.back() != e.stage) stages.push_back(e.stage);
+                                              const double f = e.metrics.at("job_fraction");
+                                              fraction_monotonic &= f >= last_fraction;
+                                              last_fraction = f;
+                                            });
+  EXPECT_EQ(stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
+  EXPECT_TRUE(fraction_monotonic);
+  EXPECT_DOUBLE_EQ(last_fraction, 1.0);
+  bool rematched = false;
+  for (const auto& t : result.timings) rematched |= t.stage == "rematch";
+  EXPECT_TRUE(rematched);
+  EXPECT_GT(result.correspondences.total_pairs(), 8u * 30u);
+
+  const asset::Pose truth = clip_pose(*asset_, "walk", 0.25f);
+  const PoseError rest_error = pose_error(*asset_, asset::rest_pose(asset_->tree), truth);
+  const PoseError error = pose_error(*asset_, result.pose, truth);
+  EXPECT_LT(error.mpjpe_percent, 0.8) << "rest pose was " << rest_error.mpjpe_percent << " %";
+  EXPECT_LT(error.mpjpe_percent, 0.3 * rest_error.mpjpe_percent);
+  EXPECT_LT(error.vertex_percent, 0.8);
+  EXPECT_LT(result.solve.after.median_px, 3.0);
+  // The reported error is over the re-matched set the second solve used, from the rest pose.
+  EXPECT_GT(result.solve.before.median_px, result.solve.after.median_px);
+}
+
 TEST_F(PipelineTest, WrongTargetCountNamesTheProblem) {
   ArticulateOptions options;
   auto targets = render_clip_targets(*renderer_, *asset_, "sit", 1.0f, options);
