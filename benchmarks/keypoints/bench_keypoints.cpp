@@ -274,7 +274,7 @@ BENCHMARK(BM_GuidedTuning)
 // from the truth (median over the source pixels of a 4-px grid that are visible in both).
 // Arguments: pair index; radius in noise scales ×10 (0 = default); minimum radius ×10 px (0 =
 // default); texture floors (contrast, corner gradient ×10; −1 = default); second solve (0 default,
-// 1 the first solve's whole annealed schedule).
+// 1 the first solve's whole annealed schedule, 2 and 3 diagnostics: see below).
 void BM_PoseGuided(benchmark::State& state) {
   const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
   pipeline::ArticulateOptions options;
@@ -302,8 +302,16 @@ void BM_PoseGuided(benchmark::State& state) {
                                     classical);
     extra_cpu_s += double(std::clock() - cpu0) / CLOCKS_PER_SEC;
     wall_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-    second = pipeline::solve_correspondences(p.asset, p.framing, p.cameras, after,
-                                             options.rematch.resolve_loss_scales_px, options.solve, &first.pose);
+    // Diagnostics of the second solve: 2 every re-matched pair at confidence 1, 3 the second
+    // solve's priors not adapted to the (smaller) noise of the re-matched set.
+    auto resolve_set = after;
+    if (state.range(5) == 2)
+      for (auto& v : resolve_set)
+        for (auto& c : v.pairs) c.confidence = 1.0f;
+    solve::SolveOptions second_options = options.solve;
+    if (state.range(5) == 3) second_options.adapt_prior_to_noise = false;
+    second = pipeline::solve_correspondences(p.asset, p.framing, p.cameras, resolve_set,
+                                             options.rematch.resolve_loss_scales_px, second_options, &first.pose);
   }
   // The second solve on the matches as they were: what the extra round does without re-matching.
   same_again = pipeline::solve_correspondences(p.asset, p.framing, p.cameras, before,
@@ -339,6 +347,7 @@ void BM_PoseGuided(benchmark::State& state) {
   state.counters["radius_px"] = radius;
   state.counters["extra_cpu_ms_per_view"] = 1e3 * extra_cpu_s / iterations / views;
   state.counters["extra_wall_ms_per_view"] = 1e3 * wall_s / iterations / views;
+  state.counters["second_solve_ms"] = 1e3 * second.time_s;
   state.counters["mpjpe_first"] = pipeline::pose_error(p.asset, first.pose, p.target_pose).mpjpe_percent;
   state.counters["mpjpe_second"] = pipeline::pose_error(p.asset, second.pose, p.target_pose).mpjpe_percent;
   state.counters["mpjpe_resolve_unmatched"] = pipeline::pose_error(p.asset, same_again.pose, p.target_pose).mpjpe_percent;
@@ -354,7 +363,7 @@ void BM_PoseGuided(benchmark::State& state) {
   state.SetLabel(std::string(kPairs[state.range(0)].label) + ":" + cells);
 }
 BENCHMARK(BM_PoseGuided)
-    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {-1}, {-1}, {0, 1}})
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {-1}, {-1}, {0, 1, 2, 3}})
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {20, 40}, {0}, {-1}, {-1}, {0}})
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {60, 100, 150}, {-1, 0}, {-1, 0}, {0}})
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {0}, {0}, {0}})
