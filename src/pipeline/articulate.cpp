@@ -165,10 +165,10 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
   cancel.throw_if_cancelled("articulate");
 
   plan.report(stages.solve, 0, "solving the pose");
-  const bool rematch = options.rematch.enabled && result.correspondences.method == keypoints::Method::kClassical &&
-                       !options.rematch.resolve_loss_scales_px.empty();
-  // With re-matching the first solve takes the first half of the solve stage's progress.
-  const double first_share = rematch ? 0.5 : 1.0;
+  const bool rematch = options.rematch.enabled && result.correspondences.method == keypoints::Method::kClassical;
+  const bool resolve = rematch && !options.rematch.resolve_loss_scales_px.empty();
+  // With a second solve the first takes the first half of the solve stage's progress.
+  const double first_share = resolve ? 0.5 : 1.0;
   solve::SolveInput input = solve_input(asset, result.framing, result.cameras, result.correspondences.views);
   result.solve = run_stage("solve", result.timings, [&] {
     return solve_annealed(input, options.loss_scales_px, options.solve, cancel,
@@ -193,17 +193,22 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
       if (after == 0) fail(ErrorCode::kFailedPrecondition, "no correspondence agrees with the solved pose");
       return views;
     });
-    const asset::Pose first_pose = result.solve.pose;
     input = solve_input(asset, result.framing, result.cameras, result.correspondences.views);
+  }
+  if (resolve) {
+    const asset::Pose first_pose = result.solve.pose;
     input.initial = &first_pose;
-    result.solve = run_stage("solve", result.timings, [&] {
+    result.solve = run_stage("resolve", result.timings, [&] {
       return solve_annealed(input, options.rematch.resolve_loss_scales_px, options.solve, cancel,
                             [&](double fraction, const ProgressEvent& e) {
                               plan.report(stages.solve, first_share + (1.0 - first_share) * fraction, e.message, e);
                             });
     });
-    result.solve.before = solve::reprojection_stats(asset, result.framing, input.views, asset::rest_pose(asset.tree));
+    input.initial = nullptr;
   }
+  // Errors are reported over the set the pose was last judged by, from the rest pose.
+  if (rematch)
+    result.solve.before = solve::reprojection_stats(asset, result.framing, input.views, asset::rest_pose(asset.tree));
   // The annealed rounds drop pairs; report the final error over every correspondence found.
   result.solve.after = solve::reprojection_stats(asset, result.framing, input.views, result.solve.pose);
   result.pose = result.solve.pose;
