@@ -274,7 +274,7 @@ BENCHMARK(BM_GuidedTuning)
 // from the truth (median over the source pixels of a 4-px grid that are visible in both).
 // Arguments: pair index; radius in noise scales ×10 (0 = default); minimum radius ×10 px (0 =
 // default); texture floors (contrast, corner gradient ×10; −1 = default); second solve (0 default,
-// 1 the first solve's whole annealed schedule, 2 and 3 diagnostics: see below).
+// 1 the first solve's whole annealed schedule, 2 to 5 diagnostics: see below).
 void BM_PoseGuided(benchmark::State& state) {
   const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
   pipeline::ArticulateOptions options;
@@ -284,6 +284,9 @@ void BM_PoseGuided(benchmark::State& state) {
   if (state.range(4) >= 0) options.rematch.matching.min_corner_gradient = static_cast<float>(state.range(4)) / 10.0f;
   // The second solve: 0 the default, 1 the whole annealed schedule again from the first pose.
   if (state.range(5) == 1) options.rematch.resolve_loss_scales_px = options.loss_scales_px;
+  // 4: only the rejection half of re-matching, 5: only the search for new matches.
+  if (state.range(5) == 4) options.rematch.matching.add = false;
+  if (state.range(5) == 5) options.rematch.matching.reject = false;
   const keypoints::ClassicalOptions classical = options.keypoints.classical;
   const auto before = keypoints::match_classical(p.sources, p.targets, p.geometry, classical);
   std::vector<keypoints::ViewCorrespondences> after;
@@ -363,7 +366,7 @@ void BM_PoseGuided(benchmark::State& state) {
   state.SetLabel(std::string(kPairs[state.range(0)].label) + ":" + cells);
 }
 BENCHMARK(BM_PoseGuided)
-    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {-1}, {-1}, {0, 1, 2, 3}})
+    ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {-1}, {-1}, {0, 1, 2, 3, 4, 5}})
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {20, 40}, {0}, {-1}, {-1}, {0}})
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {60, 100, 150}, {-1, 0}, {-1, 0}, {0}})
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {0}, {0}, {0}})

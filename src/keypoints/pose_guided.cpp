@@ -108,7 +108,7 @@ std::vector<Correspondence> rematch_with_prediction(const SourceView& source, co
   cv::Mat matched(height, width, CV_8UC1, cv::Scalar(0));
   for (const Correspondence& c : matches) {
     const auto p = predicted_at(prediction, static_cast<int>(c.source_px.x()), static_cast<int>(c.source_px.y()));
-    if (p && (*p - c.target_px).norm() > o.radius_px) {
+    if (o.reject && p && (*p - c.target_px).norm() > o.radius_px) {
       if (trust.at(neighbourhood_of(c, geometry))) {
         ++counts.rejected;
         continue;
@@ -131,7 +131,7 @@ std::vector<Correspondence> rematch_with_prediction(const SourceView& source, co
   const cv::Mat on_surface = patches_on_surface(ids, r);
   const int margin = correlator.margin();
   const int d = std::max(1, step);
-  for (int y = step / 2; y < height; y += step) {
+  for (int y = step / 2; o.add && y < height; y += step) {
     for (int x = step / 2; x < width; x += step) {
       if (!on_surface.at<uint8_t>(y, x) || matched.at<uint8_t>(y, x)) continue;
       if (!texture.textured(x, y, o.min_patch_contrast, o.min_corner_gradient)) continue;

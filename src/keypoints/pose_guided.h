@@ -59,6 +59,10 @@ struct PoseGuidedOptions {
   // least `min_evidence` of them with a median residual within the radius make it trusted.
   float evidence_reach_px = 24.0f;
   int min_evidence = 3;
+  // The two halves of re-matching, separable for measurement: dropping the far matches, and
+  // searching for new ones around the predictions.
+  bool reject = true;
+  bool add = true;
   // Verify the union of the kept and the new matches with the local-affine rule (local_consistency.h).
   bool verify_locally = true;
 };
