@@ -122,6 +122,26 @@ TEST(PoseGuided, KeepsMatchesWhereTheOtherViewsDoNotTrustThePose) {
   EXPECT_GT(counts.added, 100);
 }
 
+TEST(PoseGuided, EachHalfCanBeSwitchedOff) {
+  const Scene s = make_scene();
+  PoseGuidedOptions o;
+  o.radius_px = 4.0f;
+  o.add = false;
+  RematchCounts counts;
+  const auto rejected_only =
+      rematch_with_prediction(s.source, s.target, s.target_mask, {}, s.matches, s.prediction, nullptr, o, {}, {}, &counts);
+  EXPECT_EQ(counts.added, 0);
+  EXPECT_EQ(counts.rejected, static_cast<int>(s.matches.size() - s.first_wrong));
+  EXPECT_LE(rejected_only.size(), s.first_wrong);
+  for (const Correspondence& c : rejected_only) EXPECT_LT(truth_error(s, c), 1e-3f);
+  o.add = true;
+  o.reject = false;
+  rematch_with_prediction(s.source, s.target, s.target_mask, {}, s.matches, s.prediction, nullptr, o, {}, {}, &counts);
+  EXPECT_EQ(counts.rejected, 0);
+  EXPECT_EQ(counts.kept, static_cast<int>(s.matches.size()));
+  EXPECT_GT(counts.added, 0);
+}
+
 TEST(PoseGuided, BadInputIsRejectedWithTheProblemNamed) {
   const Scene s = make_scene();
   const auto expect_error = [&](const DensePrediction& p, const PoseGuidedOptions& o, const char* what) {
