@@ -249,7 +249,12 @@ TEST_F(TextModeTest, BadInputNamesTheProblem) {
 
 TEST_F(TextModeTest, NoCorrespondencesFailsInTheKeypointStageWithPartialArtefacts) {
   ArticulateOptions classical = options();
-  classical.keypoints.method = keypoints::Method::kClassical;  // finds nothing in noise targets
+  classical.keypoints.method = keypoints::Method::kClassical;
+  // A detector threshold no response reaches and no flow seeds: no correspondence can exist, whatever
+  // the tiny model's noise targets look like (by chance they hold a few matches for the default
+  // matcher, and which ones changes with the attention's rounding).
+  classical.keypoints.classical.akaze_threshold = 1e6f;
+  classical.keypoints.classical.flow_seeds = false;
   try {
     articulate_prompt(*renderer_, *model_, *asset_, "a quadruped sitting", classical, text_options(), nullptr);
     FAIL() << "no error";
