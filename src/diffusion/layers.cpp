@@ -2,6 +2,8 @@
 
 #include <vector>
 
+#include "diffusion/group_norm.h"
+
 namespace a3d::diffusion {
 
 Linear Linear::take(Weights& w, const std::string& prefix, int64_t in, int64_t out, bool bias) {
@@ -64,27 +66,15 @@ GroupNorm GroupNorm::take(Weights& w, const std::string& prefix, int64_t channel
   return g;
 }
 
-namespace {
-
-// libtorch 1.13's bf16 GroupNorm on channels-last input is off by ~10 % rel. L2 (measured against
-// f32; NCHW bf16 is fine), so reduced-precision inputs are normalised in f32, which also keeps the
-// group statistics in f32 as the reference does.
-bool normalise_in_f32(const at::Tensor& x) { return x.scalar_type() != at::kFloat && x.scalar_type() != at::kDouble; }
-
-}  // namespace
-
 at::Tensor GroupNorm::operator()(const at::Tensor& x) const {
-  if (!normalise_in_f32(x)) return at::group_norm(x, 32, weight, bias, eps);
-  return at::group_norm(x.to(at::kFloat), 32, weight.to(at::kFloat), bias.to(at::kFloat), eps).to(x.scalar_type());
+  if (x.scalar_type() == at::kBFloat16) return group_norm_bf16(x, 32, weight, bias, eps);
+  return at::group_norm(x, 32, weight, bias, eps);
 }
 
 at::Tensor GroupNorm::silu(const at::Tensor& x) const {
-  if (!normalise_in_f32(x)) {
-    at::Tensor y = at::group_norm(x, 32, weight, bias, eps);
-    return at::silu_(y);
-  }
-  at::Tensor y = at::group_norm(x.to(at::kFloat), 32, weight.to(at::kFloat), bias.to(at::kFloat), eps);
-  return at::silu_(y).to(x.scalar_type());
+  if (x.scalar_type() == at::kBFloat16) return group_norm_bf16(x, 32, weight, bias, eps, true);
+  at::Tensor y = at::group_norm(x, 32, weight, bias, eps);
+  return at::silu_(y);
 }
 
 LayerNorm LayerNorm::take(Weights& w, const std::string& prefix, int64_t channels, double eps) {
