@@ -10,6 +10,15 @@
 
 #include "core/error.h"
 
+// The loops below are built for AVX-512, AVX2 and baseline x86-64 and picked at load time by the
+// CPU (GCC function multi-versioning): the project builds for baseline x86-64, whose 4-wide SSE2
+// ran them ~3x slower than ATen's AVX-512 kernels for the same pass.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define A3D_VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define A3D_VECTOR_CLONES
+#endif
+
 namespace a3d::diffusion {
 
 namespace {
@@ -34,27 +43,37 @@ struct Moments {
   double sum = 0, squares = 0;
 };
 
-// Sums of a run of bf16 values: f32 within blocks short enough to keep f32's rounding far below
-// bf16's, f64 across blocks.
-Moments moments_of(const uint16_t* x, int64_t count) {
-  constexpr int64_t kBlock = 1024;
+// Sums of a run of bf16 values in 16 independent f32 lanes (a vectorisable reduction: f32
+// addition may not be reordered otherwise), folded into f64 every block, which keeps f32's
+// rounding far below bf16's.
+A3D_VECTOR_CLONES Moments moments_of(const uint16_t* x, int64_t count) {
+  constexpr int64_t kLanes = 16, kBlock = 64 * kLanes;
   Moments m;
   for (int64_t start = 0; start < count; start += kBlock) {
     const int64_t end = std::min(count, start + kBlock);
-    float s = 0, q = 0;
-    for (int64_t i = start; i < end; ++i) {
+    float s[kLanes] = {}, q[kLanes] = {};
+    int64_t i = start;
+    for (; i + kLanes <= end; i += kLanes)
+      for (int64_t lane = 0; lane < kLanes; ++lane) {
+        const float v = widen(x[i + lane]);
+        s[lane] += v;
+        q[lane] += v * v;
+      }
+    for (; i < end; ++i) {
       const float v = widen(x[i]);
-      s += v;
-      q += v * v;
+      s[0] += v;
+      q[0] += v * v;
     }
-    m.sum += s;
-    m.squares += q;
+    for (int64_t lane = 0; lane < kLanes; ++lane) {
+      m.sum += s[lane];
+      m.squares += q[lane];
+    }
   }
   return m;
 }
 
 // Per-channel sums over rows [begin, end) of a channels-last [rows, C] block, added into f64.
-void add_channel_moments(const uint16_t* x, int64_t channels, int64_t begin, int64_t end, double* sums,
+A3D_VECTOR_CLONES void add_channel_moments(const uint16_t* x, int64_t channels, int64_t begin, int64_t end, double* sums,
                          double* squares) {
   constexpr int64_t kBlockRows = 256;
   std::vector<float> s(channels), q(channels);
@@ -76,14 +95,21 @@ void add_channel_moments(const uint16_t* x, int64_t channels, int64_t begin, int
   }
 }
 
-// e^x for x in [-87, 88] (clamped), to about 2 ulp: 2^(x·log2 e) split into 2^n (the exponent bits)
-// and a degree-6 polynomial for 2^f, f in [-0.5, 0.5]. Plain arithmetic, so SiLU's loop vectorises
-// (std::exp does not; the clamp needs -fno-trapping-math, set for this file in CMakeLists.txt).
-inline float fast_exp(float x) {
-  x = x < -87.0f ? -87.0f : (x > 88.0f ? 88.0f : x);
-  const float t = x * 1.44269504088896341f;
-  // Round to nearest by the 1.5·2²³ trick: nearbyint is a library call on baseline x86-64.
-  constexpr float kRound = 12582912.0f;
+// silu(v) = v·sigmoid(v) with e = e^−|v| from 2^(−|v|·log2 e) split into 2^n (the exponent bits)
+// and a degree-6 polynomial for 2^f, f in [−0.5, 0.5]; |v| is capped at 87 (e stays normal) and
+// the sigmoid is 1/(1+e) or e/(1+e) by v's sign. Relative error ≤ 4e-6 down to v = −80 (below,
+// the result is < 1e-33 either way). Only integer comparisons and selects, so GCC vectorises the
+// loop (std::exp is a library call; float clamps would need -fno-trapping-math and ran slower).
+inline float silu_of(float v) {
+  uint32_t u;
+  std::memcpy(&u, &v, sizeof u);
+  constexpr uint32_t kBits87 = 0x42AE0000u;  // 87.0f; positive floats order as their bits do
+  uint32_t magnitude_bits = u & 0x7FFFFFFFu;
+  magnitude_bits = magnitude_bits < kBits87 ? magnitude_bits : kBits87;  // (std::min stops the vectoriser)
+  float magnitude;
+  std::memcpy(&magnitude, &magnitude_bits, sizeof magnitude);
+  const float t = -magnitude * 1.44269504088896341f;
+  constexpr float kRound = 12582912.0f;  // 1.5·2²³: t + kRound − kRound rounds t to an integer
   const float n = (t + kRound) - kRound;
   const float f = t - n;
   float p = 1.535336188319500e-4f;
@@ -93,23 +119,30 @@ inline float fast_exp(float x) {
   p = p * f + 2.402264791363012e-1f;
   p = p * f + 6.931472028550421e-1f;
   p = p * f + 1.0f;
-  const int32_t bits = (static_cast<int32_t>(n) + 127) << 23;
-  float scale;
-  std::memcpy(&scale, &bits, sizeof scale);
-  return p * scale;
+  const int32_t exponent_bits = (static_cast<int32_t>(n) + 127) << 23;
+  float power;
+  std::memcpy(&power, &exponent_bits, sizeof power);
+  const float e = p * power;
+  uint32_t e_bits;
+  std::memcpy(&e_bits, &e, sizeof e_bits);
+  const uint32_t negative = 0u - (u >> 31);
+  const uint32_t numerator_bits = (negative & e_bits) | (~negative & 0x3F800000u);  // e or 1.0f
+  float numerator;
+  std::memcpy(&numerator, &numerator_bits, sizeof numerator);
+  return v * numerator / (1.0f + e);
 }
 
 // stride 0: one scale/shift for the run (contiguous layout); 1: one per element (channels-last row).
 // SiLU, when asked for, is applied in f32 before the one rounding to bf16.
-void affine_run(const uint16_t* x, int64_t count, const float* scale, const float* shift, int64_t stride, bool silu,
+A3D_VECTOR_CLONES void affine_run(const uint16_t* x, int64_t count, const float* scale, const float* shift, int64_t stride, bool then_silu,
                 uint16_t* y) {
-  if (!silu) {
+  if (!then_silu) {
     for (int64_t i = 0; i < count; ++i) y[i] = round_to_bf16(widen(x[i]) * scale[i * stride] + shift[i * stride]);
     return;
   }
   for (int64_t i = 0; i < count; ++i) {
     const float v = widen(x[i]) * scale[i * stride] + shift[i * stride];
-    y[i] = round_to_bf16(v / (1.0f + fast_exp(-v)));
+    y[i] = round_to_bf16(silu_of(v));
   }
 }
 
