@@ -120,8 +120,6 @@ std::vector<keypoints::TargetView> render_clip_targets(render::Renderer& rendere
 // The pose of clip `clip_name` at `time` (kInvalidArgument naming the clips present if unknown).
 asset::Pose clip_pose(const asset::Asset& asset, const std::string& clip_name, float time);
 
-// How far a solved pose is from a known one: mean joint and vertex position errors as % of the
-// rest-pose bounding-box diagonal.
 // The pieces of the solve → predict → re-match → solve wiring, public so that the keypoints
 // benchmark measures exactly what the job runs.
 //
@@ -159,6 +157,8 @@ std::vector<keypoints::ViewCorrespondences> rematch_views(const std::vector<keyp
                                                           const keypoints::ClassicalOptions& classical,
                                                           std::vector<keypoints::RematchCounts>* counts = nullptr);
 
+// How far a solved pose is from a known one: mean joint and vertex position errors as % of the
+// rest-pose bounding-box diagonal.
 struct PoseError {
   double mpjpe_percent = 0;
   double vertex_percent = 0;
