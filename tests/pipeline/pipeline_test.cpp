@@ -30,23 +30,30 @@ class PipelineTest : public ::testing::Test {
 asset::Asset* PipelineTest::asset_ = nullptr;
 render::Renderer* PipelineTest::renderer_ = nullptr;
 
+// The stages a job reports, in order, and whether its job fraction only grows.
+struct ProgressRecord {
+  std::vector<std::string> stages;
+  double last_fraction = -1;
+  bool fraction_monotonic = true;
+  ProgressFn callback() {
+    return [this](const ProgressEvent& e) {
+      if (stages.empty() || stages.back() != e.stage) stages.push_back(e.stage);
+      const double f = e.metrics.at("job_fraction");
+      fraction_monotonic &= f >= last_fraction;
+      last_fraction = f;
+    };
+  }
+};
+
 TEST_F(PipelineTest, RecoversAWalkFrameFromRenderedTargets) {
   ArticulateOptions options;
   options.keypoints.method = keypoints::Method::kClassical;
   const auto targets = render_clip_targets(*renderer_, *asset_, "walk", 0.25f, options);
-  std::vector<std::string> stages;
-  double last_fraction = -1;
-  bool fraction_monotonic = true;
-  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options, {}, {},
-                                            [&](const ProgressEvent& e) {
-                                              if (stages.empty() || stages.back() != e.stage) stages.push_back(e.stage);
-                                              const double f = e.metrics.at("job_fraction");
-                                              fraction_monotonic &= f >= last_fraction;
-                                              last_fraction = f;
-                                            });
-  EXPECT_EQ(stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
-  EXPECT_TRUE(fraction_monotonic);
-  EXPECT_DOUBLE_EQ(last_fraction, 1.0);
+  ProgressRecord progress;
+  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options, {}, {}, progress.callback());
+  EXPECT_EQ(progress.stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
+  EXPECT_TRUE(progress.fraction_monotonic);
+  EXPECT_DOUBLE_EQ(progress.last_fraction, 1.0);
   EXPECT_EQ(result.correspondences.method, keypoints::Method::kClassical);
   EXPECT_GT(result.correspondences.total_pairs(), 8u * 30u);
 
@@ -83,19 +90,11 @@ TEST_F(PipelineTest, PoseGuidedRematchingKeepsTheWalkFrameRecovery) {
   options.keypoints.method = keypoints::Method::kClassical;
   options.rematch.enabled = true;
   const auto targets = render_clip_targets(*renderer_, *asset_, "walk", 0.25f, options);
-  std::vector<std::string> stages;
-  double last_fraction = -1;
-  bool fraction_monotonic = true;
-  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options, {}, {},
-                                            [&](const ProgressEvent& e) {
-                                              if (stages.empty() || stages.back() != e.stage) stages.push_back(e.stage);
-                                              const double f = e.metrics.at("job_fraction");
-                                              fraction_monotonic &= f >= last_fraction;
-                                              last_fraction = f;
-                                            });
-  EXPECT_EQ(stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
-  EXPECT_TRUE(fraction_monotonic);
-  EXPECT_DOUBLE_EQ(last_fraction, 1.0);
+  ProgressRecord progress;
+  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options, {}, {}, progress.callback());
+  EXPECT_EQ(progress.stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
+  EXPECT_TRUE(progress.fraction_monotonic);
+  EXPECT_DOUBLE_EQ(progress.last_fraction, 1.0);
   bool rematched = false;
   for (const auto& t : result.timings) rematched |= t.stage == "rematch";
   EXPECT_TRUE(rematched);
