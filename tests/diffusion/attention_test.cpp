@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "diffusion/attention.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -83,13 +84,8 @@ TEST(Attention, IncompatibleShapesAndDtypesAreInvalidArgument) {
   EXPECT_THROW(attention(q, at::randn({2, 12, 9}), at::randn({2, 12, 8}), 1.0, 0), Error);
   EXPECT_THROW(attention(q, k.to(at::kBFloat16), at::randn({2, 12, 8}), 1.0, 0), Error);
   EXPECT_THROW(attention(q, at::randn({2, 0, 8}), at::randn({2, 0, 8}), 1.0, 0), Error);  // no keys
-  try {
-    attention(q.to(at::kHalf), k.to(at::kHalf), k.to(at::kHalf), 1.0, 0);
-    ADD_FAILURE() << "f16 inputs were accepted";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-    EXPECT_NE(std::string(e.what()).find("f32 or bf16"), std::string::npos) << e.what();
-  }
+  a3d::test::expect_invalid_argument("f32 or bf16",
+                                [&] { attention(q.to(at::kHalf), k.to(at::kHalf), k.to(at::kHalf), 1.0, 0); });
 }
 
 }  // namespace

@@ -7,6 +7,7 @@
 #include "diffusion/config.h"
 #include "diffusion/model.h"
 #include "parity.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -171,14 +172,7 @@ TEST_F(Tiny2, CancellationStopsTheForward) {
 
 TEST_F(Tiny2, BadUNetInputsAreInvalidArguments) {
   const Batch b = batch(kFrames, 7);
-  auto expect_invalid = [](auto&& f) {
-    try {
-      f();
-      ADD_FAILURE() << "accepted";
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << e.what();
-    }
-  };
+  auto expect_invalid = [](auto&& f) { a3d::test::expect_invalid_argument("", f); };
   expect_invalid([&] { unet().forward(b.x, b.t, b.ctx, b.cam, 2); });                       // 3 % 2
   expect_invalid([&] { unet().forward(b.x, b.t, b.ctx.narrow(2, 0, 10), b.cam, kFrames); });  // context dim
   expect_invalid([&] { unet().forward(b.x, b.t.narrow(0, 0, 2), b.ctx, b.cam, kFrames); });   // timesteps

@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "diffusion/group_norm.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -48,14 +49,7 @@ TEST(GroupNormBf16, EqualsF32GroupNormOfTheSameValuesInBothLayouts) {
 
 TEST(GroupNormBf16, BadInputIsInvalidArgument) {
   const at::Tensor w = at::ones({64}), b = at::zeros({64});
-  const auto expect_invalid = [](auto&& call) {
-    try {
-      call();
-      ADD_FAILURE() << "accepted";
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << e.what();
-    }
-  };
+  const auto expect_invalid = [](auto&& call) { a3d::test::expect_invalid_argument("group_norm_bf16", call); };
   expect_invalid([&] { group_norm_bf16(at::randn({2, 64, 4, 4}), 32, w, b, 1e-5); });  // f32
   expect_invalid([&] { group_norm_bf16(at::randn({2, 60, 4, 4}).to(at::kBFloat16), 32, at::ones({60}), at::zeros({60}), 1e-5); });
   expect_invalid([&] { group_norm_bf16(at::randn({2, 64, 4, 4}).to(at::kBFloat16), 32, at::ones({32}), b, 1e-5); });

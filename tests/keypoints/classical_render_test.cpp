@@ -14,6 +14,7 @@
 #include "keypoints/lifting.h"
 #include "render_pairs.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 
 namespace a3d::keypoints {
 namespace {
@@ -222,13 +223,7 @@ TEST_F(ClassicalOnRenders, AutoWithoutModelsRunsTheClassicalMatcherAndSaysWhy) {
 TEST_F(ClassicalOnRenders, BadViewsAreRejectedWithTheProblemNamed) {
   auto p = pair(asset::make_sample_asset(), "walk", 0.25f);
   auto expect_error = [&](const std::vector<SourceView>& s, const std::vector<TargetView>& t, const char* what) {
-    try {
-      match_classical(s, t, p.geometry);
-      ADD_FAILURE() << "no error for " << what;
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
-    }
+    a3d::test::expect_invalid_argument(what, [&] { match_classical(s, t, p.geometry); });
   };
   expect_error(p.sources, {p.targets.begin(), p.targets.begin() + 7}, "8 source views but 7 target views");
   auto small = p.targets;

@@ -8,6 +8,7 @@
 #include "keypoints/flow_seeds.h"
 #include "keypoints/local_consistency.h"
 #include "warped_texture.h"
+#include "support/expect_error.h"
 
 namespace a3d::keypoints {
 namespace {
@@ -84,13 +85,7 @@ TEST(FlowSeeds, TextureFloorsDropFlatPatches) {
 TEST(FlowSeeds, BadInputIsRejectedWithTheProblemNamed) {
   const Scene s = make_scene();
   const auto expect_error = [&](const cv::Mat& target, const cv::Mat& mask, const FlowSeedOptions& o, const char* what) {
-    try {
-      flow_seeds(s.source, target, mask, {}, o);
-      ADD_FAILURE() << "no error for " << what;
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
-    }
+    a3d::test::expect_invalid_argument(what, [&] { flow_seeds(s.source, target, mask, {}, o); });
   };
   cv::Mat small;
   cv::resize(s.target, small, cv::Size(128, 128));

@@ -7,6 +7,7 @@
 #include "core/error.h"
 #include "keypoints/guided_matching.h"
 #include "warped_texture.h"
+#include "support/expect_error.h"
 
 namespace a3d::keypoints {
 namespace {
@@ -80,13 +81,7 @@ TEST(GuidedMatching, BadInputIsRejectedWithTheProblemNamed) {
   const Scene s = make_scene();
   const auto expect_error = [&](const cv::Mat& image, const cv::Mat& mask, const GuidedMatchingOptions& o,
                                 const char* what) {
-    try {
-      guided_matches(s.source, image, mask, {}, s.seeds, o);
-      ADD_FAILURE() << "no error for " << what;
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
-    }
+    a3d::test::expect_invalid_argument(what, [&] { guided_matches(s.source, image, mask, {}, s.seeds, o); });
   };
   cv::Mat small;
   cv::resize(s.target, small, cv::Size(128, 128));

@@ -12,6 +12,7 @@
 #include "keypoints/local_consistency.h"
 #include "keypoints/pose_guided.h"
 #include "warped_texture.h"
+#include "support/expect_error.h"
 
 namespace a3d::keypoints {
 namespace {
@@ -145,13 +146,8 @@ TEST(PoseGuided, EachHalfCanBeSwitchedOff) {
 TEST(PoseGuided, BadInputIsRejectedWithTheProblemNamed) {
   const Scene s = make_scene();
   const auto expect_error = [&](const DensePrediction& p, const PoseGuidedOptions& o, const char* what) {
-    try {
-      rematch_with_prediction(s.source, s.target, s.target_mask, {}, s.matches, p, nullptr, o);
-      ADD_FAILURE() << "no error for " << what;
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
-    }
+    a3d::test::expect_invalid_argument(
+        what, [&] { rematch_with_prediction(s.source, s.target, s.target_mask, {}, s.matches, p, nullptr, o); });
   };
   DensePrediction small{cv::Mat(128, 128, CV_32FC2, cv::Scalar(0, 0)), cv::Mat(128, 128, CV_8UC1, cv::Scalar(0))};
   expect_error(small, {}, "CV_32FC2 of the render's size 256×256");

@@ -45,27 +45,40 @@ struct ProgressRecord {
   }
 };
 
-TEST_F(PipelineTest, RecoversAWalkFrameFromRenderedTargets) {
-  ArticulateOptions options;
-  options.keypoints.method = keypoints::Method::kClassical;
-  const auto targets = render_clip_targets(*renderer_, *asset_, "walk", 0.25f, options);
+// The job on targets rendered from the sample's walk at 0.25 (well away from rest: 3.2 % MPJPE),
+// checked to report its four stages in order with a job fraction that grows to 1.
+ArticulateResult articulate_walk_frame(render::Renderer& renderer, const asset::Asset& asset,
+                                       const ArticulateOptions& options) {
+  const auto targets = render_clip_targets(renderer, asset, "walk", 0.25f, options);
   ProgressRecord progress;
-  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options, {}, {}, progress.callback());
+  auto result = articulate_to_targets(renderer, asset, targets, options, {}, {}, progress.callback());
   EXPECT_EQ(progress.stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
   EXPECT_TRUE(progress.fraction_monotonic);
   EXPECT_DOUBLE_EQ(progress.last_fraction, 1.0);
-  EXPECT_EQ(result.correspondences.method, keypoints::Method::kClassical);
-  EXPECT_GT(result.correspondences.total_pairs(), 8u * 30u);
+  return result;
+}
 
-  const asset::Pose truth = clip_pose(*asset_, "walk", 0.25f);
-  const PoseError rest_error = pose_error(*asset_, asset::rest_pose(asset_->tree), truth);
-  const PoseError error = pose_error(*asset_, result.pose, truth);
-  // The frame is well away from rest (3.2 %); the solve must remove most of that distance.
+// What a recovery of that frame must achieve.
+void expect_walk_frame_recovered(const asset::Asset& asset, const ArticulateResult& result) {
+  const asset::Pose truth = clip_pose(asset, "walk", 0.25f);
+  const PoseError rest_error = pose_error(asset, asset::rest_pose(asset.tree), truth);
+  const PoseError error = pose_error(asset, result.pose, truth);
+  // The frame is well away from rest; the solve must remove most of that distance.
   EXPECT_GT(rest_error.mpjpe_percent, 2.5);
   EXPECT_LT(error.mpjpe_percent, 0.8) << "rest pose was " << rest_error.mpjpe_percent << " %";
   EXPECT_LT(error.mpjpe_percent, 0.3 * rest_error.mpjpe_percent);
   EXPECT_LT(error.vertex_percent, 0.8);
   EXPECT_LT(result.solve.after.median_px, 3.0);
+}
+
+TEST_F(PipelineTest, RecoversAWalkFrameFromRenderedTargets) {
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  const auto result = articulate_walk_frame(*renderer_, *asset_, options);
+  EXPECT_EQ(result.correspondences.method, keypoints::Method::kClassical);
+  EXPECT_GT(result.correspondences.total_pairs(), 8u * 30u);
+
+  expect_walk_frame_recovered(*asset_, result);
 
   // The output is the same rigged asset, posed: it reloads with the same skeleton and its pose.
   const asset::Asset reloaded = asset::load_asset_bytes(result.glb, "posed.glb");
@@ -89,24 +102,13 @@ TEST_F(PipelineTest, PoseGuidedRematchingKeepsTheWalkFrameRecovery) {
   ArticulateOptions options;
   options.keypoints.method = keypoints::Method::kClassical;
   options.rematch.enabled = true;
-  const auto targets = render_clip_targets(*renderer_, *asset_, "walk", 0.25f, options);
-  ProgressRecord progress;
-  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options, {}, {}, progress.callback());
-  EXPECT_EQ(progress.stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
-  EXPECT_TRUE(progress.fraction_monotonic);
-  EXPECT_DOUBLE_EQ(progress.last_fraction, 1.0);
+  const auto result = articulate_walk_frame(*renderer_, *asset_, options);
   bool rematched = false;
   for (const auto& t : result.timings) rematched |= t.stage == "rematch";
   EXPECT_TRUE(rematched);
   EXPECT_GT(result.correspondences.total_pairs(), 8u * 30u);
 
-  const asset::Pose truth = clip_pose(*asset_, "walk", 0.25f);
-  const PoseError rest_error = pose_error(*asset_, asset::rest_pose(asset_->tree), truth);
-  const PoseError error = pose_error(*asset_, result.pose, truth);
-  EXPECT_LT(error.mpjpe_percent, 0.8) << "rest pose was " << rest_error.mpjpe_percent << " %";
-  EXPECT_LT(error.mpjpe_percent, 0.3 * rest_error.mpjpe_percent);
-  EXPECT_LT(error.vertex_percent, 0.8);
-  EXPECT_LT(result.solve.after.median_px, 3.0);
+  expect_walk_frame_recovered(*asset_, result);
   // The reported error is over the re-matched set the second solve used, from the rest pose.
   EXPECT_GT(result.solve.before.median_px, result.solve.after.median_px);
 }

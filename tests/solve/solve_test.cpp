@@ -13,6 +13,7 @@
 #include "solve/recovery.h"
 #include "solve/solve.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 
 namespace a3d::solve {
 namespace {
@@ -383,13 +384,7 @@ SolveInput small_input(std::vector<ViewObservations>& views) {
 }
 
 void expect_invalid(const SolveInput& in, const SolveOptions& o, const std::string& fragment) {
-  try {
-    solve_pose(in, o);
-    ADD_FAILURE() << "no error; expected one mentioning '" << fragment << "'";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << e.what();
-    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
-  }
+  a3d::test::expect_invalid_argument(fragment, [&] { solve_pose(in, o); });
 }
 
 TEST(SolveInputValidation, BadInputGivesClearErrors) {
