@@ -66,29 +66,6 @@ Eigen::Vector2f to_pixels(const cv::Point2f& p, float upscale) {
   return {(p.x + 0.5f) / upscale, (p.y + 0.5f) / upscale};
 }
 
-// Verification inputs: nearness on the rest-pose surface when the geometry is known (parts that
-// overlap in the image stay apart), else in the render.
-std::vector<MatchForVerification> for_verification(const std::vector<Correspondence>& pairs,
-                                                   const SourceGeometry& geometry) {
-  std::vector<MatchForVerification> out;
-  out.reserve(pairs.size());
-  for (const Correspondence& c : pairs) {
-    out.push_back({c.source_px, c.target_px, neighbourhood_of(c, geometry)});
-  }
-  return out;
-}
-
-// The pairs that pass the local-affine verification, in their order.
-std::vector<Correspondence> verified(std::vector<Correspondence> pairs, const SourceGeometry& geometry,
-                                     const cv::Mat& target_mask, const LocalConsistencyOptions& local) {
-  const auto keep = locally_consistent(for_verification(pairs, geometry), std::max(target_mask.cols, target_mask.rows),
-                                       local);
-  std::vector<Correspondence> out;
-  for (size_t i = 0; i < pairs.size(); ++i)
-    if (keep[i]) out.push_back(std::move(pairs[i]));
-  return out;
-}
-
 }  // namespace
 
 std::vector<ImageMatch> match_images(const cv::Mat& source, const cv::Mat& source_mask, const cv::Mat& target,
@@ -122,6 +99,7 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
   for (size_t v = 0; v < sources.size(); ++v) {
     const cv::Mat tmask = target_mask(targets[v], v);
     const cv::Mat tmask_tolerant = dilate_mask(tmask, o.target_mask_dilate_px);
+    const int view_size = std::max(tmask.cols, tmask.rows);
     ViewCorrespondences out;
     out.view = static_cast<int>(v);
     const auto matches = match_images(sources[v].colour, sources[v].mask, targets[v].image, tmask, o);
@@ -136,7 +114,8 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
     const size_t lifted_count = lifted_pairs.size();
     const bool may_seed = o.verify_locally && o.flow_seeds;
     const std::vector<Correspondence> detector_pairs = may_seed ? lifted_pairs : std::vector<Correspondence>{};
-    out.pairs = o.verify_locally ? verified(std::move(lifted_pairs), geometry, tmask, o.local) : std::move(lifted_pairs);
+    out.pairs = o.verify_locally ? locally_verified(std::move(lifted_pairs), geometry, view_size, o.local)
+                                 : std::move(lifted_pairs);
     size_t seed_count = 0;
     if (may_seed && (o.flow_below_verified <= 0 || static_cast<int>(out.pairs.size()) < o.flow_below_verified)) {
       // The detector's matches are verified again together with the seeds: either may support
@@ -145,7 +124,7 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
       const auto seeds = flow_seeds(sources[v], targets[v].image, tmask, geometry, o.flow, o.lift);
       seed_count = seeds.size();
       pool.insert(pool.end(), seeds.begin(), seeds.end());
-      out.pairs = verified(std::move(pool), geometry, tmask, o.local);
+      out.pairs = locally_verified(std::move(pool), geometry, view_size, o.local);
     }
     const size_t verified_count = out.pairs.size();
     for (int round = 0; o.verify_locally && round < o.guided.rounds; ++round) {
@@ -153,7 +132,7 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
                                   o.local, o.lift);
       if (added.empty()) break;
       out.pairs.insert(out.pairs.end(), std::make_move_iterator(added.begin()), std::make_move_iterator(added.end()));
-      out.pairs = verified(std::move(out.pairs), geometry, tmask, o.local);
+      out.pairs = locally_verified(std::move(out.pairs), geometry, view_size, o.local);
     }
     spdlog::debug("keypoints: classical view {}: {} matches, {} lifted, {} flow seeds, {} verified, {} after "
                   "guided matching", v, matches.size(), lifted_count, seed_count, verified_count, out.pairs.size());

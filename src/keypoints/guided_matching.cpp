@@ -44,6 +44,23 @@ Eigen::Vector3f neighbourhood_of(const Correspondence& c, const SourceGeometry& 
                           : surface_position(geometry, c.surface);
 }
 
+std::vector<MatchForVerification> for_verification(const std::vector<Correspondence>& pairs,
+                                                   const SourceGeometry& geometry) {
+  std::vector<MatchForVerification> out;
+  out.reserve(pairs.size());
+  for (const Correspondence& c : pairs) out.push_back({c.source_px, c.target_px, neighbourhood_of(c, geometry)});
+  return out;
+}
+
+std::vector<Correspondence> locally_verified(std::vector<Correspondence> pairs, const SourceGeometry& geometry,
+                                             int view_size, const LocalConsistencyOptions& local) {
+  const auto keep = locally_consistent(for_verification(pairs, geometry), view_size, local);
+  std::vector<Correspondence> out;
+  for (size_t i = 0; i < pairs.size(); ++i)
+    if (keep[i]) out.push_back(std::move(pairs[i]));
+  return out;
+}
+
 std::vector<Correspondence> guided_matches(const SourceView& source, const cv::Mat& target_image,
                                            const cv::Mat& target_mask, const SourceGeometry& geometry,
                                            const std::vector<Correspondence>& verified,
@@ -73,9 +90,7 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
     cv::circle(matched, cv::Point(static_cast<int>(c.source_px.x()), static_cast<int>(c.source_px.y())),
                std::max(1, step / 2), cv::Scalar(255), cv::FILLED);
 
-  std::vector<MatchForVerification> basis;
-  basis.reserve(verified.size());
-  for (const Correspondence& c : verified) basis.push_back({c.source_px, c.target_px, neighbourhood_of(c, geometry)});
+  const std::vector<MatchForVerification> basis = for_verification(verified, geometry);
 
   const int margin = correlator.margin();
   for (int y = step / 2; y < height; y += step) {

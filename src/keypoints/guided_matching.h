@@ -47,4 +47,12 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
 // geometry (parts that overlap in the image stay apart), else the source pixel.
 Eigen::Vector3f neighbourhood_of(const Correspondence& c, const SourceGeometry& geometry);
 
+// Verification inputs for correspondences, with their neighbourhoods as above.
+std::vector<MatchForVerification> for_verification(const std::vector<Correspondence>& pairs,
+                                                   const SourceGeometry& geometry);
+
+// The correspondences that pass the local-affine verification (local_consistency.h), in their order.
+std::vector<Correspondence> locally_verified(std::vector<Correspondence> pairs, const SourceGeometry& geometry,
+                                             int view_size, const LocalConsistencyOptions& local);
+
 }  // namespace a3d::keypoints

@@ -159,16 +159,7 @@ std::vector<Correspondence> rematch_with_prediction(const SourceView& source, co
     }
   }
 
-  if (o.verify_locally && !out.empty()) {
-    std::vector<MatchForVerification> verification;
-    verification.reserve(out.size());
-    for (const Correspondence& c : out) verification.push_back({c.source_px, c.target_px, neighbourhood_of(c, geometry)});
-    const auto keep = locally_consistent(verification, view_size, local);
-    std::vector<Correspondence> verified;
-    for (size_t i = 0; i < out.size(); ++i)
-      if (keep[i]) verified.push_back(std::move(out[i]));
-    out = std::move(verified);
-  }
+  if (o.verify_locally && !out.empty()) out = locally_verified(std::move(out), geometry, view_size, local);
   counts.after_verification = static_cast<int>(out.size());
   spdlog::debug("keypoints: pose-guided re-matching within {:.2f} px: {} matches kept, {} rejected, {} kept as the pose is not trusted there, {} added, {} after "
                 "verification", o.radius_px, counts.kept, counts.rejected, counts.untrusted, counts.added, counts.after_verification);
