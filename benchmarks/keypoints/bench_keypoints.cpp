@@ -20,6 +20,7 @@
 #include "keypoints/classical.h"
 #include "keypoints/features_torch.h"
 #include "keypoints/superanimal.h"
+#include "keypoints/texture_twins.h"
 #include "pipeline/articulate.h"
 #include "render_pairs.h"
 #include "support/test_support.h"
@@ -220,6 +221,47 @@ BENCHMARK(BM_ClassicalPerView)
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {2, 3}, {5, 20}, {1, 2}, {-1, 0}, {-1, 10}, {0}})
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
+
+// Texture-twin resolution (texture_twins.h), the matcher's last step: per view "matches:inlier
+// ratio" without > with it, how many matches moved to a twin, and the pass's own time (index
+// build + resolution of all views; the matching itself is not timed). Argument: pair index.
+void BM_TextureTwins(benchmark::State& state) {
+  const auto& p = textured_pair(static_cast<size_t>(state.range(0)));
+  keypoints::ClassicalOptions off;
+  off.twins.enabled = false;
+  const auto before = keypoints::match_classical(p.sources, p.targets, p.geometry, off);
+  std::vector<keypoints::ViewCorrespondences> after;
+  size_t moved = 0, twinned = 0;
+  for (auto _ : state) {
+    after = before;
+    moved = 0;
+    const keypoints::TextureTwins twins(p.geometry);
+    for (auto& v : after)
+      moved += keypoints::resolve_texture_twins(v.pairs, p.sources[v.view].camera, p.geometry, twins);
+    state.PauseTiming();
+    twinned = 0;
+    for (const auto& v : before)
+      for (const auto& c : v.pairs) twinned += !twins.twins_of(c.surface).empty();
+    state.ResumeTiming();
+  }
+  size_t matches = 0;
+  for (const auto& v : before) matches += v.pairs.size();
+  report_per_view(state, p, after);
+  state.counters["moved"] = double(moved);
+  state.counters["with_twin_fraction"] = matches ? double(twinned) / double(matches) : 0.0;
+  std::string cells;
+  for (size_t v = 0; v < after.size(); ++v) {
+    const test::InlierCount b = test::count_inliers(p, {before[v]}), a = test::count_inliers(p, {after[v]});
+    char cell[64];
+    std::snprintf(cell, sizeof cell, " %zu:%.2f>%zu:%.2f", b.matches, b.ratio(), a.matches, a.ratio());
+    cells += cell;
+  }
+  state.SetLabel(std::string(kPairs[state.range(0)].label) + ":" + cells);
+}
+BENCHMARK(BM_TextureTwins)
+    ->DenseRange(0, std::size(kPairs) - 1, 1)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(3);
 
 // The flow seeds alone, before any verification: per view "seeds:inlier ratio". Arguments: pair
 // index, round-trip tolerance ×10 px, upscale, grid step px, texture floors (contrast, corner

@@ -5,6 +5,7 @@ set(A3D_KEYPOINTS_SOURCES
   lifting.cpp
   masks.cpp
   texture.cpp
+  texture_twins.cpp
   local_consistency.cpp
   flow_seeds.cpp
   patch_correlator.cpp

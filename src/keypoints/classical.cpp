@@ -95,6 +95,7 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
                                                  const std::vector<TargetView>& targets,
                                                  const SourceGeometry& geometry, const ClassicalOptions& o) {
   validate_views(sources, targets);
+  const TextureTwins twins(geometry, o.twins.min_separation);
   std::vector<ViewCorrespondences> views;
   for (size_t v = 0; v < sources.size(); ++v) {
     const cv::Mat tmask = target_mask(targets[v], v);
@@ -134,8 +135,10 @@ std::vector<ViewCorrespondences> match_classical(const std::vector<SourceView>& 
       out.pairs.insert(out.pairs.end(), std::make_move_iterator(added.begin()), std::make_move_iterator(added.end()));
       out.pairs = locally_verified(std::move(out.pairs), geometry, view_size, o.local);
     }
+    const size_t twin_moves = resolve_texture_twins(out.pairs, sources[v].camera, geometry, twins, o.twins);
     spdlog::debug("keypoints: classical view {}: {} matches, {} lifted, {} flow seeds, {} verified, {} after "
-                  "guided matching", v, matches.size(), lifted_count, seed_count, verified_count, out.pairs.size());
+                  "guided matching, {} moved to a texture twin", v, matches.size(), lifted_count, seed_count,
+                  verified_count, out.pairs.size(), twin_moves);
     views.push_back(std::move(out));
   }
   return views;

@@ -14,6 +14,7 @@
 #include "keypoints/guided_matching.h"
 #include "keypoints/lifting.h"
 #include "keypoints/local_consistency.h"
+#include "keypoints/texture_twins.h"
 
 namespace a3d::keypoints {
 
@@ -44,6 +45,10 @@ struct ClassicalOptions {
   bool flow_seeds = true;
   int flow_below_verified = 30;
   FlowSeedOptions flow;
+  // Matches that found the right texel on the wrong one of two surfaces sharing it (mirrored or
+  // repeated parts) are re-anchored on the twin that explains them (texture_twins.h). Needs the
+  // geometry's texture mapping (attach_texture); without it nothing changes.
+  TwinResolutionOptions twins;
   LiftOptions lift;
 };
 

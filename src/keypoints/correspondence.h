@@ -44,6 +44,11 @@ std::vector<SourceView> source_views(const std::vector<render::ViewImages>& rend
 struct SourceGeometry {
   std::vector<Eigen::Vector3f> vertices;
   std::vector<uint32_t> indices;  // 3 per triangle, indexed like SurfacePoint::triangle
+  // Where each triangle samples its colour texture, so that surfaces sharing texture can be told
+  // apart (texture_twins.h): texture coordinates per vertex and, per triangle, the texture image
+  // (−1 = untextured). Both empty when nothing is textured; fill them with attach_texture().
+  std::vector<Eigen::Vector2f> texcoords;
+  std::vector<int> triangle_texture;
   bool empty() const { return vertices.empty() || indices.empty(); }
 };
 

@@ -13,6 +13,7 @@
 #include "keypoints/lifting.h"
 #include "keypoints/guided_matching.h"
 #include "keypoints/masks.h"
+#include "keypoints/texture_twins.h"
 #include "core/error.h"
 #include "pipeline/contact_sheet.h"
 #include "pipeline/job.h"
@@ -133,6 +134,7 @@ keypoints::SourceGeometry framed_geometry(const asset::Asset& asset, const asset
   keypoints::SourceGeometry g;
   for (const auto& p : asset::posed_vertices(asset, pose)) g.vertices.push_back(framing.apply(p));
   g.indices = asset.mesh.indices;
+  keypoints::attach_texture(asset, &g);
   return g;
 }
 

@@ -51,7 +51,8 @@ size_t count_bytes(const PreparedSource& s) {
     n += mat_bytes(r.color) + mat_bytes(r.depth) + mat_bytes(r.mask) + mat_bytes(r.triangle) + mat_bytes(r.barycentric);
   for (const auto& v : s.source_views)
     n += mat_bytes(v.colour) + mat_bytes(v.mask) + mat_bytes(v.triangle_ids) + mat_bytes(v.barycentrics);
-  n += s.geometry.vertices.size() * sizeof(Eigen::Vector3f) + s.geometry.indices.size() * sizeof(uint32_t);
+  n += s.geometry.vertices.size() * sizeof(Eigen::Vector3f) + s.geometry.indices.size() * sizeof(uint32_t) +
+       s.geometry.texcoords.size() * sizeof(Eigen::Vector2f) + s.geometry.triangle_texture.size() * sizeof(int);
   if (s.source_keypoints) {
     for (const auto& map : s.source_keypoints->features) n += map.data.size() * sizeof(float);
     n += s.source_keypoints->superanimal.size() * sizeof(keypoints::KeypointSet);

@@ -33,15 +33,10 @@ class ClassicalOnRenders : public ::testing::Test {
                               size_t min_matches, double min_inliers) {
     ASSERT_EQ(views.size(), p.cameras.size());
     for (const ViewCorrespondences& v : views) {
-      int inliers = 0;
-      for (const Correspondence& c : v.pairs) {
-        const auto truth = test::true_target_position(p, v.view, c.surface);
-        if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
-      }
-      const double ratio = v.pairs.empty() ? 0.0 : double(inliers) / double(v.pairs.size());
+      const test::InlierCount count = test::count_inliers(p, {v});
       EXPECT_GE(v.pairs.size(), min_matches) << p.asset.name << " view " << v.view;
-      EXPECT_GE(ratio, min_inliers) << p.asset.name << " view " << v.view << ": " << inliers << " of "
-                                    << v.pairs.size() << " within 3 px";
+      EXPECT_GE(count.ratio(), min_inliers) << p.asset.name << " view " << v.view << ": " << count.inliers
+                                            << " of " << v.pairs.size() << " within 3 px";
     }
   }
 
@@ -103,6 +98,29 @@ TEST_F(ClassicalOnRenders, KhronosFoxSurveyFrameGivesManyAccurateMatchesPerView)
       EXPECT_EQ(views[v].pairs[i].target_px, without[v].pairs[i].target_px) << "view " << v << " match " << i;
   }
   EXPECT_GE(seeded, 1);
+}
+
+// The phoenix maps its left and right wings (and its tail feathers) onto one texture region, so
+// in the views from the front and back quarters the matcher finds the right texel on the wrong
+// wing for most matches. Re-anchoring each on the texture twin that explains it with the least
+// motion (texture_twins.h) brings those views to the target. The end-on views 3 and 7, where the
+// wings are seen edge-on, stay sparse (benchmarks/keypoints/REPORT.md).
+TEST_F(ClassicalOnRenders, PhoenixMatchesOnSharedTextureAreAnchoredOnTheRightWing) {
+  const auto p = pair(asset::load_asset_file(test::shared_path("assets/sketchfab/phoenix_bird.glb")), "", 1.0f);
+  const auto views = match_classical(p.sources, p.targets, p.geometry);
+  ClassicalOptions unresolved;
+  unresolved.twins.enabled = false;
+  const auto without = match_classical(p.sources, p.targets, p.geometry, unresolved);
+  ASSERT_EQ(views.size(), 8u);
+  ASSERT_EQ(without.size(), 8u);
+  for (const int v : {0, 1, 2, 4, 5, 6}) {
+    EXPECT_GE(views[v].pairs.size(), 50u) << "view " << v;
+    EXPECT_GE(test::count_inliers(p, {views[v]}).ratio(), 0.8) << "view " << v;
+  }
+  for (const int v : {0, 2, 4, 6}) {
+    EXPECT_EQ(views[v].pairs.size(), without[v].pairs.size()) << "view " << v << ": resolution only re-anchors";
+    EXPECT_LT(test::count_inliers(p, {without[v]}).ratio(), 0.5) << "view " << v << " without resolution";
+  }
 }
 
 TEST_F(ClassicalOnRenders, GuidedMatchingMultipliesTheVerifiedMatchesAtAHighInlierRatio) {

@@ -5,6 +5,7 @@
 #include "asset/animation.h"
 #include "core/error.h"
 #include "keypoints/lifting.h"
+#include "keypoints/texture_twins.h"
 
 namespace a3d::test {
 namespace {
@@ -36,6 +37,7 @@ RenderPair make_render_pair(render::Renderer& renderer, asset::Asset asset, cons
   for (const auto& r : p.target_renders) p.targets.push_back({r.color, r.mask});
   p.geometry.vertices = framed(rest_vertices, p.framing);
   p.geometry.indices = p.asset.mesh.indices;
+  keypoints::attach_texture(p.asset, &p.geometry);
   p.target_vertices = framed(asset::posed_vertices(p.asset, p.target_pose), p.framing);
   return p;
 }
