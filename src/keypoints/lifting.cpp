@@ -10,15 +10,13 @@
 namespace a3d::keypoints {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-
 // The world-space ray through a pixel position, with camera.h's projection inverted.
 struct Ray {
   Eigen::Vector3f origin, direction;
 };
 
 Ray pixel_ray(const render::Camera& camera, const Eigen::Vector2f& px) {
-  const float t = static_cast<float>(std::tan(camera.fov_y_deg * kPi / 360.0));
+  const float t = static_cast<float>(camera.tan_half_fov());
   const float aspect = static_cast<float>(camera.width) / static_cast<float>(camera.height);
   const float xn = 2.0f * px.x() / static_cast<float>(camera.width) - 1.0f;
   const float yn = 2.0f * px.y() / static_cast<float>(camera.height) - 1.0f;

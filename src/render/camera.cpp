@@ -38,12 +38,12 @@ Eigen::Vector3f Camera::to_camera(const Eigen::Vector3f& p) const {
   return world_to_camera.topLeftCorner<3, 3>() * p + world_to_camera.topRightCorner<3, 1>();
 }
 
-float Camera::focal_px() const {
-  return static_cast<float>(height / (2.0 * std::tan(radians(fov_y_deg) / 2.0)));
-}
+double Camera::tan_half_fov() const { return std::tan(radians(fov_y_deg) / 2.0); }
+
+float Camera::focal_px() const { return static_cast<float>(height / (2.0 * tan_half_fov())); }
 
 Eigen::Matrix4f Camera::projection() const {
-  const float t = static_cast<float>(std::tan(radians(fov_y_deg) / 2.0));
+  const float t = static_cast<float>(tan_half_fov());
   const float aspect = static_cast<float>(width) / static_cast<float>(height);
   const float n = near_plane, f = far_plane;
   Eigen::Matrix4f p = Eigen::Matrix4f::Zero();
@@ -57,7 +57,7 @@ Eigen::Matrix4f Camera::projection() const {
 
 Eigen::Vector2f Camera::project(const Eigen::Vector3f& world) const {
   const Eigen::Vector3f c = to_camera(world);
-  const float t = static_cast<float>(std::tan(radians(fov_y_deg) / 2.0));
+  const float t = static_cast<float>(tan_half_fov());
   const float aspect = static_cast<float>(width) / static_cast<float>(height);
   const float xn = c.x() / (-c.z() * t * aspect);
   const float yn = -c.y() / (-c.z() * t);

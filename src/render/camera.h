@@ -45,6 +45,9 @@ struct Camera {
   float depth(const Eigen::Vector3f& world) const { return -to_camera(world).z(); }
   // Focal length in pixels (vertical): f = H / (2·tan(fov/2)).
   float focal_px() const;
+  // tan(fov_y / 2): the lens every projection of this camera uses (the device's, the host
+  // rasteriser's, lifting's rays, the solve's cost), computed in one place so they agree.
+  double tan_half_fov() const;
 };
 
 // MVDream's get_camera for one view: Blender-world camera-to-world with unit translation,

@@ -90,7 +90,7 @@ void validate_cameras(const std::vector<Camera>& cameras, int max_views, int max
 
 // tan of half the field of view across (x) and down (y), the lens of the host stages.
 Eigen::Vector2f half_fov_tangents(const Camera& c) {
-  const double t = std::tan(c.fov_y_deg * 3.14159265358979323846 / 360.0);
+  const double t = c.tan_half_fov();
   return {static_cast<float>(t * c.width / c.height), static_cast<float>(t)};
 }
 

@@ -6,8 +6,6 @@
 namespace a3d::solve {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-
 Eigen::Matrix3d skew(const Eigen::Vector3d& v) {
   Eigen::Matrix3d m;
   m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
@@ -38,7 +36,7 @@ ViewProjection ViewProjection::from(const render::Camera& camera, const render::
   v.rotation = camera.world_to_camera.topLeftCorner<3, 3>().cast<double>();
   v.translation = camera.world_to_camera.topRightCorner<3, 1>().cast<double>();
   // Camera::project: u = W/2·(1 + x/(−z·t·aspect)), v = H/2·(1 − y/(−z·t)), t = tan(fov/2).
-  const double t = std::tan(static_cast<double>(camera.fov_y_deg) * kPi / 360.0);
+  const double t = camera.tan_half_fov();
   const double aspect = static_cast<double>(camera.width) / camera.height;
   v.fx = 0.5 * camera.width / (t * aspect);
   v.fy = 0.5 * camera.height / t;
