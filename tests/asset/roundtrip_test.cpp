@@ -8,6 +8,7 @@
 #include "asset/sample.h"
 #include "core/error.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 
 namespace a3d::asset {
 namespace {
@@ -169,13 +170,7 @@ TEST(PosedSave, RejectsAPoseOfTheWrongShapeOrWithNaN) {
   EXPECT_THROW(save_posed_glb(a, short_pose), Error);
   Pose nan_pose = rest_pose(a.tree);
   nan_pose.local[2].rotation.x() = std::nanf("");
-  try {
-    save_posed_glb(a, nan_pose);
-    FAIL() << "NaN pose was saved";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-    EXPECT_NE(std::string(e.what()).find("NaN"), std::string::npos) << e.what();
-  }
+  test::expect_invalid_argument("NaN", [&] { save_posed_glb(a, nan_pose); });
   Asset no_document = a;
   no_document.document.reset();
   EXPECT_THROW(save_glb(no_document), Error);

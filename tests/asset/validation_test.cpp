@@ -13,6 +13,7 @@
 #include "asset/sample.h"
 #include "core/error.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 
 namespace a3d::asset {
 namespace {
@@ -106,19 +107,9 @@ struct Crafted {
   }
 };
 
-void expect_error(const std::function<void()>& load, ErrorCode code, const std::string& fragment) {
-  try {
-    load();
-    ADD_FAILURE() << "loaded, expected an error containing '" << fragment << "'";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), code) << e.what();
-    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << "message: " << e.what();
-  }
-}
-
 void expect_bytes_error(const std::vector<uint8_t>& bytes, const std::string& fragment,
                         ErrorCode code = ErrorCode::kInvalidArgument, const LoadLimits& limits = {}) {
-  expect_error([&] { load_asset_bytes(bytes, "bad.glb", limits); }, code, fragment);
+  test::expect_error(code, fragment, [&] { load_asset_bytes(bytes, "bad.glb", limits); });
 }
 
 TEST(Validation, TheCraftedFileIsValid) {
@@ -350,15 +341,18 @@ TEST_F(UriPolicy, RelativeUriInsideTheFolderLoads) {
 }
 
 TEST_F(UriPolicy, EscapesAreRejected) {
-  expect_error([&] { load_asset_file(write("../buffer.bin")); }, ErrorCode::kInvalidArgument, "leaves the asset's folder");
-  expect_error([&] { load_asset_file(write("%2e%2e/buffer.bin")); }, ErrorCode::kInvalidArgument,
-               "leaves the asset's folder");
-  expect_error([&] { load_asset_file(write("/etc/passwd")); }, ErrorCode::kInvalidArgument, "absolute URI");
-  expect_error([&] { load_asset_file(write("file:///etc/passwd")); }, ErrorCode::kInvalidArgument, "has a scheme ('file:')");
-  expect_error([&] { load_asset_file(write("https://example.com/b.bin")); }, ErrorCode::kInvalidArgument, "has a scheme");
+  const auto rejected = [&](const std::string& uri, const std::string& fragment) {
+    SCOPED_TRACE(uri);
+    test::expect_invalid_argument(fragment, [&] { load_asset_file(write(uri)); });
+  };
+  rejected("../buffer.bin", "leaves the asset's folder");
+  rejected("%2e%2e/buffer.bin", "leaves the asset's folder");
+  rejected("/etc/passwd", "absolute URI");
+  rejected("file:///etc/passwd", "has a scheme ('file:')");
+  rejected("https://example.com/b.bin", "has a scheme");
   // A symlink inside the folder that points outside it.
   std::filesystem::create_symlink("/etc/hostname", dir + "/link.bin");
-  expect_error([&] { load_asset_file(write("link.bin")); }, ErrorCode::kInvalidArgument, "corrupt glTF");
+  rejected("link.bin", "corrupt glTF");
 }
 
 TEST_F(UriPolicy, BytesAllowOnlyEmbeddedData) {
@@ -372,7 +366,7 @@ TEST_F(UriPolicy, BytesAllowOnlyEmbeddedData) {
 }
 
 TEST(Validation, MissingFileIsNotFound) {
-  expect_error([] { load_asset_file("/nonexistent/asset.glb"); }, ErrorCode::kNotFound, "does not exist");
+  test::expect_error(ErrorCode::kNotFound, "does not exist", [] { load_asset_file("/nonexistent/asset.glb"); });
 }
 
 // Inputs the fuzzer once crashed or hung on, kept so the normal suite replays them.

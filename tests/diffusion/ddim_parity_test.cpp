@@ -5,6 +5,7 @@
 #include "diffusion/model.h"
 #include "diffusion/unet.h"
 #include "parity.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -164,12 +165,8 @@ TEST_F(DdimParity, RejectsBadConditioning) {
   CancellationToken token;
   token.cancel();
   opt.cancel = &token;
-  try {
-    ddim_sample(model_->unet(), model_->schedule(), x, cond, std::nullopt, opt);
-    ADD_FAILURE() << "not cancelled";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kCancelled);
-  }
+  a3d::test::expect_error(ErrorCode::kCancelled, "",
+                     [&] { ddim_sample(model_->unet(), model_->schedule(), x, cond, std::nullopt, opt); });
 }
 
 }  // namespace

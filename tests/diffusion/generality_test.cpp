@@ -162,12 +162,8 @@ TEST_F(Tiny2, CancellationStopsTheForward) {
   const Batch b = batch(kFrames, 6);
   CancellationToken token;
   token.cancel();
-  try {
-    unet().forward(b.x, b.t, b.ctx, b.cam, kFrames, nullptr, &token);
-    ADD_FAILURE() << "not cancelled";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kCancelled);
-  }
+  a3d::test::expect_error(ErrorCode::kCancelled, "",
+                     [&] { unet().forward(b.x, b.t, b.ctx, b.cam, kFrames, nullptr, &token); });
 }
 
 TEST_F(Tiny2, BadUNetInputsAreInvalidArguments) {

@@ -12,6 +12,7 @@
 #include "diffusion/model.h"
 #include "diffusion/run_module.h"
 #include "parity.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -63,12 +64,7 @@ TEST(ModelDir, ConfigRoundTripsAndValidates) {
   EXPECT_THROW(parse_model_config(bad, "x"), Error);
   bad = to_json(tiny);
   bad["unet"]["channel_mult"] = "oops";
-  try {
-    parse_model_config(bad, "cfg.json");
-    ADD_FAILURE();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("channel_mult"), std::string::npos) << e.what();
-  }
+  a3d::test::expect_invalid_argument("channel_mult", [&] { parse_model_config(bad, "cfg.json"); });
   EXPECT_THROW(named_model_config("no-such-config"), Error);
 }
 
@@ -169,12 +165,8 @@ TEST(RunModuleTool, TokenizeMatchesTheReferenceIds) {
 TEST(RunModuleTool, BadRequestsAreNamed) {
   const std::string out = a3d::test::temp_dir("run") + "/x.safetensors";
   EXPECT_THROW(run_module({test::tiny_dir(), "bogus", test::tiny_dir() + "/unet_f4.safetensors", out}), Error);
-  try {
-    run_module({test::tiny_dir(), "unet", test::tiny_dir() + "/vae_decode.safetensors", out});
-    ADD_FAILURE();
-  } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("'x'"), std::string::npos) << e.what();
-  }
+  a3d::test::expect_invalid_argument(
+      "'x'", [&] { run_module({test::tiny_dir(), "unet", test::tiny_dir() + "/vae_decode.safetensors", out}); });
 }
 
 }  // namespace

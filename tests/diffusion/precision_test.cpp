@@ -9,6 +9,7 @@
 #include "diffusion/model.h"
 #include "diffusion/precision.h"
 #include "parity.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -18,13 +19,7 @@ using test::golden;
 TEST(Precision, ParsesAndPrintsEachMode) {
   for (const Precision p : {Precision::kF32, Precision::kBF16, Precision::kAuto})
     EXPECT_EQ(parse_precision(to_string(p)), p);
-  try {
-    parse_precision("fp16");
-    FAIL() << "fp16 was accepted";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-    EXPECT_NE(std::string(e.what()).find("fp16"), std::string::npos);
-  }
+  a3d::test::expect_invalid_argument("fp16", [] { parse_precision("fp16"); });
 }
 
 TEST(Precision, AutoPicksBf16OnlyWithNativeBf16) {

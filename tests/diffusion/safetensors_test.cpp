@@ -6,6 +6,7 @@
 
 #include "core/error.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -67,37 +68,32 @@ void write_raw(const std::string& path, const std::string& header, size_t data_b
   out << header << std::string(data_bytes, '\0');
 }
 
-void expect_error(const std::string& path, ErrorCode code, const std::string& needle) {
-  try {
-    auto f = SafetensorsFile::open(path);
-    (void)f.tensor("a");
-    ADD_FAILURE() << "no error for " << path;
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), code) << e.what();
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
-  }
+// Opening `path` and reading tensor "a" fails with `code` and a message containing `needle`.
+void expect_open_error(const std::string& path, ErrorCode code, const std::string& needle) {
+  SCOPED_TRACE(path);
+  a3d::test::expect_error(code, needle, [&] { (void)SafetensorsFile::open(path).tensor("a"); });
 }
 
 TEST(Safetensors, BadFilesGiveErrorsNamingTheProblem) {
   const std::string dir = a3d::test::temp_dir("st");
-  expect_error(dir + "/missing.safetensors", ErrorCode::kNotFound, "missing.safetensors");
+  expect_open_error(dir + "/missing.safetensors", ErrorCode::kNotFound, "missing.safetensors");
   write_raw(dir + "/short", "", 0);
   { std::ofstream(dir + "/tiny") << "abc"; }
-  expect_error(dir + "/tiny", ErrorCode::kInvalidArgument, "shorter");
+  expect_open_error(dir + "/tiny", ErrorCode::kInvalidArgument, "shorter");
   write_raw(dir + "/json", "{not json", 0);
-  expect_error(dir + "/json", ErrorCode::kInvalidArgument, "JSON");
+  expect_open_error(dir + "/json", ErrorCode::kInvalidArgument, "JSON");
   write_raw(dir + "/range", R"({"a":{"dtype":"F32","shape":[4],"data_offsets":[0,16]}})", 8);
-  expect_error(dir + "/range", ErrorCode::kInvalidArgument, "'a'");
+  expect_open_error(dir + "/range", ErrorCode::kInvalidArgument, "'a'");
   write_raw(dir + "/dtype", R"({"a":{"dtype":"U32","shape":[1],"data_offsets":[0,4]}})", 4);
-  expect_error(dir + "/dtype", ErrorCode::kInvalidArgument, "U32");
+  expect_open_error(dir + "/dtype", ErrorCode::kInvalidArgument, "U32");
   write_raw(dir + "/ok", R"({"b":{"dtype":"F32","shape":[1],"data_offsets":[0,4]}})", 4);
-  expect_error(dir + "/ok", ErrorCode::kNotFound, "'a'");
+  expect_open_error(dir + "/ok", ErrorCode::kNotFound, "'a'");
   {
     std::ofstream out(dir + "/len", std::ios::binary);
     uint64_t n = 1ull << 40;
     out.write(reinterpret_cast<const char*>(&n), 8);
   }
-  expect_error(dir + "/len", ErrorCode::kInvalidArgument, "header length");
+  expect_open_error(dir + "/len", ErrorCode::kInvalidArgument, "header length");
 }
 
 }  // namespace

@@ -11,6 +11,7 @@
 #include "core/error.h"
 #include "pipeline/articulate.h"
 #include "pipeline/job.h"
+#include "support/expect_error.h"
 
 namespace a3d::pipeline {
 namespace {
@@ -130,23 +131,12 @@ TEST_F(PipelineTest, WrongTargetCountNamesTheProblem) {
   ArticulateOptions options;
   auto targets = render_clip_targets(*renderer_, *asset_, "sit", 1.0f, options);
   targets.pop_back();
-  try {
-    articulate_to_targets(*renderer_, *asset_, targets, options);
-    FAIL() << "no error";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-    EXPECT_NE(std::string(e.what()).find("7 target images given for 8 views"), std::string::npos) << e.what();
-  }
+  test::expect_invalid_argument("7 target images given for 8 views",
+                                [&] { articulate_to_targets(*renderer_, *asset_, targets, options); });
 }
 
 TEST_F(PipelineTest, UnknownClipListsTheClips) {
-  try {
-    clip_pose(*asset_, "dance", 0.5f);
-    FAIL() << "no error";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-    EXPECT_NE(std::string(e.what()).find("sit"), std::string::npos) << e.what();
-  }
+  test::expect_invalid_argument("sit", [&] { clip_pose(*asset_, "dance", 0.5f); });
 }
 
 TEST_F(PipelineTest, CancelledJobStopsWithCancelled) {
@@ -154,12 +144,8 @@ TEST_F(PipelineTest, CancelledJobStopsWithCancelled) {
   const auto targets = render_clip_targets(*renderer_, *asset_, "sit", 1.0f, options);
   CancellationToken cancel;
   cancel.cancel();
-  try {
-    articulate_to_targets(*renderer_, *asset_, targets, options, {}, cancel);
-    FAIL() << "no error";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kCancelled);
-  }
+  test::expect_error(ErrorCode::kCancelled, "",
+                     [&] { articulate_to_targets(*renderer_, *asset_, targets, options, {}, cancel); });
 }
 
 }  // namespace

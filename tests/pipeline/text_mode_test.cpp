@@ -15,6 +15,7 @@
 #include "diffusion/model.h"
 #include "pipeline/text_mode.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 
 namespace a3d::pipeline {
 namespace {
@@ -208,14 +209,10 @@ TEST_F(TextModeTest, CancellationMidArticulationStopsWithinAStep) {
       cancelled = true;
     }
   };
-  try {
+  test::expect_error(ErrorCode::kCancelled, "articulation", [&] {
     articulate_prompt(*renderer_, *model_, *asset_, "a quadruped sitting", options(), text_options(), &cache,
                       *keypoint_models_, cancel, progress);
-    FAIL() << "no error";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kCancelled) << e.what();
-    EXPECT_NE(std::string(e.what()).find("articulation"), std::string::npos) << e.what();
-  }
+  });
   EXPECT_TRUE(cancelled);
   EXPECT_EQ(articulation_events_after_cancel, 0);
   // The source side finished before the cancel and stays cached for the next job.
@@ -225,13 +222,7 @@ TEST_F(TextModeTest, CancellationMidArticulationStopsWithinAStep) {
 TEST_F(TextModeTest, BadInputNamesTheProblem) {
   auto expect_error = [&](const std::string& prompt, const ArticulateOptions& o, const TextModeOptions& t,
                           ErrorCode code, const std::string& words) {
-    try {
-      articulate_prompt(*renderer_, *model_, *asset_, prompt, o, t, nullptr);
-      ADD_FAILURE() << "no error for '" << words << "'";
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), code) << e.what();
-      EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
-    }
+    test::expect_error(code, words, [&] { articulate_prompt(*renderer_, *model_, *asset_, prompt, o, t, nullptr); });
   };
   expect_error("  ", options(), text_options(), ErrorCode::kInvalidArgument, "target prompt is empty");
   ArticulateOptions wrong_size = options();

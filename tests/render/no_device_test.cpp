@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "render/renderer.h"
+#include "support/expect_error.h"
 
 namespace a3d {
 namespace {
@@ -15,13 +16,7 @@ TEST(RendererWithoutDevice, FailsWithUnavailable) {
   setenv("VK_ICD_FILENAMES", "/nonexistent/a3d_no_such_icd.json", 1);
   setenv("VK_DRIVER_FILES", "/nonexistent/a3d_no_such_icd.json", 1);
   EXPECT_TRUE(render::Renderer::list_devices().empty());
-  try {
-    render::Renderer::create({});
-    FAIL() << "expected kUnavailable";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kUnavailable) << e.what();
-    EXPECT_NE(std::string(e.what()).find("Vulkan"), std::string::npos) << e.what();
-  }
+  test::expect_error(ErrorCode::kUnavailable, "Vulkan", [] { render::Renderer::create({}); });
 }
 
 }  // namespace

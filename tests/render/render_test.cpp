@@ -15,6 +15,7 @@
 #include "render/camera.h"
 #include "render/renderer.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 #include "test_meshes.h"
 
 namespace a3d {
@@ -123,13 +124,7 @@ TEST(Renderer, ReportsItsDevice) {
 TEST(Renderer, UnknownDeviceIsAClearError) {
   render::RendererConfig config;
   config.device = "no-such-gpu-xyz";
-  try {
-    Renderer::create(config);
-    FAIL() << "expected an error";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-    EXPECT_NE(std::string(e.what()).find("no-such-gpu-xyz"), std::string::npos);
-  }
+  test::expect_invalid_argument("no-such-gpu-xyz", [&] { Renderer::create(config); });
 }
 
 TEST(Renderer, BentCylinderMatchesCpuSkinningAndReference) {
@@ -268,55 +263,45 @@ TEST(Renderer, ManyViewsSplitIntoBatchesRenderLikeOne) {
   }
 }
 
-void expect_invalid(const std::function<void()>& fn, const std::string& words) {
-  try {
-    fn();
-    FAIL() << "expected an error mentioning '" << words << "'";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << e.what();
-    EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
-  }
-}
-
 TEST(Renderer, BadInputIsAClearError) {
   Renderer& r = shared_renderer();
   asset::Asset a = test::make_bendy_cylinder(4, 8);
   const asset::Pose pose = asset::rest_pose(a.tree);
   const Framing f = rest_framing(a);
   const std::vector<Camera> good = test_views(32);
-  expect_invalid([&] { r.render(a, pose, f, {}); }, "no views");
+  test::expect_invalid_argument("no views", [&] { r.render(a, pose, f, {}); });
   std::vector<Camera> zero = good;
   zero[1].width = 0;
-  expect_invalid([&] { r.render(a, pose, f, zero); }, "image size");
+  test::expect_invalid_argument("image size", [&] { r.render(a, pose, f, zero); });
   std::vector<Camera> huge = good;
   for (auto& c : huge) c.width = c.height = 100000;
-  expect_invalid([&] { r.render(a, pose, f, huge); }, "image size");
+  test::expect_invalid_argument("image size", [&] { r.render(a, pose, f, huge); });
   std::vector<Camera> nan = good;
   nan[2].world_to_camera(0, 3) = std::numeric_limits<float>::quiet_NaN();
-  expect_invalid([&] { r.render(a, pose, f, nan); }, "non-finite camera");
+  test::expect_invalid_argument("non-finite camera", [&] { r.render(a, pose, f, nan); });
   std::vector<Camera> fov = good;
   fov[0].fov_y_deg = std::numeric_limits<float>::infinity();
-  expect_invalid([&] { r.render(a, pose, f, fov); }, "field of view");
+  test::expect_invalid_argument("field of view", [&] { r.render(a, pose, f, fov); });
   std::vector<Camera> mixed = good;
   mixed[3].width = 40;
-  expect_invalid([&] { r.render(a, pose, f, mixed); }, "share one size");
+  test::expect_invalid_argument("share one size", [&] { r.render(a, pose, f, mixed); });
   std::vector<Camera> many(65, good[0]);
-  expect_invalid([&] { r.render(a, pose, f, many); }, "limit");
+  test::expect_invalid_argument("limit", [&] { r.render(a, pose, f, many); });
 
   asset::Asset empty = a;
   empty.content_hash = "empty";
   empty.mesh.indices.clear();
-  expect_invalid([&] { r.render(empty, pose, f, good); }, "empty");
+  test::expect_invalid_argument("empty", [&] { r.render(empty, pose, f, good); });
   asset::Asset bad_index = a;
   bad_index.content_hash = "bad-index";
   bad_index.mesh.indices[5] = 99999;
-  expect_invalid([&] { r.render(bad_index, pose, f, good); }, "out of range");
+  test::expect_invalid_argument("out of range", [&] { r.render(bad_index, pose, f, good); });
   asset::Pose short_pose = pose;
   short_pose.local.pop_back();
-  expect_invalid([&] { r.render(a, short_pose, f, good); }, "pose");
+  test::expect_invalid_argument("pose", [&] { r.render(a, short_pose, f, good); });
   Framing nan_framing = f;
   nan_framing.scale = std::numeric_limits<float>::quiet_NaN();
-  expect_invalid([&] { r.render(a, pose, nan_framing, good); }, "framing");
+  test::expect_invalid_argument("framing", [&] { r.render(a, pose, nan_framing, good); });
   // Nothing above may have broken the renderer.
   EXPECT_EQ(r.render(a, pose, f, good).size(), good.size());
 }
