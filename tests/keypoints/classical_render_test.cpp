@@ -269,13 +269,10 @@ TEST_F(ClassicalOnRenders, BadViewsAreRejectedWithTheProblemNamed) {
   CorrespondenceRequest request;
   for (const Method method : {Method::kAuto, Method::kClassical}) {
     request.method = method;
-    try {
+    SCOPED_TRACE(to_string(method));
+    test::expect_invalid_argument("8 source views but 3 target views", [&] {
       find_correspondences(p.sources, {p.targets.begin(), p.targets.begin() + 3}, p.geometry, request, {});
-      ADD_FAILURE() << "no error for mismatched view counts with method " << to_string(method);
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-      EXPECT_NE(std::string(e.what()).find("8 source views but 3 target views"), std::string::npos) << e.what();
-    }
+    });
   }
 }
 

@@ -8,6 +8,7 @@
 #include "core/error.h"
 #include "keypoints/correspond.h"
 #include "keypoints/features.h"
+#include "support/expect_error.h"
 
 namespace a3d::keypoints {
 namespace {
@@ -195,12 +196,8 @@ TEST(MethodChoice, AutoPrefersSuperAnimalForQuadrupedsThenFeaturesThenClassical)
   r.category = "a horse";
   EXPECT_EQ(choose_method(r, features).method, Method::kFeatures);  // no SuperAnimal loaded
   r.method = Method::kSuperAnimal;
-  try {
-    choose_method(r, features);
-    ADD_FAILURE() << "explicit superanimal without a model must fail";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kFailedPrecondition);
-  }
+  // An explicit SuperAnimal request without a model fails.
+  a3d::test::expect_error(ErrorCode::kFailedPrecondition, "", [&] { choose_method(r, features); });
   r.method = Method::kFeatures;
   EXPECT_THROW(choose_method(r, none), Error);
   r.method = Method::kClassical;

@@ -15,6 +15,7 @@
 #include "keypoints/superanimal.h"
 #include "render/camera.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 
 namespace a3d::keypoints {
 namespace {
@@ -218,12 +219,9 @@ TEST(DinoFeatures, FixtureGivesSixtyBySixtyUnitTokensAndFusesWithItself) {
   const auto f = fused.extract({a}, {cams[0]});
   EXPECT_EQ(f[0].channels, 1536);
   for (int k = 0; k < 768; ++k) EXPECT_NEAR(f[0].data[k], maps[0].data[k] / std::sqrt(2.0f), 1e-5f);
-  try {
+  a3d::test::expect_error(ErrorCode::kNotFound, "missing.pt", [] {
     DinoFeatureExtractor::load((fs::path(A3D_KEYPOINTS_FIXTURE_DIR) / "missing.pt").string());
-    ADD_FAILURE() << "no error for a missing DINOv2 file";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kNotFound);
-  }
+  });
 }
 
 }  // namespace

@@ -7,6 +7,7 @@
 #include "core/error.h"
 #include "diffusion/rsactrl_attention.h"
 #include "random_attn1.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -78,13 +79,10 @@ TEST(RsactrlAttention, WholeCallFormsEqualTheExplicitConstruction) {
     }
   }
   const RandomAttn1 attn1(8, 2);
-  try {
-    rsactrl_self_attention_call(at::randn({2, 10, 8}), attn1.ops(), 2, 3, true,
-                                RewireForm::kStraightforward, 0);
-    FAIL() << "token count 10 accepted for V = 2, L = 3";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-  }
+  // Token count 10 for V = 2, L = 3.
+  a3d::test::expect_invalid_argument("", [&] {
+    rsactrl_self_attention_call(at::randn({2, 10, 8}), attn1.ops(), 2, 3, true, RewireForm::kStraightforward, 0);
+  });
 }
 
 // bf16 q/k/v (the UNet's bf16 precision mode): scores and softmax stay in f32. Logits 1000, 1001,
@@ -215,23 +213,16 @@ TEST(RsactrlAttention, HookChecksFramesAndFollowsTheSchedule) {
   EXPECT_FALSE(schedule.rewires(2, 1));
 
   const SelfAttentionHook hook = make_rsactrl_hook({}, 0);
-  try {  // the whole-call hook has no core to offer
+  // The whole-call hook has no core to offer.
+  a3d::test::expect_error(ErrorCode::kFailedPrecondition, "", [&] {
     const at::Tensor qkv = attn1.ops().query(hidden);
     hook(qkv, qkv, qkv, site);
-    FAIL() << "core call of a whole-call hook accepted";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kFailedPrecondition);
-  }
+  });
   site.num_frames = 3;
   EXPECT_THROW(hook.call(hidden, ops, site), Error);
   site.num_frames = 2 * V;
   site.tokens_per_view = L + 1;
-  try {
-    hook.call(hidden, ops, site);
-    FAIL() << "mismatched tokens_per_view accepted";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-  }
+  a3d::test::expect_invalid_argument("", [&] { hook.call(hidden, ops, site); });  // tokens_per_view mismatch
   RewireSchedule empty;
   empty.step_end = 0;
   EXPECT_THROW(make_rsactrl_hook(empty, 0), Error);

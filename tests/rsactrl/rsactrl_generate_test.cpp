@@ -12,6 +12,7 @@
 #include "diffusion/rsactrl.h"
 #include "diffusion/safetensors.h"
 #include "support/test_support.h"
+#include "support/expect_error.h"
 
 namespace a3d::diffusion {
 namespace {
@@ -191,12 +192,7 @@ TEST_F(RsactrlGenerate, CancellationStopsWithinOneStep) {
       if (events > cancel_at) ++after_cancel;
       if (events == cancel_at) cb.cancel.cancel();
     };
-    try {
-      generate(model, in, options(), cb);
-      FAIL() << "generation was not cancelled";
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kCancelled);
-    }
+    a3d::test::expect_error(ErrorCode::kCancelled, "", [&] { generate(model, in, options(), cb); });
     EXPECT_EQ(events, cancel_at);
     EXPECT_EQ(after_cancel, 0);
   }
@@ -244,13 +240,7 @@ TEST_F(RsactrlGenerate, BadInputsAreRejected) {
   EXPECT_THROW(generate(model, in, o), Error);
   RsactrlInputs bad = in;
   bad.cameras = in.cameras.narrow(0, 0, 1);
-  try {
-    generate(model, bad, options());
-    FAIL();
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument);
-    EXPECT_NE(std::string(e.what()).find("cameras"), std::string::npos);
-  }
+  a3d::test::expect_invalid_argument("cameras", [&] { generate(model, bad, options()); });
   bad = in;
   bad.target_context = at::zeros({1, 77, 3});
   EXPECT_THROW(generate(model, bad, options()), Error);

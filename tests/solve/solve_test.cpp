@@ -461,14 +461,11 @@ TEST(SolveControl, ReportsProgressAndStopsWhenCancelled) {
   EXPECT_GE(events, r.iterations);
 
   CancellationToken token;
-  try {
+  a3d::test::expect_error(ErrorCode::kCancelled, "", [&] {
     solve_pose(in, {}, token, [&](const ProgressEvent& e) {
       if (e.step >= 1) token.cancel();
     });
-    ADD_FAILURE() << "the cancelled solve returned";
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), ErrorCode::kCancelled) << e.what();
-  }
+  });
 }
 
 TEST(SolveResultShape, PoseRotationsAndStatsAreConsistent) {

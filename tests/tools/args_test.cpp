@@ -3,6 +3,7 @@
 
 #include "args.h"
 #include "core/error.h"
+#include "support/expect_error.h"
 
 namespace a3d::tools {
 namespace {
@@ -35,13 +36,8 @@ TEST(ParseClipAt, AcceptsClipAtSecondsAndABareClipWhenAllowed) {
 
 TEST(ParseClipAt, RejectsMalformedValuesNamingTheOption) {
   for (const char* bad : {"walk", "walk@", "@1.0", "walk@soon", "walk@1.0s", "walk@nan", "walk@inf", ""}) {
-    try {
-      parse_clip_at("target-clip", bad, true);
-      ADD_FAILURE() << "accepted '" << bad << "'";
-    } catch (const Error& e) {
-      EXPECT_EQ(e.code(), ErrorCode::kInvalidArgument) << bad;
-      EXPECT_NE(std::string(e.what()).find("--target-clip"), std::string::npos) << e.what();
-    }
+    SCOPED_TRACE(bad);
+    a3d::test::expect_invalid_argument("--target-clip", [&] { parse_clip_at("target-clip", bad, true); });
   }
   EXPECT_THROW(parse_clip_at("pose", "", false), Error);
 }
