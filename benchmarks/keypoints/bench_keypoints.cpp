@@ -118,6 +118,19 @@ std::string per_view_cells(const test::RenderPair& p, const std::vector<keypoint
   return cells;
 }
 
+// Per view " matches:ratio>matches:ratio", two results of the same views side by side.
+std::string before_after_cells(const test::RenderPair& p, const std::vector<keypoints::ViewCorrespondences>& before,
+                               const std::vector<keypoints::ViewCorrespondences>& after) {
+  std::string cells;
+  for (size_t v = 0; v < std::min(before.size(), after.size()); ++v) {
+    const test::InlierCount b = test::count_inliers(p, {before[v]}), a = test::count_inliers(p, {after[v]});
+    char cell[64];
+    std::snprintf(cell, sizeof cell, " %zu:%.2f>%zu:%.2f", b.matches, b.ratio(), a.matches, a.ratio());
+    cells += cell;
+  }
+  return cells;
+}
+
 // The per-view target: at least 50 matches and 80 % of them within 3 px.
 void report_per_view(benchmark::State& state, const test::RenderPair& p,
                      const std::vector<keypoints::ViewCorrespondences>& views) {
@@ -249,14 +262,7 @@ void BM_TextureTwins(benchmark::State& state) {
   report_per_view(state, p, after);
   state.counters["moved"] = double(moved);
   state.counters["with_twin_fraction"] = matches ? double(twinned) / double(matches) : 0.0;
-  std::string cells;
-  for (size_t v = 0; v < after.size(); ++v) {
-    const test::InlierCount b = test::count_inliers(p, {before[v]}), a = test::count_inliers(p, {after[v]});
-    char cell[64];
-    std::snprintf(cell, sizeof cell, " %zu:%.2f>%zu:%.2f", b.matches, b.ratio(), a.matches, a.ratio());
-    cells += cell;
-  }
-  state.SetLabel(std::string(kPairs[state.range(0)].label) + ":" + cells);
+  state.SetLabel(std::string(kPairs[state.range(0)].label) + ":" + before_after_cells(p, before, after));
 }
 BENCHMARK(BM_TextureTwins)
     ->DenseRange(0, std::size(kPairs) - 1, 1)
@@ -398,14 +404,7 @@ void BM_PoseGuided(benchmark::State& state) {
   state.counters["mpjpe_resolve_unmatched"] = pipeline::pose_error(p.asset, same_again.pose, p.target_pose).mpjpe_percent;
   state.counters["prediction_err_median_px"] = quantile(0.5);
   state.counters["prediction_err_p90_px"] = quantile(0.9);
-  std::string cells;
-  for (size_t v = 0; v < before.size(); ++v) {
-    const test::InlierCount b = test::count_inliers(p, {before[v]}), a = test::count_inliers(p, {after[v]});
-    char cell[64];
-    std::snprintf(cell, sizeof cell, " %zu:%.2f>%zu:%.2f", b.matches, b.ratio(), a.matches, a.ratio());
-    cells += cell;
-  }
-  state.SetLabel(std::string(kPairs[state.range(0)].label) + ":" + cells);
+  state.SetLabel(std::string(kPairs[state.range(0)].label) + ":" + before_after_cells(p, before, after));
 }
 BENCHMARK(BM_PoseGuided)
     ->ArgsProduct({benchmark::CreateDenseRange(0, std::size(kPairs) - 1, 1), {0}, {0}, {-1}, {-1}, {0, 1, 2, 3, 4, 5}})
