@@ -62,10 +62,7 @@ class KeypointsStage final : public Stage {
         resident_->renderer->render(*loaded, rest, framing, cameras);
     context.progress(clock.event(0, total, "render", fmt::format("{} source views", total)));
 
-    keypoints::SourceGeometry geometry;
-    for (const Eigen::Vector3f& p : asset::posed_vertices(*loaded, rest))
-      geometry.vertices.push_back(framing.apply(p));
-    geometry.indices = loaded->mesh.indices;
+    const keypoints::SourceGeometry geometry = keypoints::source_geometry(*loaded, rest, framing);
     keypoints::CorrespondenceRequest correspondence = correspondence_request(r);
     correspondence.asset_is_quadruped = keypoints::is_quadruped(*loaded, r.category());
     context.token().throw_if_cancelled("keypoints");

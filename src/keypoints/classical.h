@@ -47,7 +47,7 @@ struct ClassicalOptions {
   FlowSeedOptions flow;
   // Matches that found the right texel on the wrong one of two surfaces sharing it (mirrored or
   // repeated parts) are re-anchored on the twin that explains them (texture_twins.h). Needs the
-  // geometry's texture mapping (attach_texture); without it nothing changes.
+  // geometry's texture mapping (source_geometry fills it); without it nothing changes.
   TwinResolutionOptions twins;
   LiftOptions lift;
 };

@@ -1,5 +1,6 @@
 #include "keypoints/correspondence.h"
 
+#include "asset/pose.h"
 #include "core/error.h"
 
 namespace a3d::keypoints {
@@ -33,6 +34,30 @@ std::vector<SourceView> source_views(const std::vector<render::ViewImages>& rend
   std::vector<SourceView> out;
   for (size_t v = 0; v < renders.size(); ++v) out.push_back(source_view(renders[v], cameras[v]));
   return out;
+}
+
+SourceGeometry source_geometry(const asset::Asset& asset, const asset::Pose& pose, const render::Framing& framing) {
+  SourceGeometry g;
+  for (const Eigen::Vector3f& p : asset::posed_vertices(asset, pose)) g.vertices.push_back(framing.apply(p));
+  g.indices = asset.mesh.indices;
+  const asset::SkinnedMesh& mesh = asset.mesh;
+  if (mesh.uv0.size() != mesh.positions.size()) return g;
+  std::vector<int> texture(mesh.triangle_count(), -1);
+  bool any = false;
+  for (const auto& sub : mesh.submeshes) {
+    if (sub.material < 0 || sub.material >= static_cast<int>(asset.materials.size())) continue;
+    const asset::Material& m = asset.materials[sub.material];
+    if (m.base_color_texture < 0 || m.base_color_uv_set != 0) continue;
+    for (uint32_t i = sub.first_index; i + 2 < sub.first_index + sub.index_count && i / 3 < texture.size(); i += 3) {
+      texture[i / 3] = m.base_color_texture;
+      any = true;
+    }
+  }
+  if (any) {
+    g.texcoords = mesh.uv0;
+    g.triangle_texture = std::move(texture);
+  }
+  return g;
 }
 
 std::string_view to_string(Method method) {

@@ -45,12 +45,16 @@ struct SourceGeometry {
   std::vector<Eigen::Vector3f> vertices;
   std::vector<uint32_t> indices;  // 3 per triangle, indexed like SurfacePoint::triangle
   // Where each triangle samples its colour texture, so that surfaces sharing texture can be told
-  // apart (texture_twins.h): texture coordinates per vertex and, per triangle, the texture image
-  // (−1 = untextured). Both empty when nothing is textured; fill them with attach_texture().
+  // apart (texture_twins.h): texture coordinates per vertex (TEXCOORD_0) and, per triangle, the
+  // base-colour texture it samples through them (−1 = untextured). Both empty when nothing is.
   std::vector<Eigen::Vector2f> texcoords;
   std::vector<int> triangle_texture;
   bool empty() const { return vertices.empty() || indices.empty(); }
 };
+
+// The geometry of `asset` skinned to `pose`, in the cameras' space (`framing` applied), with its
+// colour-texture mapping: what the source views were rendered from when `pose` is the rest pose.
+SourceGeometry source_geometry(const asset::Asset& asset, const asset::Pose& pose, const render::Framing& framing);
 
 // One target image (generated, photographed or rendered) seen through the same camera as the
 // source view of the same index, at the same size.

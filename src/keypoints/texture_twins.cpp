@@ -24,27 +24,6 @@ float texture_area2(const SourceGeometry& g, uint32_t t) {
 
 }  // namespace
 
-void attach_texture(const asset::Asset& asset, SourceGeometry* geometry) {
-  geometry->texcoords.clear();
-  geometry->triangle_texture.clear();
-  const asset::SkinnedMesh& mesh = asset.mesh;
-  if (mesh.uv0.size() != mesh.positions.size()) return;
-  std::vector<int> texture(mesh.triangle_count(), -1);
-  bool any = false;
-  for (const auto& sub : mesh.submeshes) {
-    if (sub.material < 0 || sub.material >= static_cast<int>(asset.materials.size())) continue;
-    const asset::Material& m = asset.materials[sub.material];
-    if (m.base_color_texture < 0 || m.base_color_uv_set != 0) continue;
-    for (uint32_t i = sub.first_index; i + 2 < sub.first_index + sub.index_count && i / 3 < texture.size(); i += 3) {
-      texture[i / 3] = m.base_color_texture;
-      any = true;
-    }
-  }
-  if (!any) return;
-  geometry->texcoords = mesh.uv0;
-  geometry->triangle_texture = std::move(texture);
-}
-
 TextureTwins::TextureTwins(const SourceGeometry& geometry, float min_separation)
     : geometry_(geometry), min_separation_(min_separation) {
   if (!(min_separation > 0)) invalid_argument("texture twins: min separation {} must be > 0", min_separation);

@@ -17,11 +17,6 @@
 
 namespace a3d::keypoints {
 
-// Copies the asset's colour-texture mapping into `geometry` (SourceGeometry::texcoords and
-// triangle_texture): TEXCOORD_0 of the triangles whose material samples a base-colour texture
-// through it. Leaves both empty when no triangle does.
-void attach_texture(const asset::Asset& asset, SourceGeometry* geometry);
-
 class TextureTwins {
  public:
   // Indexes the textured triangles of `geometry` (which must outlive the index) in texture space.

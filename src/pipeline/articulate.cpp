@@ -13,7 +13,6 @@
 #include "keypoints/lifting.h"
 #include "keypoints/guided_matching.h"
 #include "keypoints/masks.h"
-#include "keypoints/texture_twins.h"
 #include "core/error.h"
 #include "pipeline/contact_sheet.h"
 #include "pipeline/job.h"
@@ -129,15 +128,6 @@ TailStages add_tail(JobPlan& plan, double weight) {
   return t;
 }
 
-keypoints::SourceGeometry framed_geometry(const asset::Asset& asset, const asset::Pose& pose,
-                                          const render::Framing& framing) {
-  keypoints::SourceGeometry g;
-  for (const auto& p : asset::posed_vertices(asset, pose)) g.vertices.push_back(framing.apply(p));
-  g.indices = asset.mesh.indices;
-  keypoints::attach_texture(asset, &g);
-  return g;
-}
-
 void validate_job(const asset::Asset& asset, const ArticulateOptions& o) {
   if (o.views < 1 || o.views > o.max_views)
     invalid_argument("views {} outside 1..{}", o.views, o.max_views);
@@ -223,7 +213,7 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
   run_stage("save", result.timings, [&] {
     result.glb = asset::save_posed_glb(asset, result.pose, options.save);
     result.posed_renders = renderer.render(asset, result.pose, result.framing, result.cameras, options.render);
-    const keypoints::SourceGeometry posed = framed_geometry(asset, result.pose, result.framing);
+    const keypoints::SourceGeometry posed = keypoints::source_geometry(asset, result.pose, result.framing);
     std::vector<std::vector<Eigen::Vector2f>> reprojected;
     for (const auto& view : result.correspondences.views) {
       auto& row = reprojected.emplace_back();
@@ -321,7 +311,7 @@ std::vector<keypoints::DensePrediction> predict_source_pixels(render::Renderer& 
     seen_from.push_back(v < solved.view_root_rotations.size() ? rotated_camera(cameras[v], solved.view_root_rotations[v])
                                                                : cameras[v]);
   const auto posed_renders = renderer.render(asset, solved.pose, framing, seen_from, render_options);
-  const keypoints::SourceGeometry posed = framed_geometry(asset, solved.pose, framing);
+  const keypoints::SourceGeometry posed = keypoints::source_geometry(asset, solved.pose, framing);
   std::vector<keypoints::DensePrediction> out;
   for (size_t v = 0; v < sources.size(); ++v) {
     const keypoints::SourceView& source = sources[v];
@@ -439,7 +429,7 @@ ArticulateResult articulate_to_targets(render::Renderer& renderer, const asset::
     });
     cancel.throw_if_cancelled("articulate");
     const auto sources = keypoints::source_views(result.source_renders, result.cameras);
-    pose_to_targets(renderer, asset, sources, framed_geometry(asset, rest, result.framing), targets, options,
+    pose_to_targets(renderer, asset, sources, keypoints::source_geometry(asset, rest, result.framing), targets, options,
                     models, cancel, plan, tail, result);
   } catch (const Error& e) {
     spdlog::warn("articulate: job failed: {}", e.what());

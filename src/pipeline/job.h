@@ -85,10 +85,6 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
                      const CancellationToken& cancel, const JobPlan& plan, const TailStages& stages,
                      ArticulateResult& result);
 
-// Rest-pose geometry in the cameras' space (what lifting refines against).
-keypoints::SourceGeometry framed_geometry(const asset::Asset& asset, const asset::Pose& pose,
-                                          const render::Framing& framing);
-
 // Job-level checks shared by both modes (views, image size, triangles).
 void validate_job(const asset::Asset& asset, const ArticulateOptions& options);
 

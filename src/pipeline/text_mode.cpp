@@ -291,7 +291,7 @@ std::shared_ptr<const PreparedSource> prepare_source(render::Renderer& renderer,
     return renderer.render(asset, rest, s->framing, s->cameras, o.render);
   });
   s->source_views = keypoints::source_views(s->renders, s->cameras);
-  s->geometry = framed_geometry(asset, rest, s->framing);
+  s->geometry = keypoints::source_geometry(asset, rest, s->framing);
   cancel.throw_if_cancelled("articulate");
 
   plan.report(stages.encode, 0, "encoding the source views and prompts");

@@ -5,20 +5,8 @@
 #include "asset/animation.h"
 #include "core/error.h"
 #include "keypoints/lifting.h"
-#include "keypoints/texture_twins.h"
 
 namespace a3d::test {
-namespace {
-
-std::vector<Eigen::Vector3f> framed(const std::vector<Eigen::Vector3f>& vertices, const render::Framing& f) {
-  std::vector<Eigen::Vector3f> out;
-  out.reserve(vertices.size());
-  for (const auto& v : vertices) out.push_back(f.apply(v));
-  return out;
-}
-
-}  // namespace
-
 RenderPair make_render_pair(render::Renderer& renderer, asset::Asset asset, const std::string& clip_name,
                             float time, int views, int size) {
   RenderPair p;
@@ -35,10 +23,8 @@ RenderPair make_render_pair(render::Renderer& renderer, asset::Asset asset, cons
   p.target_renders = renderer.render(p.asset, p.target_pose, p.framing, p.cameras);
   p.sources = keypoints::source_views(p.source_renders, p.cameras);
   for (const auto& r : p.target_renders) p.targets.push_back({r.color, r.mask});
-  p.geometry.vertices = framed(rest_vertices, p.framing);
-  p.geometry.indices = p.asset.mesh.indices;
-  keypoints::attach_texture(p.asset, &p.geometry);
-  p.target_vertices = framed(asset::posed_vertices(p.asset, p.target_pose), p.framing);
+  p.geometry = keypoints::source_geometry(p.asset, rest, p.framing);
+  p.target_vertices = keypoints::source_geometry(p.asset, p.target_pose, p.framing).vertices;
   return p;
 }
 

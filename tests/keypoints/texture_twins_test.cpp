@@ -6,6 +6,7 @@
 
 #include <cmath>
 
+#include "asset/pose.h"
 #include "asset/sample.h"
 #include "core/error.h"
 #include "keypoints/lifting.h"
@@ -161,22 +162,23 @@ TEST(TextureTwins, BadInputIsRejectedWithTheProblemNamed) {
   }
 }
 
-TEST(AttachTexture, CopiesTheMappingOfTexturedMaterialsOnly) {
+TEST(SourceGeometry, CarriesTheColourTextureMappingOfTexturedMaterialsOnly) {
   asset::Asset a = asset::make_sample_asset();
-  SourceGeometry g;
-  g.vertices = a.mesh.positions;
-  g.indices = a.mesh.indices;
-  attach_texture(a, &g);
+  const asset::Pose rest = asset::rest_pose(a.tree);
+  const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, rest)));
+  const SourceGeometry g = source_geometry(a, rest, framing);
+  ASSERT_EQ(g.vertices.size(), a.mesh.positions.size());
+  EXPECT_EQ(g.indices, a.mesh.indices);
+  EXPECT_LT((g.vertices[0] - framing.apply(a.mesh.positions[0])).norm(), 1e-4f);  // the rest pose, framed
   // The sample's one material samples its procedural texture: every triangle is textured.
-  ASSERT_EQ(g.texcoords.size(), g.vertices.size());
-  ASSERT_EQ(g.triangle_texture.size(), g.indices.size() / 3);
-  for (int t : g.triangle_texture) ASSERT_EQ(t, 0);
   EXPECT_EQ(g.texcoords, a.mesh.uv0);
-  // Without a texture image nothing is attached, whatever the coordinates.
+  EXPECT_EQ(g.triangle_texture, std::vector<int>(a.mesh.triangle_count(), 0));
+  // Without a texture image no mapping is attached, whatever the coordinates.
   for (auto& m : a.materials) m.base_color_texture = -1;
-  attach_texture(a, &g);
-  EXPECT_TRUE(g.texcoords.empty());
-  EXPECT_TRUE(g.triangle_texture.empty());
+  const SourceGeometry flat = source_geometry(a, rest, framing);
+  EXPECT_EQ(flat.vertices.size(), g.vertices.size());
+  EXPECT_TRUE(flat.texcoords.empty());
+  EXPECT_TRUE(flat.triangle_texture.empty());
 }
 
 }  // namespace

@@ -10,23 +10,10 @@
 #include "asset/sample.h"
 #include "core/error.h"
 #include "pipeline/articulate.h"
-#include "pipeline/job.h"
 #include "support/expect_error.h"
 
 namespace a3d::pipeline {
 namespace {
-
-// The job's rest geometry carries the colour-texture mapping, so the classical matcher can tell
-// surfaces that share texture apart (keypoints/texture_twins.h).
-TEST(FramedGeometry, CarriesTheColourTextureMapping) {
-  const asset::Asset a = asset::make_sample_asset();
-  const asset::Pose rest = asset::rest_pose(a.tree);
-  const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, rest)));
-  const keypoints::SourceGeometry g = detail::framed_geometry(a, rest, framing);
-  ASSERT_EQ(g.vertices.size(), a.mesh.positions.size());
-  EXPECT_EQ(g.texcoords, a.mesh.uv0);
-  EXPECT_EQ(g.triangle_texture, std::vector<int>(a.mesh.triangle_count(), 0));
-}
 
 class PipelineTest : public ::testing::Test {
  protected:
