@@ -483,8 +483,11 @@ void JobManager::drain(std::chrono::milliseconds grace) {
     }
     update_gauges_locked();
   }
-  spdlog::warn("draining: {} queued jobs interrupted, waiting up to {} ms for {} running",
-               queued.size(), grace.count(), running());
+  // A warning only when the drain costs work: an idle server's stop is routine.
+  const int running_now = running();
+  spdlog::log(queued.empty() && running_now == 0 ? spdlog::level::info : spdlog::level::warn,
+              "draining: {} queued jobs interrupted, waiting up to {} ms for {} running", queued.size(),
+              grace.count(), running_now);
   for (auto& job : queued) {
     const pb::JobError error =
         make_error(ErrorCode::kUnavailable, "the server was draining before the job started");
