@@ -254,7 +254,7 @@ void BM_TextureTwins(benchmark::State& state) {
     state.PauseTiming();
     twinned = 0;
     for (const auto& v : before)
-      for (const auto& c : v.pairs) twinned += !twins.twins_of(c.surface).empty();
+      for (const auto& c : v.pairs) twinned += !twins.twins_of(c.surface).points.empty();
     state.ResumeTiming();
   }
   size_t matches = 0;

@@ -52,19 +52,34 @@ TextureTwins::TextureTwins(const SourceGeometry& geometry, float min_separation)
   }
   textured_triangles_ = textured.size();
   if (textured.empty()) return;
-  // About one triangle per cell on an evenly filled atlas.
-  cells_ = std::clamp(static_cast<int>(std::sqrt(static_cast<double>(textured.size()))), 1, 1024);
-  origin_ = lo;
-  cell_size_ = std::max((hi - lo).maxCoeff() / static_cast<float>(cells_), 1e-9f);
-  cell_triangles_.assign(static_cast<size_t>(cells_) * cells_, {});
+  // About one triangle per cell on an evenly filled atlas; coarser where triangles span much of
+  // it (a tiled texture: every quad on the whole atlas), so the index stays within a few entries
+  // per triangle instead of growing with the square of the triangle count.
+  std::vector<Eigen::Vector4f> boxes;  // texture-space bounds per textured triangle: lo x, lo y, hi x, hi y
+  boxes.reserve(textured.size());
   for (uint32_t t : textured) {
     Eigen::Vector2f a(INFINITY, INFINITY), b(-INFINITY, -INFINITY);
     for (int k = 0; k < 3; ++k) {
       a = a.cwiseMin(geometry.texcoords[geometry.indices[3 * t + k]]);
       b = b.cwiseMax(geometry.texcoords[geometry.indices[3 * t + k]]);
     }
-    for (int y = cell_of(a.y(), 1); y <= cell_of(b.y(), 1); ++y)
-      for (int x = cell_of(a.x(), 0); x <= cell_of(b.x(), 0); ++x) cell_triangles_[y * cells_ + x].push_back(t);
+    boxes.emplace_back(a.x(), a.y(), b.x(), b.y());
+  }
+  origin_ = lo;
+  constexpr double kMaxEntriesPerTriangle = 8;
+  for (cells_ = std::clamp(static_cast<int>(std::sqrt(static_cast<double>(textured.size()))), 1, 1024);;
+       cells_ /= 2) {
+    cell_size_ = std::max((hi - lo).maxCoeff() / static_cast<float>(cells_), 1e-9f);
+    double entries = 0;
+    for (const Eigen::Vector4f& box : boxes)
+      entries += double(cell_of(box[2], 0) - cell_of(box[0], 0) + 1) * double(cell_of(box[3], 1) - cell_of(box[1], 1) + 1);
+    if (cells_ == 1 || entries <= kMaxEntriesPerTriangle * static_cast<double>(boxes.size())) break;
+  }
+  cell_triangles_.assign(static_cast<size_t>(cells_) * cells_, {});
+  for (size_t i = 0; i < textured.size(); ++i) {
+    const Eigen::Vector4f& box = boxes[i];
+    for (int y = cell_of(box[1], 1); y <= cell_of(box[3], 1); ++y)
+      for (int x = cell_of(box[0], 0); x <= cell_of(box[2], 0); ++x) cell_triangles_[y * cells_ + x].push_back(textured[i]);
   }
 }
 
@@ -72,8 +87,8 @@ int TextureTwins::cell_of(float value, int axis) const {
   return std::clamp(static_cast<int>(std::floor((value - origin_[axis]) / cell_size_)), 0, cells_ - 1);
 }
 
-std::vector<asset::SurfacePoint> TextureTwins::twins_of(const asset::SurfacePoint& point) const {
-  std::vector<asset::SurfacePoint> out;
+TextureTwins::Twins TextureTwins::twins_of(const asset::SurfacePoint& point) const {
+  Twins out;
   const size_t triangles = geometry_.indices.size() / 3;
   if (empty() || point.triangle >= triangles || geometry_.triangle_texture[point.triangle] < 0) return out;
   const int texture = geometry_.triangle_texture[point.triangle];
@@ -95,8 +110,9 @@ std::vector<asset::SurfacePoint> TextureTwins::twins_of(const asset::SurfacePoin
       return (p - there).norm() < min_separation_;
     });
     if (same_place) continue;
+    if (out.points.size() == kMaxTwins) return {{}, true};
     places.push_back(there);
-    out.push_back(twin);
+    out.points.push_back(twin);
   }
   return out;
 }
@@ -111,7 +127,7 @@ size_t resolve_texture_twins(std::vector<Correspondence>& pairs, const render::C
   for (Correspondence& c : pairs) {
     const float own = (camera.project(surface_position(geometry, c.surface)) - c.target_px).norm();
     float best = own;
-    for (const asset::SurfacePoint& twin : twins.twins_of(c.surface)) {
+    for (const asset::SurfacePoint& twin : twins.twins_of(c.surface).points) {
       const Eigen::Vector2f at = camera.project(surface_position(geometry, twin));
       const float d = (at - c.target_px).norm();
       if (d < best && d <= o.nearer_ratio * own) {

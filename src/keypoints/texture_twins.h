@@ -29,8 +29,16 @@ class TextureTwins {
   // True when nothing is textured: no point has a twin.
   bool empty() const { return textured_triangles_ == 0; }
 
-  // The other places of the surface that show the same texel as `point`, one surface point each.
-  std::vector<asset::SurfacePoint> twins_of(const asset::SurfacePoint& point) const;
+  // A texel found in more places than this belongs to a tiling (a repeating texture), where the
+  // least motion decides nothing reliably: such points are reported as tiled, not listed.
+  static constexpr size_t kMaxTwins = 8;
+
+  struct Twins {
+    std::vector<asset::SurfacePoint> points;  // the other places that show the texel, one point each
+    bool tiled = false;                       // more than kMaxTwins places: `points` is empty
+  };
+  // The other places of the surface that show the same texel as `point`.
+  Twins twins_of(const asset::SurfacePoint& point) const;
 
  private:
   const SourceGeometry& geometry_;
@@ -57,7 +65,7 @@ struct TwinResolutionOptions {
 
 // Re-anchors each correspondence of one view on the twin of its surface point whose rest-pose
 // projection through `camera` (the view's camera; the target is seen through the same one) is
-// clearly nearer its target point. Updates `surface` and the diagnostic `source_px`; the target
+// clearly nearer its target point; points of a tiling stay. Updates `surface` and the diagnostic `source_px`; the target
 // point and confidence stay. Returns how many moved.
 size_t resolve_texture_twins(std::vector<Correspondence>& pairs, const render::Camera& camera,
                              const SourceGeometry& geometry, const TextureTwins& twins,

@@ -51,7 +51,7 @@ TEST(TextureTwins, FindsTheMirroredPlaceAndNothingElse) {
   const TextureTwins twins(g);
   ASSERT_FALSE(twins.empty());
   const asset::SurfacePoint left{0, 0.25f, 0.25f};  // on quad 0
-  const auto found = twins.twins_of(left);
+  const auto found = twins.twins_of(left).points;
   ASSERT_EQ(found.size(), 1u);
   EXPECT_GE(found[0].triangle, 2u);
   EXPECT_LE(found[0].triangle, 3u);
@@ -59,12 +59,13 @@ TEST(TextureTwins, FindsTheMirroredPlaceAndNothingElse) {
   EXPECT_NEAR(there.x(), -here.x(), 1e-5f);  // the mirror image, not the other texture's quad
   EXPECT_NEAR(there.y(), here.y(), 1e-5f);
   // And back again.
-  const auto back = twins.twins_of(found[0]);
+  const auto back = twins.twins_of(found[0]).points;
   ASSERT_EQ(back.size(), 1u);
   EXPECT_LT((surface_position(g, back[0]) - here).norm(), 1e-5f);
   // Texture 1 shares the coordinates but not the image; the flat-colour quad has no texel.
-  EXPECT_TRUE(twins.twins_of({4, 0.3f, 0.3f}).empty());
-  EXPECT_TRUE(twins.twins_of({6, 0.3f, 0.3f}).empty());
+  EXPECT_TRUE(twins.twins_of({4, 0.3f, 0.3f}).points.empty());
+  EXPECT_TRUE(twins.twins_of({6, 0.3f, 0.3f}).points.empty());
+  EXPECT_FALSE(twins.twins_of(left).tiled);
 }
 
 TEST(TextureTwins, PointsOnAUvSeamAreOnePlaceNotTwins) {
@@ -72,7 +73,7 @@ TEST(TextureTwins, PointsOnAUvSeamAreOnePlaceNotTwins) {
   // same place on the surface; only the mirrored quad's point is a twin.
   const SourceGeometry g = crafted_geometry();
   const TextureTwins twins(g);
-  const auto found = twins.twins_of({0, 0.5f, 0.5f});  // on the diagonal of quad 0
+  const auto found = twins.twins_of({0, 0.5f, 0.5f}).points;  // on the diagonal of quad 0
   ASSERT_EQ(found.size(), 1u);
   EXPECT_GT(surface_position(g, found[0]).x(), 0.0f);
 }
@@ -83,7 +84,7 @@ TEST(TextureTwins, WithoutTextureThereIsNothingToResolve) {
   g.triangle_texture.clear();
   const TextureTwins twins(g);
   EXPECT_TRUE(twins.empty());
-  EXPECT_TRUE(twins.twins_of({0, 0.25f, 0.25f}).empty());
+  EXPECT_TRUE(twins.twins_of({0, 0.25f, 0.25f}).points.empty());
   std::vector<Correspondence> pairs(1);
   pairs[0].surface = {0, 0.25f, 0.25f};
   EXPECT_EQ(resolve_texture_twins(pairs, front_camera(), g, twins), 0u);
@@ -96,7 +97,7 @@ class TwinResolution : public ::testing::Test {
   render::Camera camera = front_camera();
   asset::SurfacePoint left{0, 0.25f, 0.25f};
   Eigen::Vector2f left_px = camera.project(surface_position(g, left));
-  Eigen::Vector2f right_px = camera.project(surface_position(g, twins.twins_of(left).at(0)));
+  Eigen::Vector2f right_px = camera.project(surface_position(g, twins.twins_of(left).points.at(0)));
 
   Correspondence match_at(const Eigen::Vector2f& target_px) const {
     Correspondence c;
@@ -139,6 +140,36 @@ TEST_F(TwinResolution, SwitchedOffNothingMoves) {
   off.enabled = false;
   EXPECT_EQ(resolve_texture_twins(pairs, camera, g, twins, off), 0u);
   EXPECT_EQ(pairs[0].surface.triangle, left.triangle);
+}
+
+// A tiled texture: 10 000 quads in a row, each on the whole atlas. The index stays small (every
+// triangle spans every cell of a fine grid, which would be 20 000 × 141² entries), a point's
+// texel is reported as a tiling rather than listed, and resolution leaves the match alone.
+TEST(TextureTwins, ATilingIsReportedAndLeftAlone) {
+  SourceGeometry g;
+  constexpr int kQuads = 10000;
+  for (int q = 0; q < kQuads; ++q) {
+    const uint32_t base = static_cast<uint32_t>(g.vertices.size());
+    const float x = -0.5f + q * (1.0f / kQuads);
+    const Eigen::Vector2f uv[4] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+    for (int k = 0; k < 4; ++k) {
+      g.vertices.emplace_back(x + uv[k].x() * 0.8f / kQuads, -0.2f + 0.4f * uv[k].y(), 0.0f);
+      g.texcoords.push_back(uv[k]);
+    }
+    for (uint32_t i : {0u, 1u, 2u, 0u, 2u, 3u}) g.indices.push_back(base + i);
+    g.triangle_texture.insert(g.triangle_texture.end(), {0, 0});
+  }
+  const TextureTwins twins(g, 1e-5f);
+  const auto found = twins.twins_of({0, 0.25f, 0.25f});
+  EXPECT_TRUE(found.tiled);
+  EXPECT_TRUE(found.points.empty());
+  Correspondence c;
+  c.surface = {0, 0.25f, 0.25f};
+  const render::Camera camera = front_camera();
+  c.target_px = camera.project(surface_position(g, {2 * (kQuads - 1), 0.25f, 0.25f}));  // the last quad's texel
+  std::vector<Correspondence> pairs{c};
+  EXPECT_EQ(resolve_texture_twins(pairs, camera, g, twins), 0u);
+  EXPECT_EQ(pairs[0].surface.triangle, 0u);
 }
 
 TEST(TextureTwins, BadInputIsRejectedWithTheProblemNamed) {
