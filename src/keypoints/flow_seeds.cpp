@@ -66,11 +66,8 @@ std::vector<Correspondence> flow_seeds(const SourceView& source, const cv::Mat& 
 
   // The texture floors are off by default; their image measures are made only when one is set.
   std::optional<TextureMeasure> texture;
-  if (o.min_patch_contrast > 0.0f || o.min_corner_gradient > 0.0f) {
-    cv::Mat source_grey;
-    to_gray(source.colour).convertTo(source_grey, CV_32F);
-    texture.emplace(source_grey, r);
-  }
+  if (o.min_patch_contrast > 0.0f || o.min_corner_gradient > 0.0f)
+    texture.emplace(TextureMeasure::of_colour(source.colour, r));
   // A seed's whole patch must be on the surface, like a guided-matching candidate: near the
   // silhouette the flow follows the outline, not the surface.
   const cv::Mat on_surface = patches_on_surface(ids, r);

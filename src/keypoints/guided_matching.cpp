@@ -39,6 +39,14 @@ PatchCorrelationOptions correlation_options(const GuidedMatchingOptions& o) {
 
 }  // namespace
 
+cv::Mat matched_pixels(const std::vector<Correspondence>& matches, cv::Size size, int radius) {
+  cv::Mat matched(size, CV_8UC1, cv::Scalar(0));
+  for (const Correspondence& c : matches)
+    cv::circle(matched, cv::Point(static_cast<int>(c.source_px.x()), static_cast<int>(c.source_px.y())), radius,
+               cv::Scalar(255), cv::FILLED);
+  return matched;
+}
+
 Eigen::Vector3f neighbourhood_of(const Correspondence& c, const SourceGeometry& geometry) {
   return geometry.empty() ? Eigen::Vector3f(c.source_px.x(), c.source_px.y(), 0.0f)
                           : surface_position(geometry, c.surface);
@@ -77,22 +85,16 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
   const int step = std::max(1, static_cast<int>(std::lround(o.grid_step_px * scale)));
   const float reach = o.max_reach_px * scale;
 
-  cv::Mat source_grey;
-  to_gray(source.colour).convertTo(source_grey, CV_32F);
-  const TextureMeasure texture(source_grey, r);
+  const TextureMeasure texture = TextureMeasure::of_colour(source.colour, r);
   PatchCorrelator correlator(source, target_image, correlation_options(o));
   Rejections why;
   // A candidate's whole patch must be on the surface.
   const cv::Mat on_surface = patches_on_surface(ids, r);
   // Pixels already matched are not candidates again.
-  cv::Mat matched(height, width, CV_8UC1, cv::Scalar(0));
-  for (const Correspondence& c : verified)
-    cv::circle(matched, cv::Point(static_cast<int>(c.source_px.x()), static_cast<int>(c.source_px.y())),
-               std::max(1, step / 2), cv::Scalar(255), cv::FILLED);
+  const cv::Mat matched = matched_pixels(verified, ids.size(), std::max(1, step / 2));
 
   const std::vector<MatchForVerification> basis = for_verification(verified, geometry);
 
-  const int margin = correlator.margin();
   for (int y = step / 2; y < height; y += step) {
     for (int x = step / 2; x < width; x += step) {
       if (!on_surface.at<uint8_t>(y, x) || matched.at<uint8_t>(y, x)) continue;
@@ -130,8 +132,7 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
         continue;
       }
       const Eigen::Vector2f s = lifted->source_px, predicted = apply(*affine, s);
-      if (predicted.x() < margin || predicted.y() < margin || predicted.x() > width - margin ||
-          predicted.y() > height - margin ||
+      if (!correlator.fits(predicted) ||
           !target_mask.at<uint8_t>(static_cast<int>(predicted.y()), static_cast<int>(predicted.x()))) {
         ++why.outside;
         continue;

@@ -43,6 +43,10 @@ std::vector<Correspondence> guided_matches(const SourceView& source, const cv::M
                                            const LocalConsistencyOptions& local = {},
                                            const LiftOptions& lift = {});
 
+// The source pixels already matched, within `radius` of a match's source point (CV_8UC1, `size`):
+// guided matching and re-matching search for new matches only elsewhere.
+cv::Mat matched_pixels(const std::vector<Correspondence>& matches, cv::Size size, int radius);
+
 // Where nearness is measured for verification and guidance: the anchor's rest-pose position with
 // geometry (parts that overlap in the image stay apart), else the source pixel.
 Eigen::Vector3f neighbourhood_of(const Correspondence& c, const SourceGeometry& geometry);

@@ -26,8 +26,12 @@ struct PatchCorrelationOptions {
 class PatchCorrelator {
  public:
   PatchCorrelator(const SourceView& source, const cv::Mat& target_image, const PatchCorrelationOptions& options);
-  // Distance from the image border a predicted position needs for the whole window to be inside.
-  int margin() const { return r_ + w_ + 2; }
+  // Whether the whole search window around a predicted position lies inside the target image.
+  bool fits(const Eigen::Vector2f& around) const {
+    const float margin = static_cast<float>(r_ + w_ + 2);
+    return around.x() >= margin && around.y() >= margin && around.x() <= target_.cols - margin &&
+           around.y() <= target_.rows - margin;
+  }
   // The sub-pixel correlation peak near `around` for source pixel `s` under `linear` (source →
   // target), with its score; nothing when the peak is weak, ambiguous or on the window's rim.
   std::optional<std::pair<Eigen::Vector2f, float>> locate(const Eigen::Vector2f& s, const Eigen::Matrix2f& linear,

@@ -105,7 +105,6 @@ std::vector<Correspondence> rematch_with_prediction(const SourceView& source, co
 
   Trust trust(evidence, source, geometry.empty(), o, scale);
   std::vector<Correspondence> out;
-  cv::Mat matched(height, width, CV_8UC1, cv::Scalar(0));
   for (const Correspondence& c : matches) {
     const auto p = predicted_at(prediction, static_cast<int>(c.source_px.x()), static_cast<int>(c.source_px.y()));
     if (o.reject && p && (*p - c.target_px).norm() > o.radius_px) {
@@ -117,19 +116,15 @@ std::vector<Correspondence> rematch_with_prediction(const SourceView& source, co
     }
     ++counts.kept;
     out.push_back(c);
-    cv::circle(matched, cv::Point(static_cast<int>(c.source_px.x()), static_cast<int>(c.source_px.y())),
-               std::max(1, step / 2), cv::Scalar(255), cv::FILLED);
   }
+  const cv::Mat matched = matched_pixels(out, ids.size(), std::max(1, step / 2));
 
   // The window must reach the radius, and one pixel beyond it: a peak on the rim is refused.
   PatchCorrelationOptions correlation{o.patch_radius_px, static_cast<int>(std::ceil(o.radius_px / scale)) + 1,
                                       o.min_ncc, o.min_peak_margin, o.colour};
   PatchCorrelator correlator(source, target_image, correlation);
-  cv::Mat source_grey;
-  to_gray(source.colour).convertTo(source_grey, CV_32F);
-  const TextureMeasure texture(source_grey, r);
+  const TextureMeasure texture = TextureMeasure::of_colour(source.colour, r);
   const cv::Mat on_surface = patches_on_surface(ids, r);
-  const int margin = correlator.margin();
   const int d = std::max(1, step);
   for (int y = step / 2; o.add && y < height; y += step) {
     for (int x = step / 2; x < width; x += step) {
@@ -137,9 +132,7 @@ std::vector<Correspondence> rematch_with_prediction(const SourceView& source, co
       if (!texture.textured(x, y, o.min_patch_contrast, o.min_corner_gradient)) continue;
       const auto predicted = visible_at(prediction, x, y);
       if (!predicted) continue;
-      if (predicted->x() < margin || predicted->y() < margin || predicted->x() > width - margin ||
-          predicted->y() > height - margin)
-        continue;
+      if (!correlator.fits(*predicted)) continue;
       const auto linear = predicted_linear(prediction, x, y, d);
       if (!linear) continue;
       const auto lifted = lift_to_surface(source, geometry, Eigen::Vector2f(x + 0.5f, y + 0.5f), lift);

@@ -5,6 +5,8 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "keypoints/masks.h"
+
 namespace a3d::keypoints {
 
 TextureMeasure::TextureMeasure(const cv::Mat& grey, int patch_radius) : radius_(patch_radius) {
@@ -16,6 +18,12 @@ TextureMeasure::TextureMeasure(const cv::Mat& grey, int patch_radius) : radius_(
   cv::boxFilter(gx.mul(gx), gxx_, CV_32F, box);
   cv::boxFilter(gy.mul(gy), gyy_, CV_32F, box);
   cv::boxFilter(gx.mul(gy), gxy_, CV_32F, box);
+}
+
+TextureMeasure TextureMeasure::of_colour(const cv::Mat& rgb_or_rgba, int patch_radius) {
+  cv::Mat grey;
+  to_gray(rgb_or_rgba).convertTo(grey, CV_32F);
+  return TextureMeasure(grey, patch_radius);
 }
 
 float TextureMeasure::contrast(int x, int y) const {

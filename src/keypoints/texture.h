@@ -12,6 +12,8 @@ class TextureMeasure {
  public:
   // `grey` is CV_32FC1 in grey levels (0–255).
   TextureMeasure(const cv::Mat& grey, int patch_radius);
+  // The measure of an RGB or RGBA image's luminance (a render's colour buffer).
+  static TextureMeasure of_colour(const cv::Mat& rgb_or_rgba, int patch_radius);
   float contrast(int x, int y) const;        // grey-level standard deviation of the patch
   float corner_gradient(int x, int y) const; // √λ_min of the patch's mean structure tensor, levels/px
   bool textured(int x, int y, float min_contrast, float min_corner_gradient) const {
