@@ -73,8 +73,8 @@ A3D_VECTOR_CLONES Moments moments_of(const uint16_t* x, int64_t count) {
 }
 
 // Per-channel sums over rows [begin, end) of a channels-last [rows, C] block, added into f64.
-A3D_VECTOR_CLONES void add_channel_moments(const uint16_t* x, int64_t channels, int64_t begin, int64_t end, double* sums,
-                         double* squares) {
+A3D_VECTOR_CLONES void add_channel_moments(const uint16_t* x, int64_t channels, int64_t begin, int64_t end,
+                                           double* sums, double* squares) {
   constexpr int64_t kBlockRows = 256;
   std::vector<float> s(channels), q(channels);
   for (int64_t start = begin; start < end; start += kBlockRows) {
@@ -134,8 +134,8 @@ inline float silu_of(float v) {
 
 // stride 0: one scale/shift for the run (contiguous layout); 1: one per element (channels-last row).
 // SiLU, when asked for, is applied in f32 before the one rounding to bf16.
-A3D_VECTOR_CLONES void affine_run(const uint16_t* x, int64_t count, const float* scale, const float* shift, int64_t stride, bool then_silu,
-                uint16_t* y) {
+A3D_VECTOR_CLONES void affine_run(const uint16_t* x, int64_t count, const float* scale, const float* shift,
+                                  int64_t stride, bool then_silu, uint16_t* y) {
   if (!then_silu) {
     for (int64_t i = 0; i < count; ++i) y[i] = round_to_bf16(widen(x[i]) * scale[i * stride] + shift[i * stride]);
     return;

@@ -25,8 +25,10 @@ void check(const SourceView& source, const DensePrediction& p, const PoseGuidedO
     invalid_argument("pose-guided re-matching: the prediction's visibility mask must be CV_8UC1 of the render's size");
   if (!(o.radius_px > 0.0f) || !std::isfinite(o.radius_px))
     invalid_argument("pose-guided re-matching: radius {} px must be positive", o.radius_px);
-  if (!(o.grid_step_px > 0.0f)) invalid_argument("pose-guided re-matching: grid step {} must be positive", o.grid_step_px);
-  if (o.patch_radius_px < 1) invalid_argument("pose-guided re-matching: patch radius {} must be at least 1", o.patch_radius_px);
+  if (!(o.grid_step_px > 0.0f))
+    invalid_argument("pose-guided re-matching: grid step {} must be positive", o.grid_step_px);
+  if (o.patch_radius_px < 1)
+    invalid_argument("pose-guided re-matching: patch radius {} must be at least 1", o.patch_radius_px);
   if (!(o.min_ncc > 0.0f && o.min_ncc <= 1.0f))
     invalid_argument("pose-guided re-matching: min NCC {} outside (0, 1]", o.min_ncc);
 }
@@ -91,7 +93,8 @@ std::vector<Correspondence> rematch_with_prediction(const SourceView& source, co
                                                     const cv::Mat& target_mask, const SourceGeometry& geometry,
                                                     const std::vector<Correspondence>& matches,
                                                     const DensePrediction& prediction,
-                                                    const std::vector<PoseEvidence>* evidence, const PoseGuidedOptions& o,
+                                                    const std::vector<PoseEvidence>* evidence,
+                                                    const PoseGuidedOptions& o,
                                                     const LocalConsistencyOptions& local, const LiftOptions& lift,
                                                     RematchCounts* counts_out) {
   check_view_pair("pose-guided re-matching", source, target_image, target_mask);
@@ -154,8 +157,9 @@ std::vector<Correspondence> rematch_with_prediction(const SourceView& source, co
 
   if (o.verify_locally && !out.empty()) out = locally_verified(std::move(out), geometry, view_size, local);
   counts.after_verification = static_cast<int>(out.size());
-  spdlog::debug("keypoints: pose-guided re-matching within {:.2f} px: {} matches kept, {} rejected, {} kept as the pose is not trusted there, {} added, {} after "
-                "verification", o.radius_px, counts.kept, counts.rejected, counts.untrusted, counts.added, counts.after_verification);
+  spdlog::debug("keypoints: pose-guided re-matching within {:.2f} px: {} matches kept, {} rejected, {} kept as the "
+                "pose is not trusted there, {} added, {} after verification",
+                o.radius_px, counts.kept, counts.rejected, counts.untrusted, counts.added, counts.after_verification);
   if (counts_out) *counts_out = counts;
   return out;
 }

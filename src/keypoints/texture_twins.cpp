@@ -72,14 +72,16 @@ TextureTwins::TextureTwins(const SourceGeometry& geometry, float min_separation)
     cell_size_ = std::max((hi - lo).maxCoeff() / static_cast<float>(cells_), 1e-9f);
     double entries = 0;
     for (const Eigen::Vector4f& box : boxes)
-      entries += double(cell_of(box[2], 0) - cell_of(box[0], 0) + 1) * double(cell_of(box[3], 1) - cell_of(box[1], 1) + 1);
+      entries += double(cell_of(box[2], 0) - cell_of(box[0], 0) + 1) *
+                 double(cell_of(box[3], 1) - cell_of(box[1], 1) + 1);
     if (cells_ == 1 || entries <= kMaxEntriesPerTriangle * static_cast<double>(boxes.size())) break;
   }
   cell_triangles_.assign(static_cast<size_t>(cells_) * cells_, {});
   for (size_t i = 0; i < textured.size(); ++i) {
     const Eigen::Vector4f& box = boxes[i];
     for (int y = cell_of(box[1], 1); y <= cell_of(box[3], 1); ++y)
-      for (int x = cell_of(box[0], 0); x <= cell_of(box[2], 0); ++x) cell_triangles_[y * cells_ + x].push_back(textured[i]);
+      for (int x = cell_of(box[0], 0); x <= cell_of(box[2], 0); ++x)
+        cell_triangles_[y * cells_ + x].push_back(textured[i]);
   }
 }
 
@@ -104,7 +106,8 @@ TextureTwins::Twins TextureTwins::twins_of(const asset::SurfacePoint& point) con
     const float det = ab.x() * ac.y() - ab.y() * ac.x();
     const float b1 = (ap.x() * ac.y() - ap.y() * ac.x()) / det, b2 = (ab.x() * ap.y() - ab.y() * ap.x()) / det;
     if (b1 < -kInside || b2 < -kInside || b1 + b2 > 1.0f + kInside) continue;
-    const asset::SurfacePoint twin{t, std::clamp(b1, 0.0f, 1.0f), std::clamp(b2, 0.0f, 1.0f - std::clamp(b1, 0.0f, 1.0f))};
+    const float w1 = std::clamp(b1, 0.0f, 1.0f), w2 = std::clamp(b2, 0.0f, 1.0f - w1);
+    const asset::SurfacePoint twin{t, w1, w2};
     const Eigen::Vector3f there = surface_position(geometry_, twin);
     const bool same_place = std::any_of(places.begin(), places.end(), [&](const Eigen::Vector3f& p) {
       return (p - there).norm() < min_separation_;

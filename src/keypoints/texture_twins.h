@@ -65,8 +65,8 @@ struct TwinResolutionOptions {
 
 // Re-anchors each correspondence of one view on the twin of its surface point whose rest-pose
 // projection through `camera` (the view's camera; the target is seen through the same one) is
-// clearly nearer its target point; points of a tiling stay. Updates `surface` and the diagnostic `source_px`; the target
-// point and confidence stay. Returns how many moved.
+// clearly nearer its target point; points of a tiling stay. Updates `surface` and the diagnostic
+// `source_px`; the target point and confidence stay. Returns how many moved.
 size_t resolve_texture_twins(std::vector<Correspondence>& pairs, const render::Camera& camera,
                              const SourceGeometry& geometry, const TextureTwins& twins,
                              const TwinResolutionOptions& options = {});

@@ -33,8 +33,8 @@ namespace a3d::pipeline {
 // first one with the re-matched set. Only for the classical matcher, whose correlation assumes the
 // target shows the asset's own texture. The job's correspondences become the re-matched set.
 struct RematchOptions {
-  // Off by default: on the keypoint benchmark's 13 render → animation-frame pairs it puts 94
-  // instead of 92 of 104 views on the per-view target, but the second pose is not closer to the
+  // Off by default: on the keypoint benchmark's 13 render → animation-frame pairs it puts 98
+  // instead of 96 of 104 views on the per-view target, but the second pose is not closer to the
   // truth (MPJPE higher on 10 of 13 pairs, by ≤ 0.33 points; benchmarks/keypoints/REPORT.md).
   bool enabled = false;
   // The radius is this many noise scales of the first solve (σ̂ per image coordinate, from the
