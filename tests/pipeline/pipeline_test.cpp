@@ -9,6 +9,7 @@
 #include "asset/pose.h"
 #include "asset/sample.h"
 #include "core/error.h"
+#include "job_progress.h"
 #include "pipeline/articulate.h"
 #include "support/expect_error.h"
 
@@ -31,30 +32,15 @@ class PipelineTest : public ::testing::Test {
 asset::Asset* PipelineTest::asset_ = nullptr;
 render::Renderer* PipelineTest::renderer_ = nullptr;
 
-// The stages a job reports, in order, and whether its job fraction only grows.
-struct ProgressRecord {
-  std::vector<std::string> stages;
-  double last_fraction = -1;
-  bool fraction_monotonic = true;
-  ProgressFn callback() {
-    return [this](const ProgressEvent& e) {
-      if (stages.empty() || stages.back() != e.stage) stages.push_back(e.stage);
-      const double f = e.metrics.at("job_fraction");
-      fraction_monotonic &= f >= last_fraction;
-      last_fraction = f;
-    };
-  }
-};
-
 // The job on targets rendered from the sample's walk at 0.25 (well away from rest: 3.2 % MPJPE),
 // checked to report its four stages in order with a job fraction that grows to 1.
 ArticulateResult articulate_walk_frame(render::Renderer& renderer, const asset::Asset& asset,
                                        const ArticulateOptions& options) {
   const auto targets = render_clip_targets(renderer, asset, "walk", 0.25f, options);
-  ProgressRecord progress;
+  test::JobProgress progress;
   auto result = articulate_to_targets(renderer, asset, targets, options, {}, {}, progress.callback());
   EXPECT_EQ(progress.stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
-  EXPECT_TRUE(progress.fraction_monotonic);
+  EXPECT_TRUE(progress.monotonic);
   EXPECT_DOUBLE_EQ(progress.last_fraction, 1.0);
   return result;
 }

@@ -13,6 +13,7 @@
 #include "asset/sample.h"
 #include "core/error.h"
 #include "diffusion/model.h"
+#include "job_progress.h"
 #include "pipeline/text_mode.h"
 #include "support/test_support.h"
 #include "support/expect_error.h"
@@ -66,26 +67,12 @@ bool has_stage(const ArticulateResult& r, const std::string& stage) {
   return std::any_of(r.timings.begin(), r.timings.end(), [&](const StageTiming& t) { return t.stage == stage; });
 }
 
-struct EventLog {
-  std::vector<std::string> stages;  // in order, consecutive repeats merged
-  double last_fraction = -1;
-  bool monotonic = true;
-  ProgressFn fn() {
-    return [this](const ProgressEvent& e) {
-      if (stages.empty() || stages.back() != e.stage) stages.push_back(e.stage);
-      const double f = e.metrics.at("job_fraction");
-      monotonic &= f >= last_fraction;
-      last_fraction = f;
-    };
-  }
-};
-
 TEST_F(TextModeTest, SecondPromptReusesTheInversion) {
   ArticulationCache cache;
-  EventLog first_events, second_events;
+  test::JobProgress first_events, second_events;
   const TextArticulateResult first = articulate_prompt(*renderer_, *model_, *asset_, "a quadruped sitting",
                                                        options(), text_options(), &cache, *keypoint_models_, {},
-                                                       first_events.fn());
+                                                       first_events.callback());
   EXPECT_EQ(first_events.stages, (std::vector<std::string>{"render", "encode", "inversion", "articulation", "decode",
                                                            "keypoints", "solve", "save"}));
   EXPECT_TRUE(first_events.monotonic);
@@ -102,7 +89,7 @@ TEST_F(TextModeTest, SecondPromptReusesTheInversion) {
 
   const TextArticulateResult second = articulate_prompt(*renderer_, *model_, *asset_, "a quadruped jumping",
                                                         options(), text_options(), &cache, *keypoint_models_, {},
-                                                        second_events.fn());
+                                                        second_events.callback());
   EXPECT_TRUE(second.text.cache_hit);
   EXPECT_FALSE(second.text.inversion_ran);
   EXPECT_FALSE(has_stage(second.job, "inversion"));
@@ -170,10 +157,10 @@ TEST_F(TextModeTest, SourceKeypointsAreComputedOncePerAsset) {
 }
 
 TEST_F(TextModeTest, SeveralPromptsShareOneInversionAndOneClip) {
-  EventLog events;
+  test::JobProgress events;
   const MultiPromptResult result =
       articulate_prompts(*renderer_, *model_, *asset_, {"a quadruped sitting", "a quadruped lying down"}, options(),
-                         text_options(), nullptr, *keypoint_models_, {}, events.fn());
+                         text_options(), nullptr, *keypoint_models_, {}, events.callback());
   ASSERT_EQ(result.prompts.size(), 2u);
   EXPECT_TRUE(result.prompts[0].text.inversion_ran);
   EXPECT_FALSE(result.prompts[1].text.inversion_ran);
