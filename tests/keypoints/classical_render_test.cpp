@@ -28,32 +28,20 @@ class ClassicalOnRenders : public ::testing::Test {
     return test::make_render_pair(*renderer_, std::move(asset), clip, time);
   }
 
-  // Per view: the match count and the fraction within 3 px of the true target position.
-  static void expect_accurate(const test::RenderPair& p, const std::vector<ViewCorrespondences>& views,
-                              size_t min_matches, double min_inliers) {
-    ASSERT_EQ(views.size(), p.cameras.size());
-    for (const ViewCorrespondences& v : views) {
-      const test::InlierCount count = test::count_inliers(p, {v});
-      EXPECT_GE(v.pairs.size(), min_matches) << p.asset.name << " view " << v.view;
-      EXPECT_GE(count.ratio(), min_inliers) << p.asset.name << " view " << v.view << ": " << count.inliers
-                                            << " of " << v.pairs.size() << " within 3 px";
-    }
-  }
-
   static inline std::unique_ptr<render::Renderer> renderer_;
 };
 
 TEST_F(ClassicalOnRenders, SampleAssetWalkFrameGivesManyAccurateMatchesPerView) {
   const auto p = pair(asset::make_sample_asset(), "walk", 0.25f);
   const auto views = match_classical(p.sources, p.targets, p.geometry);
-  expect_accurate(p, views, 50, 0.8);
+  test::expect_views_on_target(p, views);
 }
 
 TEST_F(ClassicalOnRenders, SampleAssetSitFrameGivesManyAccurateMatchesPerView) {
   // The larger pose change (legs folded under the body) that unverified matching left below target.
   const auto p = pair(asset::make_sample_asset(), "sit", 0.5f);
   const auto views = match_classical(p.sources, p.targets, p.geometry);
-  expect_accurate(p, views, 50, 0.8);
+  test::expect_views_on_target(p, views);
 }
 
 // Real textured assets: guided matching after the local verification brings every view to the
@@ -61,7 +49,7 @@ TEST_F(ClassicalOnRenders, SampleAssetSitFrameGivesManyAccurateMatchesPerView) {
 TEST_F(ClassicalOnRenders, KhronosFoxWalkFrameGivesManyAccurateMatchesPerView) {
   const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/Fox.glb")), "Walk", 0.3f);
   const auto views = match_classical(p.sources, p.targets, p.geometry);
-  expect_accurate(p, views, 50, 0.8);
+  test::expect_views_on_target(p, views);
 }
 
 TEST_F(ClassicalOnRenders, CesiumManFramesGiveManyAccurateMatchesPerView) {
@@ -69,7 +57,7 @@ TEST_F(ClassicalOnRenders, CesiumManFramesGiveManyAccurateMatchesPerView) {
     SCOPED_TRACE(time);
     const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/CesiumMan.glb")), "", time);
     const auto views = match_classical(p.sources, p.targets, p.geometry);
-    expect_accurate(p, views, 50, 0.8);
+    test::expect_views_on_target(p, views);
   }
 }
 
@@ -78,7 +66,7 @@ TEST_F(ClassicalOnRenders, CesiumManFramesGiveManyAccurateMatchesPerView) {
 TEST_F(ClassicalOnRenders, KhronosFoxSurveyFrameGivesManyAccurateMatchesPerView) {
   const auto p = pair(asset::load_asset_file(test::shared_path("assets/khronos/Fox.glb")), "Survey", 1.5f);
   const auto views = match_classical(p.sources, p.targets, p.geometry);
-  expect_accurate(p, views, 50, 0.8);
+  test::expect_views_on_target(p, views);
   // Only the sparse views are seeded: every other view is exactly what the matcher gives without seeds.
   ClassicalOptions unseeded;
   unseeded.flow_seeds = false;
@@ -111,12 +99,8 @@ TEST_F(ClassicalOnRenders, PhoenixMatchesOnSharedTextureAreAnchoredOnTheRightWin
   ClassicalOptions unresolved;
   unresolved.twins.enabled = false;
   const auto without = match_classical(p.sources, p.targets, p.geometry, unresolved);
-  ASSERT_EQ(views.size(), 8u);
+  test::expect_views_on_target(p, views, {0, 1, 2, 4, 5, 6});
   ASSERT_EQ(without.size(), 8u);
-  for (const int v : {0, 1, 2, 4, 5, 6}) {
-    EXPECT_GE(views[v].pairs.size(), 50u) << "view " << v;
-    EXPECT_GE(test::count_inliers(p, {views[v]}).ratio(), 0.8) << "view " << v;
-  }
   for (const int v : {0, 2, 4, 6}) {
     EXPECT_EQ(views[v].pairs.size(), without[v].pairs.size()) << "view " << v << ": resolution only re-anchors";
     EXPECT_LT(test::count_inliers(p, {without[v]}).ratio(), 0.5) << "view " << v << " without resolution";

@@ -16,16 +16,6 @@
 namespace a3d::keypoints {
 namespace {
 
-struct ViewScore {
-  size_t matches = 0;
-  double ratio = 0;
-};
-
-ViewScore score(const test::RenderPair& p, const ViewCorrespondences& v) {
-  const test::InlierCount c = test::count_inliers(p, {v});
-  return {c.matches, c.ratio()};
-}
-
 // The stage as the pipeline runs it, on one pair; per view the re-matched set and its counts.
 struct Rematched {
   test::RenderPair pair;
@@ -54,20 +44,12 @@ Rematched rematch_pair(const std::string& asset, const std::string& clip, float 
   return r;
 }
 
-void expect_every_view_on_target(const Rematched& r) {
-  for (const auto& v : r.views) {
-    const ViewScore s = score(r.pair, v);
-    EXPECT_GE(s.matches, 50u) << r.pair.asset.name << " view " << v.view;
-    EXPECT_GE(s.ratio, 0.8) << r.pair.asset.name << " view " << v.view << ": " << s.matches << " matches";
-  }
-}
-
 TEST(PoseGuidedOnRenders, KhronosFoxSurveyLateFrameReachesThePerViewTargetInEveryView) {
   // Fox Survey at 3.0 s: the matcher alone leaves view 1 at 98 matches with 71 % within 3 px
   // (benchmarks/keypoints/REPORT.md); the solve over all eight views predicts it well enough to
   // reject the wrong ones.
   const Rematched r = rematch_pair("khronos/Fox.glb", "Survey", 3.0f);
-  expect_every_view_on_target(r);
+  test::expect_views_on_target(r.pair, r.views);
   int rejected = 0;
   for (const auto& c : r.counts) rejected += c.rejected;
   EXPECT_GT(rejected, 0);
@@ -75,7 +57,8 @@ TEST(PoseGuidedOnRenders, KhronosFoxSurveyLateFrameReachesThePerViewTargetInEver
 
 TEST(PoseGuidedOnRenders, KhronosFoxWalkFrameKeepsEveryViewOnTarget) {
   // The pair whose view 5 was marginal (0.81): re-matching must not cost it a view.
-  expect_every_view_on_target(rematch_pair("khronos/Fox.glb", "Walk", 0.3f));
+  const Rematched r = rematch_pair("khronos/Fox.glb", "Walk", 0.3f);
+  test::expect_views_on_target(r.pair, r.views);
 }
 
 }  // namespace

@@ -1,6 +1,9 @@
 #include "render_pairs.h"
 
+#include <algorithm>
 #include <cmath>
+
+#include <gtest/gtest.h>
 
 #include "asset/animation.h"
 #include "core/error.h"
@@ -52,6 +55,18 @@ InlierCount count_inliers(const RenderPair& pair, const std::vector<keypoints::V
       if (truth && (*truth - c.target_px).norm() <= tolerance_px) ++count.inliers;
     }
   return count;
+}
+
+void expect_views_on_target(const RenderPair& pair, const std::vector<keypoints::ViewCorrespondences>& views,
+                            const std::vector<int>& only, size_t min_matches, double min_inliers) {
+  ASSERT_EQ(views.size(), pair.cameras.size()) << pair.asset.name;
+  for (const keypoints::ViewCorrespondences& v : views) {
+    if (!only.empty() && std::find(only.begin(), only.end(), v.view) == only.end()) continue;
+    const InlierCount count = count_inliers(pair, {v});
+    EXPECT_GE(v.pairs.size(), min_matches) << pair.asset.name << " view " << v.view;
+    EXPECT_GE(count.ratio(), min_inliers) << pair.asset.name << " view " << v.view << ": " << count.inliers << " of "
+                                          << v.pairs.size() << " within 3 px";
+  }
 }
 
 }  // namespace a3d::test

@@ -44,4 +44,9 @@ struct InlierCount {
 InlierCount count_inliers(const RenderPair& pair, const std::vector<keypoints::ViewCorrespondences>& views,
                           float tolerance_px = 3.0f);
 
+// The per-view target, as gtest expectations: one result per camera, and in each view
+// (or only those in `only`) at least `min_matches` matches with `min_inliers` of them within 3 px.
+void expect_views_on_target(const RenderPair& pair, const std::vector<keypoints::ViewCorrespondences>& views,
+                            const std::vector<int>& only = {}, size_t min_matches = 50, double min_inliers = 0.8);
+
 }  // namespace a3d::test
