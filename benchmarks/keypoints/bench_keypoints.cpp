@@ -137,12 +137,7 @@ void report_per_view(benchmark::State& state, const test::RenderPair& p,
   report(state, p, views);
   double min_matches = 1e9, min_ratio = 1, meeting = 0;
   for (const auto& v : views) {
-    double inliers = 0;
-    for (const auto& c : v.pairs) {
-      const auto truth = test::true_target_position(p, v.view, c.surface);
-      if (truth && (*truth - c.target_px).norm() <= 3.0f) ++inliers;
-    }
-    const double n = double(v.pairs.size()), ratio = n > 0 ? inliers / n : 0.0;
+    const double n = double(v.pairs.size()), ratio = test::count_inliers(p, {v}).ratio();
     min_matches = std::min(min_matches, n);
     min_ratio = std::min(min_ratio, ratio);
     if (n >= 50 && ratio >= 0.8) ++meeting;
