@@ -71,6 +71,9 @@ at::Tensor Weights::take(const std::string& key, at::IntArrayRef shape) {
       invalid_argument("{}: key '{}' has dtype {}, expected a floating type", origin_, key,
                        safetensors_dtype_name(info.dtype));
     t = file_->tensor(key, dtype_);
+    // A converted copy no longer reads the file: dropping its pages now keeps a bf16 load from
+    // holding the whole f32 file resident beside the copies until the file closes.
+    if (info.dtype != dtype_) file_->release(key);
   } else {
     auto gen = at::make_generator<at::CPUGeneratorImpl>(fnv1a(key, seed_));
     t = at::empty(shape, at::TensorOptions().dtype(at::kFloat));

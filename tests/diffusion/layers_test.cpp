@@ -2,6 +2,11 @@
 // product as at::linear, for every input layout and rank it meets, with and without bias.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cctype>
+#include <fstream>
+#include <string>
+
 #include <ATen/ATen.h>
 
 #include "diffusion/layers.h"
@@ -77,6 +82,45 @@ TEST(Conv2d, WeightsAreChannelsLastWithTheCheckpointsValues) {
 
   const Conv2d conv = Conv2d::take(file, "model.conv.", 6, 8, 3, 1, 1);
   EXPECT_TRUE(conv.weight.is_contiguous(at::MemoryFormat::ChannelsLast));
+}
+
+// Resident kB of this process's mappings of `path` (/proc/self/smaps: a header line per mapping,
+// "start-end perms offset dev inode path", then its "Field: value" lines).
+long resident_kb_of(const std::string& path) {
+  std::ifstream smaps("/proc/self/smaps");
+  long total = 0;
+  bool in_file = false;
+  for (std::string line; std::getline(smaps, line);) {
+    const std::string first = line.substr(0, line.find(' '));
+    const bool header = first.find('-') != std::string::npos &&
+                        std::all_of(first.begin(), first.end(), [](char c) { return c == '-' || std::isxdigit(c); });
+    if (header)
+      in_file = line.size() >= path.size() && line.compare(line.size() - path.size(), path.size(), path) == 0;
+    else if (in_file && first == "Rss:")
+      total += std::stol(line.substr(4));
+  }
+  return total;
+}
+
+// Weights converted at load (an f32 file taken as bf16) are copies: the file's pages are dropped
+// as each is taken, so a bf16 model never holds its f32 file resident beside the copies. Taken in
+// the file's own dtype, the tensor is the file's pages themselves.
+TEST(Weights, ConvertedTensorsLeaveNoFilePagesResident) {
+  const std::string path = a3d::test::temp_dir("weights-release") + "/w.safetensors";
+  const at::Tensor big = at::randn({1024, 1024});  // 4 MiB of f32
+  write_safetensors(path, {{"w", big}});
+  constexpr long kTensorKb = 4096;
+
+  Weights converted = Weights::from_file(path, at::kBFloat16);
+  const at::Tensor copy = converted.take("w", {1024, 1024});
+  EXPECT_EQ(copy.scalar_type(), at::kBFloat16);
+  EXPECT_TRUE(at::equal(copy, big.to(at::kBFloat16)));
+  EXPECT_LT(resident_kb_of(path), 64) << "at most the header's and the partial end pages stay";
+
+  Weights same = Weights::from_file(path);
+  const at::Tensor aliased = same.take("w", {1024, 1024});
+  EXPECT_TRUE(at::equal(aliased, big));  // reads every page of its mapping
+  EXPECT_GE(resident_kb_of(path), kTensorKb);
 }
 
 }  // namespace
