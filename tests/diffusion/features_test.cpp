@@ -23,7 +23,7 @@ TEST(UNetFeatures, ShapesFollowTheDecoderAndEpsIsUnchanged) {
   ASSERT_EQ(unet.num_output_blocks(), static_cast<int>(c.channel_mult.size() * (c.num_res_blocks + 1)));
 
   std::vector<at::Tensor> features;
-  const std::vector<int> wanted{last, 0, c.num_res_blocks};  // any order; the first level's end upsamples
+  const std::vector<int> wanted{last, 0, static_cast<int>(c.num_res_blocks)};  // any order; the first level's end upsamples
   const at::Tensor eps = unet.forward_features(x, g.tensor("timesteps"), g.tensor("context"), g.tensor("camera"),
                                                frames, wanted, features);
   EXPECT_TRUE(at::equal(eps, unet.forward(x, g.tensor("timesteps"), g.tensor("context"), g.tensor("camera"), frames)));
