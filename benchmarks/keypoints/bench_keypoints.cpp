@@ -1,9 +1,10 @@
 // Keypoint stage timings on render → animation-frame pairs of the embedded sample asset (8 views,
 // 256 px): per-view time of each method, matches per view and the inlier ratio (within 3 px of the
 // true position known from both renders' surface buffers). The SuperAnimal and feature networks run
-// on seeded random weights (contract-sized fixtures and the tiny MVDream config), so their timings
-// are of the plumbing and of those small networks, not of the real models.
+// on seeded random weights (a contract-sized fixture; the tiny MVDream config, and the full-size one
+// from a model directory), so their matches mean nothing; the full-size feature pass's time is real.
 #include <benchmark/benchmark.h>
+#include <sys/resource.h>
 
 #include <algorithm>
 #include <chrono>
@@ -16,12 +17,15 @@
 
 #include "asset/gltf_io.h"
 #include "asset/sample.h"
+#include "diffusion/model.h"
+#include "diffusion/torch_threads.h"
 #include "diffusion/weights.h"
 #include "keypoints/classical.h"
 #include "keypoints/features_torch.h"
 #include "keypoints/superanimal.h"
 #include "keypoints/texture_twins.h"
 #include "pipeline/articulate.h"
+#include "pipeline/text_mode.h"
 #include "render_pairs.h"
 #include "support/test_support.h"
 
@@ -425,6 +429,7 @@ void BM_SuperAnimalContractFixture(benchmark::State& state) {
 BENCHMARK(BM_SuperAnimalContractFixture)->Unit(benchmark::kMillisecond)->Iterations(3);
 
 void BM_DiffusionFeaturesTiny(benchmark::State& state) {
+  diffusion::apply_torch_threads({});  // all cores, as the server runs a job
   const auto& p = sample_pair();
   const auto cfg = diffusion::named_model_config("tiny");
   diffusion::Weights w = diffusion::Weights::random(1);
@@ -438,6 +443,41 @@ void BM_DiffusionFeaturesTiny(benchmark::State& state) {
   report(state, p, views);
 }
 BENCHMARK(BM_DiffusionFeaturesTiny)->Arg(256)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+// The feature path as the text pipeline serves it: pipeline::resident_feature_extractor (DIFT's
+// output_blocks[5] tap, the model's image size, grid = size / 4) over a model directory, e.g. the
+// full-size one `articulate3d-tool init-weights --config full` writes (random weights: the time is
+// real, the matches mean nothing). One call = the 8 source renders and the 8 targets, each set one
+// multi-view UNet pass. Arg: 0 f32, 1 bf16. Counters beside the per-view wall time: process CPU
+// seconds per call (libtorch's threads included), the model's load time, the thread count and the
+// peak RSS.
+void BM_DiffusionFeaturesModel(benchmark::State& state) {
+  const char* dir = std::getenv("A3D_FEATURES_MODEL_DIR");
+  if (!dir) {
+    state.SkipWithError("set A3D_FEATURES_MODEL_DIR to a model directory (articulate3d-tool init-weights)");
+    return;
+  }
+  const int threads = diffusion::apply_torch_threads({});  // all cores, as the server runs a job
+  const auto& p = sample_pair();
+  diffusion::ModelParts parts;
+  parts.vae_decoder = false;  // the feature pass encodes only
+  parts.precision = state.range(0) ? diffusion::Precision::kBF16 : diffusion::Precision::kF32;
+  const auto load_start = std::chrono::steady_clock::now();
+  const auto model = diffusion::MvDreamModel::load(dir, parts);
+  const double load_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
+  const auto extractor = pipeline::resident_feature_extractor(model);
+  const std::clock_t cpu0 = std::clock();
+  const auto views = timed(state, [&] { return keypoints::match_features_with(*extractor, p.sources, p.targets, p.geometry); });
+  state.counters["cpu_s_per_call"] = double(std::clock() - cpu0) / CLOCKS_PER_SEC / double(state.iterations());
+  state.counters["load_s"] = load_s;
+  state.counters["torch_threads"] = threads;
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  state.counters["peak_rss_gb"] = double(usage.ru_maxrss) / (1024.0 * 1024.0);
+  report(state, p, views);
+  state.SetLabel(extractor->describe());
+}
+BENCHMARK(BM_DiffusionFeaturesModel)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 }  // namespace
 
