@@ -1,5 +1,6 @@
 // The f32 Linear's oneDNN route (a 1×1 convolution over a channels-last view) computes the same
-// product as at::linear, for every input layout and rank it meets, with and without bias.
+// product as at::linear, for every input layout and rank it meets, with and without bias; and how
+// layer weights come out of a file (channels-last convolutions, converted tensors' pages released).
 #include <gtest/gtest.h>
 
 #include <algorithm>
