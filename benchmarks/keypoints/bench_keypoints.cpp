@@ -419,6 +419,7 @@ void BM_SuperAnimalContractFixture(benchmark::State& state) {
     state.SkipWithError("set A3D_KEYPOINTS_FIXTURE_DIR to the output of tools/make_superanimal_fixture.py");
     return;
   }
+  diffusion::apply_torch_threads({});  // all cores, as the server runs a job
   const auto& p = sample_pair();
   const auto detector = keypoints::SuperAnimalDetector::load(std::string(dir) + "/superanimal_quadruped.pt");
   keypoints::SuperAnimalPairingOptions o;
