@@ -12,8 +12,6 @@
 //             trace, summarised by benchmarks/diffusion/profile_summary.py)
 // Prints one line per measurement: seconds, GFLOP (counted analytically from the config), GFLOP/s,
 // % of sgemm peak, peak RSS.
-#include <sys/resource.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -31,6 +29,8 @@
 #include <ATen/Parallel.h>
 #include <torch/csrc/autograd/profiler_legacy.h>
 
+#include "core/clock.h"
+#include "core/peak_rss.h"
 #include "diffusion/config.h"
 #include "diffusion/ddim.h"
 #include "diffusion/model.h"
@@ -43,21 +43,6 @@ using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
-// User + system CPU seconds of the process: on a shared, oversubscribed machine wall time
-// measures the neighbours, CPU time / threads approximates the uncontended wall time.
-double cpu_seconds() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
-         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
-}
-
-double peak_rss_gb() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return static_cast<double>(u.ru_maxrss) / (1024.0 * 1024.0);  // ru_maxrss is KiB on Linux
-}
-
 // Square sgemm at a size typical of the UNet's big GEMMs; the best of several runs.
 double sgemm_peak_gflops() {
   const int64_t n = 2048;
@@ -67,10 +52,10 @@ double sgemm_peak_gflops() {
   double best = 0, best_cpu = 0;
   for (int i = 0; i < 5; ++i) {
     const auto t0 = Clock::now();
-    const double c0 = cpu_seconds();
+    const double c0 = a3d::process_cpu_seconds();
     at::mm_out(c, a, b);
     best = std::max(best, 2.0 * n * n * n / seconds_since(t0) / 1e9);
-    best_cpu = std::max(best_cpu, 2.0 * n * n * n / ((cpu_seconds() - c0) / at::get_num_threads()) / 1e9);
+    best_cpu = std::max(best_cpu, 2.0 * n * n * n / ((a3d::process_cpu_seconds() - c0) / at::get_num_threads()) / 1e9);
   }
   std::printf("sgemm 2048^3: best %.1f GFLOP/s by wall time, %.1f GFLOP/s by CPU time / threads\n", best, best_cpu);
   return best;
@@ -237,10 +222,10 @@ void micro_kernels() {
     double best = 1e30, best_cpu = 1e30;
     for (int i = 0; i < 5; ++i) {
       const auto t0 = Clock::now();
-      const double c0 = cpu_seconds();
+      const double c0 = a3d::process_cpu_seconds();
       op();
       best = std::min(best, seconds_since(t0));
-      best_cpu = std::min(best_cpu, (cpu_seconds() - c0) / at::get_num_threads());
+      best_cpu = std::min(best_cpu, (a3d::process_cpu_seconds() - c0) / at::get_num_threads());
     }
     std::printf("%-40s %8.1f GFLOP/s (wall)  %8.1f GFLOP/s (cpu/threads)\n", name, gflop / best, gflop / best_cpu);
     std::fflush(stdout);
@@ -313,7 +298,7 @@ int64_t get(const std::map<std::string, std::string>& o, const std::string& k, i
 void report(const std::string& name, double secs, double cpu, double gflop, double peak) {
   const double rate = gflop / secs;
   std::printf("%-26s wall %8.2f s  cpu %8.2f s  %9.1f GFLOP  %7.1f GFLOP/s  %5.1f %% of sgemm peak  peak RSS %.2f GB\n",
-              name.c_str(), secs, cpu, gflop, rate, 100.0 * rate / peak, peak_rss_gb());
+              name.c_str(), secs, cpu, gflop, rate, 100.0 * rate / peak, a3d::peak_rss_gb());
   std::fflush(stdout);
 }
 
@@ -372,7 +357,7 @@ int main(int argc, char** argv) {
     print_error("ddim decoded images", images[1], images[0]);
     const double mse = (images[1].clamp(-1, 1) - images[0].clamp(-1, 1)).pow(2).mean().item<double>() / 4.0;
     std::printf("accuracy ddim decoded PSNR (images in [0,1]) %.2f dB\n", 10.0 * std::log10(1.0 / mse));
-    std::printf("peak RSS %.2f GB\n", peak_rss_gb());
+    std::printf("peak RSS %.2f GB\n", a3d::peak_rss_gb());
     return 0;
   }
   if (which == "accuracy-unet" || which == "accuracy-vae" || which == "accuracy-text") {
@@ -401,7 +386,7 @@ int main(int argc, char** argv) {
       const double mse = (outputs[1].clamp(-1, 1) - outputs[0].clamp(-1, 1)).pow(2).mean().item<double>() / 4.0;
       std::printf("accuracy vae decode PSNR (images in [0,1]) %.2f dB\n", 10.0 * std::log10(1.0 / mse));
     }
-    std::printf("peak RSS %.2f GB\n", peak_rss_gb());
+    std::printf("peak RSS %.2f GB\n", a3d::peak_rss_gb());
     return 0;
   }
   ModelParts parts;
@@ -414,7 +399,7 @@ int main(int argc, char** argv) {
   const auto t_load = Clock::now();
   MvDreamModel model = MvDreamModel::random(config, 1234, parts);
   std::printf("random %s weights (%s) in %.1f s, RSS %.2f GB\n", which.c_str(), to_string(model.precision()).c_str(),
-              seconds_since(t_load), peak_rss_gb());
+              seconds_since(t_load), a3d::peak_rss_gb());
   at::manual_seed(0);
   at::NoGradGuard no_grad;
 
@@ -428,27 +413,27 @@ int main(int argc, char** argv) {
       const at::Tensor ctx = at::randn({batch, 77, config.unet.context_dim});
       const at::Tensor cam = at::randn({batch, config.unet.camera_dim});
       const auto t0 = Clock::now();
-      const double c0 = cpu_seconds();
+      const double c0 = a3d::process_cpu_seconds();
       const at::Tensor eps = model.unet().forward(x, t, ctx, cam, frames);
       report("unet b" + std::to_string(batch) + " " + std::to_string(size) + "^2 F" + std::to_string(frames),
-             seconds_since(t0), cpu_seconds() - c0, unet_gflops(config.unet, batch, size, size, frames), peak);
+             seconds_since(t0), a3d::process_cpu_seconds() - c0, unet_gflops(config.unet, batch, size, size, frames), peak);
       if (!at::isfinite(eps).all().item<bool>()) std::printf("warning: non-finite output\n");
     } else if (which == "vae-encode" || which == "vae-decode") {
       const int64_t size = get(o, "size", 256);
       const bool enc = which == "vae-encode";
       const auto t0 = Clock::now();
-      const double c0 = cpu_seconds();
+      const double c0 = a3d::process_cpu_seconds();
       at::Tensor out;
       if (enc) out = model.vae().encode(at::rand({batch, 3, size, size}) * 2 - 1).mean;
       else out = model.vae().decode(at::randn({batch, 4, size / 8, size / 8}));
       report(which + " " + std::to_string(batch) + "x" + std::to_string(size) + "^2", seconds_since(t0),
-             cpu_seconds() - c0, vae_gflops(config.vae, batch, size, enc), peak);
+             a3d::process_cpu_seconds() - c0, vae_gflops(config.vae, batch, size, enc), peak);
     } else if (which == "text") {
       const at::Tensor tokens = at::randint(0, 49406, {batch, 77}, at::kLong);
       const auto t0 = Clock::now();
-      const double c0 = cpu_seconds();
+      const double c0 = a3d::process_cpu_seconds();
       const at::Tensor ctx = model.text().encode(tokens);
-      report("text " + std::to_string(batch) + " prompts", seconds_since(t0), cpu_seconds() - c0, text_gflops(config.text, batch), peak);
+      report("text " + std::to_string(batch) + " prompts", seconds_since(t0), a3d::process_cpu_seconds() - c0, text_gflops(config.text, batch), peak);
     } else {
       std::fprintf(stderr, "unknown case %s\n", which.c_str());
       return 2;

@@ -9,7 +9,6 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
-#include <fstream>
 #include <string>
 #include <vector>
 
@@ -17,6 +16,7 @@
 #include <fmt/format.h>
 
 #include "core/clock.h"
+#include "core/peak_rss.h"
 #include "diffusion/config.h"
 #include "diffusion/model.h"
 #include "diffusion/rsactrl.h"
@@ -29,17 +29,10 @@ using namespace a3d::diffusion;
 
 namespace {
 
+using a3d::peak_rss_gb;
 using a3d::process_cpu_seconds;
 using a3d::test::RandomAttn1;
 using a3d::wall_seconds;
-
-double peak_rss_gb() {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line))
-    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / (1024.0 * 1024.0);
-  return -1;
-}
 
 struct Level {
   const char* name;
