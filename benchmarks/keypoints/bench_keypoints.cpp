@@ -4,11 +4,8 @@
 // on seeded random weights (a contract-sized fixture; the tiny MVDream config, and the full-size one
 // from a model directory), so their matches mean nothing; the full-size feature pass's time is real.
 #include <benchmark/benchmark.h>
-#include <sys/resource.h>
 
 #include <algorithm>
-#include <chrono>
-#include <ctime>
 #include <cstdio>
 #include <cstdlib>
 #include <map>
@@ -17,6 +14,8 @@
 
 #include "asset/gltf_io.h"
 #include "asset/sample.h"
+#include "core/clock.h"
+#include "core/peak_rss.h"
 #include "diffusion/model.h"
 #include "diffusion/torch_threads.h"
 #include "diffusion/weights.h"
@@ -96,9 +95,9 @@ std::vector<keypoints::ViewCorrespondences> timed(benchmark::State& state, Fn fn
   std::vector<keypoints::ViewCorrespondences> views;
   double seconds = 0;
   for (auto _ : state) {
-    const auto start = std::chrono::steady_clock::now();
+    const double start = wall_seconds();
     views = fn();
-    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    seconds += wall_seconds() - start;
   }
   state.counters["ms_per_view"] = 1e3 * seconds / double(state.iterations()) / double(views.size());
   return views;
@@ -343,15 +342,14 @@ void BM_PoseGuided(benchmark::State& state) {
   for (auto _ : state) {
     first = pipeline::solve_correspondences(p.asset, p.framing, p.cameras, before, options.loss_scales_px,
                                             options.solve);
-    const std::clock_t cpu0 = std::clock();
-    const auto wall0 = std::chrono::steady_clock::now();
+    const double cpu0 = process_cpu_seconds(), wall0 = wall_seconds();
     radius = pipeline::rematch_radius_px(first, options.rematch);
     predictions = pipeline::predict_source_pixels(pair_renderer(false), p.asset, p.framing, p.cameras, p.sources, first,
                                                   options.render, options.rematch.visibility_tolerance_px);
     after = pipeline::rematch_views(p.sources, p.targets, p.geometry, before, predictions, radius, options.rematch,
                                     classical);
-    extra_cpu_s += double(std::clock() - cpu0) / CLOCKS_PER_SEC;
-    wall_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+    extra_cpu_s += process_cpu_seconds() - cpu0;
+    wall_s += wall_seconds() - wall0;
     // Diagnostics of the second solve: 2 every re-matched pair at confidence 1, 3 the second
     // solve's priors not adapted to the (smaller) noise of the re-matched set.
     auto resolve_set = after;
@@ -463,18 +461,16 @@ void BM_DiffusionFeaturesModel(benchmark::State& state) {
   diffusion::ModelParts parts;
   parts.vae_decoder = false;  // the feature pass encodes only
   parts.precision = state.range(0) ? diffusion::Precision::kBF16 : diffusion::Precision::kF32;
-  const auto load_start = std::chrono::steady_clock::now();
+  const double load_start = wall_seconds();
   const auto model = diffusion::MvDreamModel::load(dir, parts);
-  const double load_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - load_start).count();
+  const double load_s = wall_seconds() - load_start;
   const auto extractor = pipeline::resident_feature_extractor(model);
-  const std::clock_t cpu0 = std::clock();
+  const double cpu0 = process_cpu_seconds();
   const auto views = timed(state, [&] { return keypoints::match_features_with(*extractor, p.sources, p.targets, p.geometry); });
-  state.counters["cpu_s_per_call"] = double(std::clock() - cpu0) / CLOCKS_PER_SEC / double(state.iterations());
+  state.counters["cpu_s_per_call"] = (process_cpu_seconds() - cpu0) / double(state.iterations());
   state.counters["load_s"] = load_s;
   state.counters["torch_threads"] = threads;
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  state.counters["peak_rss_gb"] = double(usage.ru_maxrss) / (1024.0 * 1024.0);
+  state.counters["peak_rss_gb"] = peak_rss_gb();
   report(state, p, views);
   state.SetLabel(extractor->describe());
 }
