@@ -34,6 +34,7 @@ TextureTwins::TextureTwins(const SourceGeometry& geometry, float min_separation)
                      geometry.texcoords.size(), geometry.vertices.size(), geometry.triangle_texture.size(), triangles);
   Eigen::Vector2f lo(INFINITY, INFINITY), hi(-INFINITY, -INFINITY);
   std::vector<uint32_t> textured;
+  std::vector<Eigen::Vector4f> boxes;  // texture-space bounds per textured triangle: lo x, lo y, hi x, hi y
   for (uint32_t t = 0; t < triangles; ++t) {
     if (geometry.triangle_texture[t] < 0) continue;
     for (int k = 0; k < 3; ++k) {
@@ -44,27 +45,21 @@ TextureTwins::TextureTwins(const SourceGeometry& geometry, float min_separation)
         invalid_argument("texture twins: triangle {} has a non-finite texture coordinate", t);
     }
     if (!(std::abs(texture_area2(geometry, t)) > 1e-12f)) continue;
-    textured.push_back(t);
+    Eigen::Vector2f a(INFINITY, INFINITY), b(-INFINITY, -INFINITY);
     for (int k = 0; k < 3; ++k) {
-      lo = lo.cwiseMin(geometry.texcoords[geometry.indices[3 * t + k]]);
-      hi = hi.cwiseMax(geometry.texcoords[geometry.indices[3 * t + k]]);
+      a = a.cwiseMin(geometry.texcoords[geometry.indices[3 * t + k]]);
+      b = b.cwiseMax(geometry.texcoords[geometry.indices[3 * t + k]]);
     }
+    textured.push_back(t);
+    boxes.emplace_back(a.x(), a.y(), b.x(), b.y());
+    lo = lo.cwiseMin(a);
+    hi = hi.cwiseMax(b);
   }
   textured_triangles_ = textured.size();
   if (textured.empty()) return;
   // About one triangle per cell on an evenly filled atlas; coarser where triangles span much of
   // it (a tiled texture: every quad on the whole atlas), so the index stays within a few entries
   // per triangle instead of growing with the square of the triangle count.
-  std::vector<Eigen::Vector4f> boxes;  // texture-space bounds per textured triangle: lo x, lo y, hi x, hi y
-  boxes.reserve(textured.size());
-  for (uint32_t t : textured) {
-    Eigen::Vector2f a(INFINITY, INFINITY), b(-INFINITY, -INFINITY);
-    for (int k = 0; k < 3; ++k) {
-      a = a.cwiseMin(geometry.texcoords[geometry.indices[3 * t + k]]);
-      b = b.cwiseMax(geometry.texcoords[geometry.indices[3 * t + k]]);
-    }
-    boxes.emplace_back(a.x(), a.y(), b.x(), b.y());
-  }
   origin_ = lo;
   constexpr double kMaxEntriesPerTriangle = 8;
   for (cells_ = std::clamp(static_cast<int>(std::sqrt(static_cast<double>(textured.size()))), 1, 1024);;
@@ -103,7 +98,7 @@ TextureTwins::Twins TextureTwins::twins_of(const asset::SurfacePoint& point) con
     const Eigen::Vector2f a = geometry_.texcoords[geometry_.indices[3 * t]];
     const Eigen::Vector2f ab = geometry_.texcoords[geometry_.indices[3 * t + 1]] - a,
                           ac = geometry_.texcoords[geometry_.indices[3 * t + 2]] - a, ap = u - a;
-    const float det = ab.x() * ac.y() - ab.y() * ac.x();
+    const float det = texture_area2(geometry_, t);
     const float b1 = (ap.x() * ac.y() - ap.y() * ac.x()) / det, b2 = (ab.x() * ap.y() - ab.y() * ap.x()) / det;
     if (b1 < -kInside || b2 < -kInside || b1 + b2 > 1.0f + kInside) continue;
     const float w1 = std::clamp(b1, 0.0f, 1.0f), w2 = std::clamp(b2, 0.0f, 1.0f - w1);
