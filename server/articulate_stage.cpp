@@ -23,6 +23,7 @@
 #include "server/model_stages.h"
 #include "server/stage_convert.h"
 #include "server/stage_views.h"
+#include "solve/recovery.h"
 
 namespace a3d::server {
 namespace {
@@ -113,6 +114,13 @@ class ArticulateStage final : public Stage {
       metrics["mpjpe_percent"] = error.mpjpe_percent;
       metrics["vertex_error_percent"] = error.vertex_percent;
       metrics["rest_mpjpe_percent"] = rest.mpjpe_percent;
+      // Against the part of the frame the solve's model can express (solve::representable_pose).
+      const asset::Pose representable = solve::representable_pose(*loaded, truth);
+      metrics["representable_mpjpe_percent"] = pipeline::pose_error(*loaded, posed.pose, representable).mpjpe_percent;
+      metrics["representable_vertex_error_percent"] =
+          pipeline::pose_error(*loaded, posed.pose, representable).vertex_percent;
+      metrics["rest_representable_mpjpe_percent"] =
+          pipeline::pose_error(*loaded, asset::rest_pose(loaded->tree), representable).mpjpe_percent;
     }
     spdlog::info("job={} articulated with {} pairs: {:.2f} px → {:.2f} px", context.job_id(),
                  posed.correspondences.total_pairs(), posed.solve.before.mean_px,
@@ -144,6 +152,8 @@ class ArticulateStage final : public Stage {
     metrics["after_median_px"] = posed.solve.after.median_px;
     metrics["solve_iterations"] = posed.solve.iterations;
     metrics["total_s"] = posed.total_seconds();
+    metrics["refine_rounds"] = posed.rounds.empty() ? 0.0 : static_cast<double>(posed.rounds.size() - 1);
+    metrics["refine_chosen_round"] = posed.chosen_round;
     for (const pipeline::StageTiming& t : posed.timings) metrics[t.stage + "_s"] = t.seconds;
   }
 

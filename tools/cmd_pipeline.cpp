@@ -25,6 +25,7 @@
 #include "diffusion/torch_threads.h"
 #include "pipeline/articulate.h"
 #include "pipeline/text_mode.h"
+#include "solve/recovery.h"
 
 namespace a3d::tools {
 namespace {
@@ -86,6 +87,15 @@ nlohmann::json write_job(const std::string& dir, const asset::Asset& asset, cons
                                 {"after_mean", result.solve.after.mean_px},
                                 {"after_median", result.solve.after.median_px}};
   summary["solve"] = {{"iterations", result.solve.iterations}, {"termination", result.solve.termination}};
+  summary["refinement"]["chosen_round"] = result.chosen_round;
+  for (const auto& r : result.rounds)
+    summary["refinement"]["rounds"].push_back({{"round", r.round},
+                                               {"correspondences", r.correspondences},
+                                               {"silhouette_iou", r.silhouette_iou},
+                                               {"max_joint_change_percent", r.max_joint_change_percent},
+                                               {"reprojection_px", r.reprojection_px},
+                                               {"seconds", r.seconds},
+                                               {"note", r.note}});
   for (const auto& t : result.timings) summary["seconds"][t.stage] = t.seconds;
   for (const auto& [name, q] : result.joint_rotations) summary["joint_rotations_wxyz"][name] = {q.w(), q.x(), q.y(), q.z()};
   return summary;
@@ -215,21 +225,34 @@ int cmd_articulate(const std::vector<std::string>& argv) {
 
   nlohmann::json summary = write_job(out, asset, result, args.get_double("sheet-scale", 1.0));
   if (truth) {
-    const auto rest_error = pipeline::pose_error(asset, asset::rest_pose(asset.tree), *truth);
+    // Against the raw clip frame, and against the part of it the solve's model can express
+    // (a rotation per joint and the root translations; clips that slide or scale bones go beyond).
+    const asset::Pose rest = asset::rest_pose(asset.tree);
+    const asset::Pose representable = solve::representable_pose(asset, *truth);
+    const auto rest_error = pipeline::pose_error(asset, rest, *truth);
     const auto error = pipeline::pose_error(asset, result.pose, *truth);
+    const auto rest_representable = pipeline::pose_error(asset, rest, representable);
+    const auto representable_error = pipeline::pose_error(asset, result.pose, representable);
     summary["ground_truth"] = {{"mpjpe_percent", error.mpjpe_percent},
                                {"vertex_percent", error.vertex_percent},
                                {"rest_mpjpe_percent", rest_error.mpjpe_percent},
-                               {"rest_vertex_percent", rest_error.vertex_percent}};
+                               {"rest_vertex_percent", rest_error.vertex_percent},
+                               {"representable_mpjpe_percent", representable_error.mpjpe_percent},
+                               {"representable_vertex_percent", representable_error.vertex_percent},
+                               {"rest_representable_mpjpe_percent", rest_representable.mpjpe_percent},
+                               {"rest_representable_vertex_percent", rest_representable.vertex_percent}};
   }
   std::ofstream(out + "/summary.json") << summary.dump(2) << "\n";
   std::printf("articulate: %zu correspondences (%s), reprojection %.2f px → %.2f px in %.2f s\n",
               result.correspondences.total_pairs(), summary["method"].get<std::string>().c_str(),
               result.solve.before.mean_px, result.solve.after.mean_px, result.total_seconds());
   if (truth)
-    std::printf("articulate: vs the true pose: joint error %.2f %% of the bbox diagonal (rest pose: %.2f %%)\n",
+    std::printf("articulate: vs the true pose: joint error %.2f %% of the bbox diagonal (rest pose: %.2f %%); "
+                "vs its representable part %.2f %% (rest pose: %.2f %%)\n",
                 summary["ground_truth"]["mpjpe_percent"].get<double>(),
-                summary["ground_truth"]["rest_mpjpe_percent"].get<double>());
+                summary["ground_truth"]["rest_mpjpe_percent"].get<double>(),
+                summary["ground_truth"]["representable_mpjpe_percent"].get<double>(),
+                summary["ground_truth"]["rest_representable_mpjpe_percent"].get<double>());
   std::printf("articulate: wrote %s/posed.glb, contact_sheet.png, summary.json\n", out.c_str());
   return 0;
 }

@@ -17,6 +17,7 @@ set(A3D_KEYPOINTS_SOURCES
   superanimal_model.cpp
   features_torch.cpp
   correspond.cpp
+  silhouette.cpp
 )
 add_library(a3d_keypoints STATIC ${A3D_KEYPOINTS_SOURCES})
 target_link_libraries(a3d_keypoints PUBLIC a3d_render a3d_asset a3d_core a3d_opencv Eigen3::Eigen

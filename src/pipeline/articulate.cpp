@@ -19,16 +19,21 @@
 
 namespace a3d::pipeline {
 namespace detail {
-namespace {
 
 // Matched correspondences start far from their targets (the rest pose is far from the target
 // pose) and include wrong matches. One solve with a tight robust scale would treat every right
 // match as an outlier at the start, so the scale is annealed: each round starts from the previous
 // pose with a smaller scale and drops the pairs that are still far off (more than three scales).
+//
+// A round whose threshold would leave too few pairs to hold the pose (fewer than
+// kMinAnnealedPairs) is not run: the previous round's pose stands and the result says why in
+// `annealing_note` — dropping every pair is a sign that the pose is far off, not a reason to fail.
 solve::SolveResult solve_annealed(solve::SolveInput input, const std::vector<double>& scales,
                                   const solve::SolveOptions& options, const CancellationToken& cancel,
-                                  const std::function<void(double, const ProgressEvent&)>& progress) {
+                                  const std::function<void(double, const ProgressEvent&)>& progress,
+                                  std::string* annealing_note) {
   if (scales.empty()) invalid_argument("at least one robust loss scale is needed");
+  if (annealing_note) annealing_note->clear();
   solve::SolveResult result;
   asset::Pose start;
   const int max_iterations = std::max(1, options.max_iterations);
@@ -36,15 +41,28 @@ solve::SolveResult solve_annealed(solve::SolveInput input, const std::vector<dou
     solve::SolveOptions o = options;
     o.loss_scale_px = scales[round];
     if (round > 0) {
-      start = result.pose;
-      input.initial = &start;
-      for (size_t v = 0; v < input.views.size(); ++v) {
-        auto& pairs = input.views[v].correspondences;
+      solve::SolveInput next = input;
+      size_t kept_pairs = 0;
+      for (size_t v = 0; v < next.views.size(); ++v) {
+        auto& pairs = next.views[v].correspondences;
         std::vector<solve::Correspondence> kept;
         for (size_t i = 0; i < pairs.size(); ++i)
           if (result.final_errors_px[v][i] <= 3.0 * scales[round]) kept.push_back(pairs[i]);
+        for (const auto& c : kept) kept_pairs += c.confidence > 0 ? 1 : 0;
         pairs = std::move(kept);
       }
+      if (kept_pairs < kMinAnnealedPairs) {
+        const std::string note =
+            fmt::format("annealing stopped before the {:.3g} px round: only {} correspondences within {:.3g} px; "
+                        "kept the {:.3g} px round's pose",
+                        scales[round], kept_pairs, 3.0 * scales[round], scales[round - 1]);
+        spdlog::warn("articulate: {}", note);
+        if (annealing_note) *annealing_note = note;
+        break;
+      }
+      input = std::move(next);
+      start = result.pose;
+      input.initial = &start;
     }
     const solve::ResidualStats first_before = result.before;
     const ProgressFn round_progress = [&](const ProgressEvent& e) {
@@ -70,6 +88,8 @@ solve::SolveInput solve_input(const asset::Asset& asset, const render::Framing& 
   }
   return input;
 }
+
+namespace {
 
 // The camera that sees the framed scene rotated by the view's root rotation about the framed
 // origin (the solve's model, solve/reprojection_cost.h): world_to_camera · R.
@@ -122,9 +142,10 @@ void JobPlan::report(size_t index, double stage_fraction, std::string message, P
 TailStages add_tail(JobPlan& plan, double weight) {
   // Measured on the target-image mode: the solve dominates, the matcher next, saving is small.
   TailStages t;
-  t.keypoints = plan.add("keypoints", 0.28 * weight);
-  t.solve = plan.add("solve", 0.62 * weight);
-  t.save = plan.add("save", 0.10 * weight);
+  t.keypoints = plan.add("keypoints", 0.15 * weight);
+  t.solve = plan.add("solve", 0.30 * weight);
+  t.refine = plan.add("refine", 0.50 * weight);
+  t.save = plan.add("save", 0.05 * weight);
   return t;
 }
 
@@ -143,6 +164,7 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
                      const ArticulateOptions& options, const keypoints::KeypointModels& models,
                      const CancellationToken& cancel, const JobPlan& plan, const TailStages& stages,
                      ArticulateResult& result) {
+  const asset::Pose rest = asset::rest_pose(asset.tree);
   plan.report(stages.keypoints, 0, "finding correspondences");
   result.targets.clear();
   for (const auto& t : targets) result.targets.push_back(t.image);
@@ -162,11 +184,13 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
   // With a second solve the first takes the first half of the solve stage's progress.
   const double first_share = resolve ? 0.5 : 1.0;
   solve::SolveInput input = solve_input(asset, result.framing, result.cameras, result.correspondences.views);
+  std::string first_note;  // set when the first solve's annealing had to stop early
   result.solve = run_stage("solve", result.timings, [&] {
     return solve_annealed(input, options.loss_scales_px, options.solve, cancel,
                           [&](double fraction, const ProgressEvent& e) {
                             plan.report(stages.solve, first_share * fraction, e.message, e);
-                          });
+                          },
+                          &first_note);
   });
   if (rematch) {
     cancel.throw_if_cancelled("articulate");
@@ -198,10 +222,20 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
     });
     input.initial = nullptr;
   }
-  // Errors are reported over the set the pose was last judged by, from the rest pose.
-  if (rematch)
-    result.solve.before = solve::reprojection_stats(asset, result.framing, input.views, asset::rest_pose(asset.tree));
-  // The annealed rounds drop pairs; report the final error over every correspondence found.
+  result.solve.after = solve::reprojection_stats(asset, result.framing, input.views, result.solve.pose);
+  plan.report(stages.refine, 0, "refining: matching renders of the solved pose");
+  run_stage("refine", result.timings, [&] {
+    refine_by_synthesis(renderer, asset, targets, options, models, cancel,
+                        [&](double fraction, const std::string& message) {
+                          plan.report(stages.refine, fraction, message);
+                        },
+                        result);
+  });
+  if (!first_note.empty() && !result.rounds.empty()) result.rounds.front().note = first_note;
+  // Errors are reported over the set the pose was last judged by (the chosen round's), from the
+  // rest pose; the annealed rounds drop pairs, so the final error is over every one of them.
+  input = solve_input(asset, result.framing, result.cameras, result.correspondences.views);
+  result.solve.before = solve::reprojection_stats(asset, result.framing, input.views, rest);
   result.solve.after = solve::reprojection_stats(asset, result.framing, input.views, result.solve.pose);
   result.pose = result.solve.pose;
   result.joint_rotations.clear();
@@ -214,14 +248,21 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
     result.glb = asset::save_posed_glb(asset, result.pose, options.save);
     result.posed_renders = renderer.render(asset, result.pose, result.framing, result.cameras, options.render);
     const keypoints::SourceGeometry posed = keypoints::source_geometry(asset, result.pose, result.framing);
+    // Refinement rounds found matches on renders of intermediate poses; the sheet's source column
+    // is the rest pose, so every match is drawn where its surface point shows at rest.
+    const keypoints::SourceGeometry at_rest = keypoints::source_geometry(asset, rest, result.framing);
+    std::vector<keypoints::ViewCorrespondences> drawn = result.correspondences.views;
     std::vector<std::vector<Eigen::Vector2f>> reprojected;
-    for (const auto& view : result.correspondences.views) {
+    for (auto& view : drawn) {
       auto& row = reprojected.emplace_back();
-      for (const auto& pair : view.pairs)
-        row.push_back(result.cameras[view.view].project(keypoints::surface_position(posed, pair.surface)));
+      const render::Camera& camera = result.cameras[view.view];
+      for (auto& pair : view.pairs) {
+        row.push_back(camera.project(keypoints::surface_position(posed, pair.surface)));
+        pair.source_px = camera.project(keypoints::surface_position(at_rest, pair.surface));
+      }
     }
-    result.contact_sheet = make_contact_sheet(result.source_renders, result.targets, result.posed_renders,
-                                              result.correspondences.views, reprojected);
+    result.contact_sheet =
+        make_contact_sheet(result.source_renders, result.targets, result.posed_renders, drawn, reprojected);
   });
   plan.report(stages.save, 1, fmt::format("done in {:.2f} s: reprojection error {:.2f} px → {:.2f} px",
                                           result.total_seconds(), result.solve.before.mean_px,

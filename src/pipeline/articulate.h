@@ -21,6 +21,7 @@
 #include "core/progress.h"
 #include "keypoints/correspond.h"
 #include "keypoints/pose_guided.h"
+#include "pipeline/refine.h"
 #include "render/camera.h"
 #include "render/renderer.h"
 #include "solve/solve.h"
@@ -55,11 +56,19 @@ struct ArticulateOptions {
   int max_views = 12;
   render::RenderOptions render;
   keypoints::CorrespondenceRequest keypoints;
-  solve::SolveOptions solve;
+  // The job also solves the skeleton roots' translations: a sitting, lying or jumping target moves
+  // the hips, which rotations alone can only imitate by bending the legs (benchmarks/pipeline/
+  // REPORT.md, "Pose quality").
+  solve::SolveOptions solve = [] {
+    solve::SolveOptions o;
+    o.solve_translation = true;
+    return o;
+  }();
   // Robust-loss scales of successive solve rounds (each from the previous pose, dropping pairs
   // still further off than three scales); see solve_annealed in articulate.cpp.
   std::vector<double> loss_scales_px{32.0, 8.0, 3.0};
   RematchOptions rematch;
+  RefineOptions refine;  // analysis-by-synthesis rounds after the first solve
   asset::SaveOptions save;
 };
 
@@ -80,6 +89,10 @@ struct ArticulateResult {
   std::vector<cv::Mat> targets;                    // RGBA8, as given
   std::vector<render::ViewImages> posed_renders;   // the solved pose, same cameras
   cv::Mat contact_sheet;                           // source | target | posed per view, RGB8
+  // The first solve (round 0) and each refinement round; `chosen_round` is the one whose pose,
+  // correspondences and solve the result holds (−1: the rest pose explained the matches best).
+  std::vector<RefineRound> rounds;
+  int chosen_round = 0;
   std::vector<StageTiming> timings;
   double total_seconds() const;
 };

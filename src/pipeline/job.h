@@ -4,6 +4,7 @@
 #pragma once
 
 #include <chrono>
+#include <functional>
 #include <string>
 #include <type_traits>
 #include <vector>
@@ -67,12 +68,30 @@ auto run_stage(const char* stage, std::vector<StageTiming>& timings, Fn&& fn) {
   }
 }
 
+// Fewer pairs than this left by an annealing round's threshold end the annealing (the previous
+// round's pose stands): three points are the least that hold even a rigid pose in one view.
+inline constexpr size_t kMinAnnealedPairs = 6;
+
+// The solve's input from per-view correspondences seen through `cameras` (indexed by view).
+solve::SolveInput solve_input(const asset::Asset& asset, const render::Framing& framing,
+                              const std::vector<render::Camera>& cameras,
+                              const std::vector<keypoints::ViewCorrespondences>& views);
+
+// The annealed robust solve (articulate.cpp): one solve per scale, each from the previous pose,
+// dropping the pairs further off than three scales. `progress` gets the fraction of all rounds.
+// When a round would keep fewer than kMinAnnealedPairs pairs the annealing ends with the previous
+// round's pose and `annealing_note` (if given) says so; otherwise it is left empty.
+solve::SolveResult solve_annealed(solve::SolveInput input, const std::vector<double>& scales,
+                                  const solve::SolveOptions& options, const CancellationToken& cancel,
+                                  const std::function<void(double, const ProgressEvent&)>& progress,
+                                  std::string* annealing_note = nullptr);
+
 // The plan indices of the tail's three stages.
 struct TailStages {
-  size_t keypoints, solve, save;
+  size_t keypoints, solve, refine, save;
 };
 
-// Adds "keypoints", "solve" and "save" to `plan` with the given total weight.
+// Adds "keypoints", "solve", "refine" and "save" to `plan` with the given total weight.
 TailStages add_tail(JobPlan& plan, double weight);
 
 // `result` holds cameras, framing and source_renders already; fills correspondences, targets,
@@ -84,6 +103,22 @@ void pose_to_targets(render::Renderer& renderer, const asset::Asset& asset,
                      const ArticulateOptions& options, const keypoints::KeypointModels& models,
                      const CancellationToken& cancel, const JobPlan& plan, const TailStages& stages,
                      ArticulateResult& result);
+
+// The refinement rounds (refine.h) after the first solve in `result`: replaces result.solve and
+// result.correspondences with those of the round whose pose's render overlaps the target
+// silhouettes best, and fills result.rounds and result.chosen_round. `progress` gets the
+// refinement's own fraction and a message.
+void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
+                         const std::vector<keypoints::TargetView>& targets, const ArticulateOptions& options,
+                         const keypoints::KeypointModels& models, const CancellationToken& cancel,
+                         const std::function<void(double, const std::string&)>& progress,
+                         ArticulateResult& result);
+
+// Each target's foreground mask (given, or derived from its background; keypoints/masks.h).
+std::vector<cv::Mat> target_masks(const std::vector<keypoints::TargetView>& targets);
+
+// Mean over views of |render ∩ target| / |render ∪ target| of the foreground masks.
+double silhouette_iou(const std::vector<render::ViewImages>& renders, const std::vector<cv::Mat>& masks);
 
 // Job-level checks shared by both modes (views, image size, triangles).
 void validate_job(const asset::Asset& asset, const ArticulateOptions& options);

@@ -3,6 +3,7 @@
 a3d_add_test(test_keypoints
   SOURCES superanimal_test.cpp features_test.cpp features_torch_test.cpp local_consistency_test.cpp
           guided_matching_test.cpp flow_seeds_test.cpp pose_guided_test.cpp texture_twins_test.cpp
+          silhouette_test.cpp
   LIBS a3d_keypoints)
 
 a3d_add_test(test_keypoints_render

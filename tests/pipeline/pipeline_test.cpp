@@ -1,7 +1,8 @@
 // The target-image mode end to end on the embedded sample: the targets are renders of the sample in
 // a frame of its own "walk" clip, matched by the classical matcher (not by projected ground truth),
-// so the recovered pose can be compared with the true one. (The "sit" frame is still out of reach
-// of classical matches from the rest pose: 9.8 % → 4.7 % MPJPE; see benchmarks/REPORT.md.)
+// so the recovered pose can be compared with the true one. The "sit" frame is a large articulation
+// (9.8 % from rest) that the single-pass tail left halfway (4.96 %); the refined tail, with the
+// roots' translations, recovers it.
 #include <gtest/gtest.h>
 
 #include "asset/animation.h"
@@ -11,6 +12,7 @@
 #include "core/error.h"
 #include "job_progress.h"
 #include "pipeline/articulate.h"
+#include "pipeline/job.h"
 #include "support/expect_error.h"
 
 namespace a3d::pipeline {
@@ -39,7 +41,7 @@ ArticulateResult articulate_walk_frame(render::Renderer& renderer, const asset::
   const auto targets = render_clip_targets(renderer, asset, "walk", 0.25f, options);
   test::JobProgress progress;
   auto result = articulate_to_targets(renderer, asset, targets, options, {}, {}, progress.callback());
-  EXPECT_EQ(progress.stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
+  EXPECT_EQ(progress.stages, (std::vector<std::string>{"render", "keypoints", "solve", "refine", "save"}));
   EXPECT_TRUE(progress.monotonic);
   EXPECT_DOUBLE_EQ(progress.last_fraction, 1.0);
   return result;
@@ -98,6 +100,85 @@ TEST_F(PipelineTest, PoseGuidedRematchingKeepsTheWalkFrameRecovery) {
   expect_walk_frame_recovered(*asset_, result);
   // The reported error is over the re-matched set the second solve used, from the rest pose.
   EXPECT_GT(result.solve.before.median_px, result.solve.after.median_px);
+}
+
+TEST_F(PipelineTest, RefinementRoundsAreReportedAndTheChosenOneIsHeld) {
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  const auto result = articulate_walk_frame(*renderer_, *asset_, options);
+  ASSERT_GE(result.rounds.size(), 2u) << "the first solve and at least one refinement round";
+  ASSERT_LE(result.rounds.size(), static_cast<size_t>(options.refine.max_rounds) + 1);
+  for (size_t i = 0; i < result.rounds.size(); ++i) {
+    EXPECT_EQ(result.rounds[i].round, static_cast<int>(i));
+    EXPECT_GT(result.rounds[i].silhouette_iou, 0.5);
+    EXPECT_LE(result.rounds[i].silhouette_iou, 1.0);
+  }
+  ASSERT_GE(result.chosen_round, 0);
+  ASSERT_LT(result.chosen_round, static_cast<int>(result.rounds.size()));
+  // The chosen round is the one whose pose explains all rounds' matches best.
+  for (const auto& r : result.rounds) EXPECT_GE(r.evidence_cost, result.rounds[result.chosen_round].evidence_cost);
+  EXPECT_GT(result.rounds[result.chosen_round].evidence_cost, 0);
+}
+
+TEST_F(PipelineTest, RecoversTheSitFrameAllTheWay) {
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  const auto targets = render_clip_targets(*renderer_, *asset_, "sit", 1.0f, options);
+  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options);
+  const asset::Pose truth = clip_pose(*asset_, "sit", 1.0f);
+  const PoseError rest_error = pose_error(*asset_, asset::rest_pose(asset_->tree), truth);
+  const PoseError error = pose_error(*asset_, result.pose, truth);
+  EXPECT_GT(rest_error.mpjpe_percent, 9.0);
+  EXPECT_LT(error.mpjpe_percent, 1.0) << "rest pose was " << rest_error.mpjpe_percent << " %";
+  EXPECT_LT(error.vertex_percent, 1.0);
+}
+
+TEST_F(PipelineTest, NoRefinementRoundsIsTheSinglePassTail) {
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  options.refine.max_rounds = 0;
+  const auto targets = render_clip_targets(*renderer_, *asset_, "walk", 0.25f, options);
+  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options);
+  ASSERT_EQ(result.rounds.size(), 1u);
+  EXPECT_EQ(result.chosen_round, 0);
+  expect_walk_frame_recovered(*asset_, result);
+}
+
+TEST_F(PipelineTest, CancelBetweenRefinementRoundsStopsTheJob) {
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  const auto targets = render_clip_targets(*renderer_, *asset_, "walk", 0.25f, options);
+  CancellationToken cancel;
+  std::vector<std::string> stages;
+  const ProgressFn progress = [&](const ProgressEvent& e) {
+    stages.push_back(e.stage);
+    if (e.stage == "refine") cancel.cancel();
+  };
+  test::expect_error(ErrorCode::kCancelled, "",
+                     [&] { articulate_to_targets(*renderer_, *asset_, targets, options, {}, cancel, progress); });
+  ASSERT_FALSE(stages.empty());
+  EXPECT_EQ(stages.back(), "refine") << "the job must stop in the refinement, before saving";
+}
+
+TEST_F(PipelineTest, AnnealingThatWouldDropEveryPairKeepsThePreviousRound) {
+  // A solve whose last scale is far below what the correspondences can meet: the old tail failed
+  // with "no correspondences with positive confidence"; now the previous round's pose stands.
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  options.refine.max_rounds = 0;
+  const auto targets = render_clip_targets(*renderer_, *asset_, "walk", 0.25f, options);
+  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options);
+  const auto cameras = job_cameras(options);
+  const solve::SolveInput input = detail::solve_input(*asset_, result.framing, cameras, result.correspondences.views);
+  std::string note;
+  const auto first = detail::solve_annealed(input, {32.0}, options.solve, {}, [](double, const ProgressEvent&) {});
+  const auto annealed = detail::solve_annealed(input, {32.0, 1e-6}, options.solve, {},
+                                               [](double, const ProgressEvent&) {}, &note);
+  EXPECT_NE(note.find("annealing stopped before the 1e-06 px round"), std::string::npos) << note;
+  EXPECT_NE(note.find("kept the 32 px round's pose"), std::string::npos) << note;
+  ASSERT_EQ(annealed.joint_rotations.size(), first.joint_rotations.size());
+  for (size_t j = 0; j < first.joint_rotations.size(); ++j)
+    EXPECT_TRUE(annealed.joint_rotations[j].isApprox(first.joint_rotations[j], 1e-6f)) << j;
 }
 
 TEST_F(PipelineTest, WrongTargetCountNamesTheProblem) {

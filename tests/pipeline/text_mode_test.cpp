@@ -74,7 +74,7 @@ TEST_F(TextModeTest, SecondPromptReusesTheInversion) {
                                                        options(), text_options(), &cache, *keypoint_models_, {},
                                                        first_events.callback());
   EXPECT_EQ(first_events.stages, (std::vector<std::string>{"render", "encode", "inversion", "articulation", "decode",
-                                                           "keypoints", "solve", "save"}));
+                                                           "keypoints", "solve", "refine", "save"}));
   EXPECT_TRUE(first_events.monotonic);
   EXPECT_DOUBLE_EQ(first_events.last_fraction, 1.0);
   EXPECT_FALSE(first.text.cache_hit);

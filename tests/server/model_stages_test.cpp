@@ -343,7 +343,7 @@ TEST(ModelStages, ArticulateToAClipFrameReturnsAPosedGlbAndMetrics) {
   for (const auto& e : out.events)
     if (e.has_progress() && (stages.empty() || stages.back() != e.progress().stage()))
       stages.push_back(e.progress().stage());
-  EXPECT_EQ(stages, (std::vector<std::string>{"render", "keypoints", "solve", "save"}));
+  EXPECT_EQ(stages, (std::vector<std::string>{"render", "keypoints", "solve", "refine", "save"}));
 
   const pb::JobEvent& last = out.events.back();
   pb::JobResult full = last.has_result() ? last.result() : fetch_result(*stub, last.job_id());

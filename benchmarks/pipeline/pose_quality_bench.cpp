@@ -1,0 +1,305 @@
+// How far the target-image job poses the shared assets, with a known answer: for every clip of
+// every animated shared asset at given fractions of its length, the targets are the renderer's
+// images of that clip frame, matched by the classical matcher (never projected ground truth) and
+// solved. The single-pass tail (refine.max_rounds = 0) and the refined tail run on the same frame,
+// one after the other, so their rows are side by side in one run.
+//
+// Errors are mean joint position errors as % of the rest-pose bounding-box diagonal, against the
+// representable part of the frame (solve::representable_pose: the rotations and root translations
+// the solve's model can express) and, beside it, against the raw frame. The clips are only the
+// targets: nothing of them is used as a start, a prior or a candidate.
+//
+//   bench_pose_quality [--shared DIR] [--assets a.glb,b.glb] [--fractions 0.25,0.5,0.75]
+//                      [--views 8] [--size 256] [--rounds N] [--limit N] [--out DIR]
+//                      [--stride K] [--single 0|1]
+//   variations of the refined job: [--translation 0|1] [--free-joints all|all_but_root|...]
+//                      [--accumulate 0|1] [--choice silhouette|evidence] [--silhouette 0|1]
+//                      [--silhouette-confidence C]
+//                      [--margin IOU]
+//
+// --out DIR writes report.md (the tables), frames.json (every frame, both tails) and the contact
+// sheets of the three largest recovered articulations and of the three worst frames.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <spdlog/spdlog.h>
+
+#include "asset/gltf_io.h"
+#include "asset/pose.h"
+#include "asset/sample.h"
+#include "core/clock.h"
+#include "core/error.h"
+#include "pipeline/articulate.h"
+#include "solve/recovery.h"
+
+using namespace a3d;
+
+namespace {
+
+const std::vector<std::string> kAssets = {
+    "khronos/Fox.glb",     "khronos/CesiumMan.glb", "khronos/RiggedFigure.glb", "quaternius/Horse.glb",
+    "quaternius/Deer.glb", "quaternius/ShibaInu.glb", "quaternius/Fox.glb",     "quaternius/Alpaca.glb",
+    "quaternius/Sheep.glb", "quaternius/Chicken.glb", "quaternius/Frog.glb",    "sketchfab/phoenix_bird.glb"};
+
+std::string arg(int argc, char** argv, const char* name, const std::string& fallback) {
+  for (int i = 1; i + 1 < argc; ++i)
+    if (std::strcmp(argv[i], name) == 0) return argv[i + 1];
+  return fallback;
+}
+
+std::vector<std::string> split(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream in(s);
+  for (std::string item; std::getline(in, item, ',');)
+    if (!item.empty()) out.push_back(item);
+  return out;
+}
+
+struct Outcome {
+  bool failed = false;
+  std::string error;
+  double mpjpe = 0, vertex = 0;          // against the representable frame
+  double raw_mpjpe = 0, raw_vertex = 0;  // against the raw clip frame
+  double wall_s = 0;
+  int rounds = 0, chosen_round = 0;
+  size_t correspondences = 0;
+  cv::Mat sheet;
+};
+
+struct Frame {
+  std::string asset, clip;
+  float time = 0;
+  double rest = 0, raw_rest = 0;  // the rest pose's error
+  Outcome single, refined;
+};
+
+Outcome run_job(render::Renderer& renderer, const asset::Asset& asset, const std::vector<keypoints::TargetView>& targets,
+                const pipeline::ArticulateOptions& options, const asset::Pose& representable, const asset::Pose& raw, bool keep_sheet) {
+  Outcome o;
+  const double t0 = wall_seconds();
+  try {
+    const auto result = pipeline::articulate_to_targets(renderer, asset, targets, options);
+    o.mpjpe = pipeline::pose_error(asset, result.pose, representable).mpjpe_percent;
+    o.vertex = pipeline::pose_error(asset, result.pose, representable).vertex_percent;
+    o.raw_mpjpe = pipeline::pose_error(asset, result.pose, raw).mpjpe_percent;
+    o.raw_vertex = pipeline::pose_error(asset, result.pose, raw).vertex_percent;
+    o.rounds = static_cast<int>(result.rounds.size());
+    o.chosen_round = result.chosen_round;
+    o.correspondences = result.correspondences.total_pairs();
+    if (keep_sheet) o.sheet = result.contact_sheet;
+  } catch (const Error& e) {
+    o.failed = true;
+    o.error = e.what();
+  }
+  o.wall_s = wall_seconds() - t0;
+  return o;
+}
+
+double percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const double pos = p * (v.size() - 1);
+  const size_t i = static_cast<size_t>(pos);
+  return i + 1 < v.size() ? v[i] + (pos - i) * (v[i + 1] - v[i]) : v.back();
+}
+
+std::string table(const std::vector<Frame>& frames, bool large_only) {
+  std::string out = "| tail | frames | ≤ 1 % | ≤ 2 % | median | p90 | worse than rest | failed | wall median / max s |\n"
+                    "|---|---|---|---|---|---|---|---|---|\n";
+  for (int which = 0; which < 2; ++which) {
+    std::vector<double> errors, walls;
+    int le1 = 0, le2 = 0, worse = 0, failed = 0, n = 0;
+    for (const auto& f : frames) {
+      if (large_only && f.rest <= 3.0) continue;
+      const Outcome& o = which == 0 ? f.single : f.refined;
+      ++n;
+      walls.push_back(o.wall_s);
+      if (o.failed) {
+        ++failed;
+        continue;
+      }
+      errors.push_back(o.mpjpe);
+      le1 += o.mpjpe <= 1.0;
+      le2 += o.mpjpe <= 2.0;
+      worse += o.mpjpe > f.rest;
+    }
+    const auto pct = [&](int k) { return n ? fmt::format("{} ({:.0f} %)", k, 100.0 * k / n) : std::string("0"); };
+    out += fmt::format("| {} | {} | {} | {} | {:.2f} % | {:.2f} % | {} | {} | {:.2f} / {:.2f} |\n",
+                       which == 0 ? "single pass" : "refined", n, pct(le1), pct(le2), percentile(errors, 0.5),
+                       percentile(errors, 0.9), worse, failed, percentile(walls, 0.5),
+                       walls.empty() ? 0.0 : *std::max_element(walls.begin(), walls.end()));
+  }
+  return out;
+}
+
+void write_sheet(const std::string& dir, const std::string& name, const cv::Mat& rgb) {
+  if (rgb.empty()) return;
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  cv::imwrite(dir + "/" + name + ".png", bgr);
+}
+
+std::string slug(const std::string& s) {
+  std::string out;
+  for (char c : s) out += std::isalnum(static_cast<unsigned char>(c)) ? c : '_';
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    const char* env_shared = std::getenv("A3D_SHARED_DIR");
+    const std::string shared = arg(argc, argv, "--shared", env_shared ? env_shared : "../shared");
+    const auto assets = split(arg(argc, argv, "--assets", ""));
+    const auto fractions_s = split(arg(argc, argv, "--fractions", "0.25,0.5,0.75"));
+    const int limit = std::stoi(arg(argc, argv, "--limit", "0"));
+    const std::string out_dir = arg(argc, argv, "--out", "");
+    pipeline::ArticulateOptions options;
+    options.views = std::stoi(arg(argc, argv, "--views", "8"));
+    options.image_size = std::stoi(arg(argc, argv, "--size", "256"));
+    // "single pass" is the tail as it was before the refinement (one solve against the rest-pose
+    // renders, root fixed in place); "refined" is today's default job.
+    pipeline::ArticulateOptions single = options, refined = options;
+    single.refine.max_rounds = 0;
+    single.solve.solve_translation = false;
+    single.solve.free_joints = {"all_but_root"};
+    refined.refine.max_rounds = std::stoi(arg(argc, argv, "--rounds", std::to_string(refined.refine.max_rounds)));
+    // Solve-model switches for both tails (to measure a default before changing it).
+    // Variations of the refined job, to measure a default before changing it.
+    const std::string translation = arg(argc, argv, "--translation", "");
+    if (!translation.empty()) refined.solve.solve_translation = translation == "1";
+    const std::string free_joints = arg(argc, argv, "--free-joints", "");
+    if (!free_joints.empty()) refined.solve.free_joints = split(free_joints);
+    const std::string accumulate = arg(argc, argv, "--accumulate", "");
+    if (!accumulate.empty()) refined.refine.accumulate = accumulate == "1";
+    const std::string choice = arg(argc, argv, "--choice", "");
+    if (!choice.empty())
+      refined.refine.choice = choice == "silhouette" ? pipeline::RefineOptions::Choice::kSilhouette
+                                                     : pipeline::RefineOptions::Choice::kEvidence;
+    const std::string silhouette = arg(argc, argv, "--silhouette", "");
+    if (!silhouette.empty()) refined.refine.silhouette = silhouette == "1";
+    const std::string rounds_choice = arg(argc, argv, "--silhouette-confidence", "");
+    if (!rounds_choice.empty()) refined.refine.silhouette_pairs.confidence = std::stof(rounds_choice);
+    const std::string margin = arg(argc, argv, "--margin", "");
+    if (!margin.empty()) refined.refine.silhouette_margin = std::stod(margin);
+    const int stride = std::max(1, std::stoi(arg(argc, argv, "--stride", "1")));
+    const bool skip_single = arg(argc, argv, "--single", "1") == "0";
+    int candidate_frames = 0;
+    spdlog::set_level(spdlog::level::warn);
+
+    auto renderer = render::Renderer::create({});
+    std::vector<Frame> frames;
+    struct Named {
+      std::string name;
+      asset::Asset asset;
+    };
+    std::vector<Named> loaded;
+    // --assets none: only the demo's sit frame.
+    for (const auto& rel : assets.empty() ? kAssets : assets)
+      if (rel != "none") loaded.push_back({rel, asset::load_asset_file(shared + "/assets/" + rel)});
+    loaded.push_back({"sample (demo)", asset::make_sample_asset()});
+
+    const double t_start = wall_seconds();
+    for (const auto& [name, asset] : loaded) {
+      const bool demo = name == "sample (demo)";
+      for (const auto& clip : asset.clips) {
+        std::vector<float> times;
+        if (demo) {
+          if (clip.name != "sit") continue;
+          times = {1.0f};  // scripts/demo's sit frame
+        } else {
+          for (const auto& f : fractions_s) times.push_back(clip.start + std::stof(f) * (clip.end - clip.start));
+        }
+        for (float t : times) {
+          if (limit > 0 && static_cast<int>(frames.size()) >= limit && !demo) break;
+          if (!demo && candidate_frames++ % stride != 0) continue;
+          Frame f;
+          f.asset = name;
+          f.clip = clip.name;
+          f.time = std::round(t * 1000.0f) / 1000.0f;
+          const asset::Pose raw = pipeline::clip_pose(asset, clip.name, f.time);
+          const asset::Pose representable = solve::representable_pose(asset, raw);
+          const asset::Pose rest = asset::rest_pose(asset.tree);
+          f.rest = pipeline::pose_error(asset, rest, representable).mpjpe_percent;
+          f.raw_rest = pipeline::pose_error(asset, rest, raw).mpjpe_percent;
+          const auto targets = pipeline::render_clip_targets(*renderer, asset, clip.name, f.time, options);
+          if (!skip_single) f.single = run_job(*renderer, asset, targets, single, representable, raw, false);
+          f.refined = run_job(*renderer, asset, targets, refined, representable, raw, !out_dir.empty());
+          std::printf("%-26s %-34s %7.3f  rest %6.2f %%  single %6.2f %% (%5.2f s)  refined %6.2f %% (%5.2f s, round %d of %d)%s\n",
+                      name.c_str(), clip.name.c_str(), f.time, f.rest, f.single.mpjpe, f.single.wall_s,
+                      f.refined.mpjpe, f.refined.wall_s, f.refined.chosen_round, f.refined.rounds - 1,
+                      f.single.failed || f.refined.failed ? "  FAILED" : "");
+          std::fflush(stdout);
+          frames.push_back(std::move(f));
+        }
+      }
+    }
+
+    std::vector<Frame> benchmark_frames;
+    const Frame* demo_frame = nullptr;
+    for (const auto& f : frames) {
+      if (f.asset == "sample (demo)") demo_frame = &f;
+      else benchmark_frames.push_back(f);
+    }
+    std::string report = fmt::format("{} frames of {} assets, {} views at {} px, refined tail: up to {} rounds; "
+                                     "{:.0f} s in all\n\nAll frames (error against the representable frame):\n\n{}\n"
+                                     "Frames more than 3 % from rest:\n\n{}\n",
+                                     benchmark_frames.size(), loaded.size() - 1, options.views, options.image_size,
+                                     refined.refine.max_rounds, wall_seconds() - t_start,
+                                     table(benchmark_frames, false), table(benchmark_frames, true));
+    if (demo_frame)
+      report += fmt::format("The demo's sit frame (sample, sit@1.0): rest {:.2f} %, single pass {:.2f} %, refined {:.2f} %\n",
+                            demo_frame->rest, demo_frame->single.mpjpe, demo_frame->refined.mpjpe);
+    std::printf("\n%s", report.c_str());
+
+    if (!out_dir.empty()) {
+      std::filesystem::create_directories(out_dir);
+      std::ofstream(out_dir + "/report.md") << report;
+      nlohmann::json j = nlohmann::json::array();
+      for (const auto& f : frames) {
+        auto outcome = [](const Outcome& o) {
+          return nlohmann::json{{"failed", o.failed}, {"error", o.error}, {"mpjpe_percent", o.mpjpe},
+                                {"vertex_percent", o.vertex}, {"raw_mpjpe_percent", o.raw_mpjpe},
+                                {"raw_vertex_percent", o.raw_vertex}, {"wall_s", o.wall_s}, {"rounds", o.rounds},
+                                {"chosen_round", o.chosen_round}, {"correspondences", o.correspondences}};
+        };
+        j.push_back({{"asset", f.asset}, {"clip", f.clip}, {"time", f.time}, {"rest_mpjpe_percent", f.rest},
+                     {"raw_rest_mpjpe_percent", f.raw_rest}, {"single", outcome(f.single)},
+                     {"refined", outcome(f.refined)}});
+      }
+      std::ofstream(out_dir + "/frames.json") << j.dump(1) << "\n";
+      // Contact sheets: the three largest articulations the refined tail recovered to ≤ 2 %, and
+      // the three frames it left worst.
+      std::vector<const Frame*> by_rest, by_error;
+      for (const auto& f : benchmark_frames) {
+        if (!f.refined.failed && f.refined.mpjpe <= 2.0) by_rest.push_back(&f);
+        if (!f.refined.failed) by_error.push_back(&f);
+      }
+      std::sort(by_rest.begin(), by_rest.end(), [](auto a, auto b) { return a->rest > b->rest; });
+      std::sort(by_error.begin(), by_error.end(), [](auto a, auto b) { return a->refined.mpjpe > b->refined.mpjpe; });
+      for (size_t i = 0; i < 3 && i < by_rest.size(); ++i)
+        write_sheet(out_dir, fmt::format("recovered_{}_{}_{}", i, slug(by_rest[i]->asset), slug(by_rest[i]->clip)),
+                    by_rest[i]->refined.sheet);
+      for (size_t i = 0; i < 3 && i < by_error.size(); ++i)
+        write_sheet(out_dir, fmt::format("worst_{}_{}_{}", i, slug(by_error[i]->asset), slug(by_error[i]->clip)),
+                    by_error[i]->refined.sheet);
+    }
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "bench_pose_quality: %s\n", e.what());
+    return 1;
+  }
+}
