@@ -130,8 +130,18 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
     r.round = round;
     const auto sources = keypoints::source_views(renders, result.cameras);
     const keypoints::SourceGeometry geometry = keypoints::source_geometry(asset, current->pose, result.framing);
-    keypoints::CorrespondenceResult found =
-        keypoints::find_correspondences(sources, targets, geometry, options.keypoints, models);
+    keypoints::CorrespondenceResult found;
+    try {
+      found = keypoints::find_correspondences(sources, targets, geometry, options.keypoints, models);
+    } catch (const Error& e) {
+      // A round that cannot match ends the refinement; the rounds before it stand.
+      if (e.code() == ErrorCode::kCancelled || e.code() == ErrorCode::kDeadlineExceeded) throw;
+      r.note = fmt::format("matching failed ({}); refinement ended", e.what());
+      r.seconds = timer.seconds();
+      spdlog::warn("articulate: refinement round {}: {}", round, r.note);
+      result.rounds.push_back(std::move(r));
+      break;
+    }
     r.correspondences = found.total_pairs();
     if (r.correspondences < kMinAnnealedPairs) {
       r.note = fmt::format("found only {} correspondences against the current pose; refinement ended",
@@ -151,8 +161,18 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
                      : solved_over);
     input.initial = &start;
     evidence = merged(found.views, evidence);
-    solve::SolveResult solved = solve_annealed(input, o.loss_scales_px, options.solve, cancel,
-                                               [](double, const ProgressEvent&) {}, &r.note);
+    solve::SolveResult solved;
+    try {
+      solved = solve_annealed(input, o.loss_scales_px, options.solve, cancel, [](double, const ProgressEvent&) {},
+                              &r.note);
+    } catch (const Error& e) {
+      if (e.code() == ErrorCode::kCancelled || e.code() == ErrorCode::kDeadlineExceeded) throw;
+      r.note = fmt::format("solve failed ({}); refinement ended", e.what());
+      r.seconds = timer.seconds();
+      spdlog::warn("articulate: refinement round {}: {}", round, r.note);
+      result.rounds.push_back(std::move(r));
+      break;
+    }
     solved.after = solve::reprojection_stats(asset, result.framing, input.views, solved.pose);
     renders = renderer.render(asset, solved.pose, result.framing, result.cameras, options.render);
     r.silhouette_iou = silhouette_iou(renders, masks);
