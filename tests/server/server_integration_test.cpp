@@ -20,34 +20,6 @@ namespace {
 
 using grpc::health::v1::HealthCheckResponse;
 
-pb::DiagnosticRequest diagnostic(int steps, int step_ms, const std::string& id = "",
-                                 bool keep_running = false) {
-  pb::DiagnosticRequest r;
-  r.set_steps(steps);
-  r.set_step_ms(step_ms);
-  r.mutable_options()->set_job_id(id);
-  r.mutable_options()->set_keep_running_on_disconnect(keep_running);
-  return r;
-}
-
-StreamOutcome run_diagnostic(pb::Articulate3D::Stub& stub, const pb::DiagnosticRequest& request,
-                             size_t stop_after = 0, int deadline_ms = 30000) {
-  grpc::ClientContext context;
-  context.set_deadline(std::chrono::system_clock::now() + std::chrono::milliseconds(deadline_ms));
-  auto reader = stub.RunDiagnostic(&context, request);
-  return drain_stream(context, reader, stop_after);
-}
-
-pb::Job get_job(pb::Articulate3D::Stub& stub, const std::string& id, grpc::Status* status = nullptr) {
-  grpc::ClientContext context;
-  pb::GetJobRequest request;
-  request.set_job_id(id);
-  pb::Job job;
-  grpc::Status s = stub.GetJob(&context, request, &job);
-  if (status) *status = s;
-  return job;
-}
-
 std::string metadata_value(const std::map<std::string, std::string>& md, const std::string& key) {
   auto it = md.find(key);
   return it == md.end() ? "" : it->second;

@@ -6,6 +6,7 @@
 #include <sys/types.h>
 
 #include <chrono>
+#include <cstdint>
 #include <memory>
 #include <thread>
 #include <string>
@@ -26,6 +27,9 @@ class ServerProcess {
   ServerProcess(std::string data_dir, std::vector<std::string> args);
   ~ServerProcess();
 
+  // Caps every file the server writes at `bytes` (RLIMIT_FSIZE, SIGXFSZ ignored): writes past it
+  // fail with EFBIG, as they would with ENOSPC on a full volume. 0 = no limit. Before start().
+  void limit_file_size(int64_t bytes) { file_size_limit_ = bytes; }
   // Starts the process and waits (bounded) until it serves. Returns false if it exited early.
   bool start(bool wait_for_health = true);
   void signal(int sig);
@@ -48,6 +52,7 @@ class ServerProcess {
   std::string port_file_, log_file_;
   pid_t pid_ = -1;
   int port_ = 0;
+  int64_t file_size_limit_ = 0;
 };
 
 std::string server_binary();
