@@ -48,6 +48,7 @@ const Setting kSettings[] = {
     {"max_views", &ServerConfig::max_views, "most views per request"},
     {"max_image_size", &ServerConfig::max_image_size, "largest image side in pixels"},
     {"max_steps", &ServerConfig::max_steps, "most DDIM / solver / diagnostic steps"},
+    {"max_timeout_s", &ServerConfig::max_timeout_s, "largest options.timeout_s accepted"},
     {"inline_result_bytes", &ServerConfig::inline_result_bytes, "results sent on the final event"},
     {"result_chunk_bytes", &ServerConfig::result_chunk_bytes, "GetResult chunk size"},
     {"result_ttl_s", &ServerConfig::result_ttl_s, "finished jobs expire after this"},
@@ -256,6 +257,9 @@ void validate(const ServerConfig& c) {
   A3D_REQUIRE(c.max_image_size >= 16 && c.max_image_size <= 8192,
           "max_image_size: {} is outside [16, 8192]", c.max_image_size);
   A3D_REQUIRE(c.max_steps >= 1, "max_steps: {} must be at least 1", c.max_steps);
+  // A bound keeps steady_clock + timeout within range (1e300 s would overflow the conversion).
+  A3D_REQUIRE(c.max_timeout_s >= 1 && c.max_timeout_s <= 365 * 24 * 3600.0,
+          "max_timeout_s: {} is outside [1, 31536000]", c.max_timeout_s);
   A3D_REQUIRE(c.inline_result_bytes >= 0 && c.inline_result_bytes <= c.max_message_bytes / 2,
           "inline_result_bytes: {} must be within [0, max_message_bytes / 2]",
           c.inline_result_bytes);

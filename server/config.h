@@ -39,6 +39,7 @@ struct ServerConfig {
   int max_views = 16;
   int max_image_size = 1024;
   int max_steps = 1000;
+  double max_timeout_s = 24 * 3600.0;  // largest options.timeout_s accepted
   int64_t inline_result_bytes = 1LL << 20;  // results up to this size ride on the final event
   int result_chunk_bytes = 1 << 20;
   // Retention

@@ -13,8 +13,6 @@
 namespace a3d::server {
 namespace {
 
-constexpr size_t kMaxRemembered = 512;  // finished jobs kept in memory (the store has them all)
-
 std::string new_job_id() {
   static thread_local std::mt19937_64 rng{std::random_device{}()};
   return fmt::format("j-{:016x}", rng());
@@ -104,6 +102,8 @@ JobManager::JobManager(const ServerConfig& config, JobStore& store, const StageR
   metrics_.describe("a3d_jobs_submitted_total", T::kCounter, "Jobs accepted, by kind");
   metrics_.describe("a3d_jobs_finished_total", T::kCounter, "Jobs finished, by kind and state");
   metrics_.describe("a3d_jobs_rejected_total", T::kCounter, "Jobs refused, by reason");
+  metrics_.describe("a3d_jobs_in_memory", T::kGauge,
+                    "Jobs held in memory: the queued and running ones (finished ones are read from the store)");
   metrics_.describe("a3d_job_duration_seconds", T::kHistogram, "Running time of jobs, by kind");
   metrics_.describe("a3d_job_queue_seconds", T::kHistogram, "Time jobs waited in the queue");
   metrics_.describe("a3d_stage_steps_total", T::kCounter,
@@ -201,7 +201,10 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
                                 std::chrono::duration<double>(options.timeout_s()));
     deadline = deadline ? std::min(*deadline, by_timeout) : by_timeout;
   }
-  if (deadline) job->token_.set_deadline(*deadline);
+  if (deadline) {
+    job->token_.set_deadline(*deadline);
+    job->deadline_ = deadline;
+  }
 
   {
     std::lock_guard lock(mu_);
@@ -227,21 +230,24 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     }
     StoredJob stored{info, job->request(), digest};
     stored.info.set_state(pb::JOB_STATE_QUEUED);
-    job->info_.set_state(pb::JOB_STATE_QUEUED);
-    store_.insert(stored);
-    jobs_[job->id()] = job;
-  }
-  {
-    // The first event of every job is its QUEUED state.
-    std::lock_guard lock(job->mu_);
+    stored.info.set_last_sequence(1);
+    // The first event of every job is its QUEUED state, stored with the record in one
+    // transaction: a full disk refuses the job here, before anyone could watch it.
     pb::JobEvent event;
     event.mutable_state()->set_state(pb::JOB_STATE_QUEUED);
     event.set_job_id(job->id());
     event.set_sequence(1);
     event.set_unix_ms(now_unix_ms());
-    job->info_.set_last_sequence(1);
-    store_.update_with_event(job->info_, event);
+    try {
+      store_.insert_with_event(stored, event);
+    } catch (const Error& e) {
+      metrics_.increment("a3d_jobs_rejected_total", {{"reason", "store"}});
+      throw;
+    }
+    job->info_ = stored.info;
     job->events_.push_back(std::move(event));
+    jobs_[job->id()] = job;
+    update_gauges_locked();
   }
   metrics_.increment("a3d_jobs_submitted_total", {{"kind", stage_name(kind)}});
   spdlog::info("job={} kind={} priority={} queued{}", job->id(), stage_name(kind), job->priority(),
@@ -256,6 +262,9 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     const pb::JobError error =
         make_error(ErrorCode::kUnavailable, "the server was draining before the job started");
     change_state(*job, pb::JOB_STATE_INTERRUPTED, &error);
+    std::lock_guard lock(mu_);
+    forget_locked(job);
+    update_gauges_locked();
     return {job, false};
   }
   return {job, false};
@@ -266,6 +275,31 @@ void JobManager::enqueue_locked(const std::shared_ptr<Job>& job) {
   (job->heavy() ? heavy_queue_ : light_queue_)[{job->priority(), next_order_++}] = job;
   update_gauges_locked();
   work_.notify_all();
+  if (job->deadline_) janitor_wake_.notify_all();  // it may now be the first deadline due
+}
+
+std::optional<std::chrono::steady_clock::time_point> JobManager::next_queued_deadline_locked() const {
+  std::optional<std::chrono::steady_clock::time_point> first;
+  for (const Queue* q : {&heavy_queue_, &light_queue_})
+    for (const auto& [key, job] : *q)
+      if (job->deadline_ && (!first || *job->deadline_ < *first)) first = job->deadline_;
+  return first;
+}
+
+std::vector<std::shared_ptr<Job>> JobManager::take_expired_queued_locked(
+    std::chrono::steady_clock::time_point now) {
+  std::vector<std::shared_ptr<Job>> expired;
+  for (Queue* q : {&heavy_queue_, &light_queue_})
+    for (auto it = q->begin(); it != q->end();) {
+      if (it->second->deadline_ && *it->second->deadline_ <= now) {
+        expired.push_back(it->second);
+        it = q->erase(it);
+      } else {
+        ++it;
+      }
+    }
+  if (!expired.empty()) update_gauges_locked();
+  return expired;
 }
 
 void JobManager::worker(bool heavy) {
@@ -281,10 +315,16 @@ void JobManager::worker(bool heavy) {
       running_.insert(job);
       update_gauges_locked();
     }
-    run(job);
+    try {
+      run(job);
+    } catch (const std::exception& e) {
+      // run() ends every job itself; anything escaping it must not take the process down.
+      spdlog::error("job={} worker: unexpected error: {}", job->id(), e.what());
+    }
     {
       std::lock_guard lock(mu_);
       running_.erase(job);
+      forget_locked(job);
       update_gauges_locked();
     }
     idle_.notify_all();
@@ -363,37 +403,66 @@ void JobManager::publish(Job& job, pb::JobEvent event, bool durable_payload) {
   job.changed_.notify_all();
 }
 
-void JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* error,
+bool JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* error,
                               int64_t result_bytes) {
+  pb::JobState recorded_state = state;
+  std::optional<pb::JobError> storage_error;
   {
     std::lock_guard lock(job.mu_);
-    if (is_terminal(job.info_.state())) return;  // the first ending wins (cancel vs. finish)
+    if (is_terminal(job.info_.state())) return false;  // the first ending wins (cancel vs. finish)
     const int64_t now = now_unix_ms();
-    job.info_.set_state(state);
-    if (state == pb::JOB_STATE_RUNNING) job.info_.set_started_unix_ms(now);
-    if (is_terminal(state)) job.info_.set_finished_unix_ms(now);
-    if (error) *job.info_.mutable_error() = *error;
-    job.info_.set_result_bytes(result_bytes);
+    pb::Job info = job.info_;
+    info.set_state(state);
+    if (state == pb::JOB_STATE_RUNNING) info.set_started_unix_ms(now);
+    if (is_terminal(state)) info.set_finished_unix_ms(now);
+    if (error) *info.mutable_error() = *error;
+    info.set_result_bytes(result_bytes);
     pb::JobEvent event;
     event.set_job_id(job.id());
-    event.set_sequence(job.info_.last_sequence() + 1);
+    event.set_sequence(info.last_sequence() + 1);
     event.set_unix_ms(now);
     event.mutable_state()->set_state(state);
     if (error) *event.mutable_state()->mutable_error() = *error;
     event.set_result_bytes(result_bytes);
-    job.info_.set_last_sequence(event.sequence());
-    store_.update_with_event(job.info_, event);
+    info.set_last_sequence(event.sequence());
+    try {
+      store_.update_with_event(info, event);
+    } catch (const Error& e) {
+      // A state that cannot be stored is not reached, except an ending: a watcher must learn
+      // that the job is over even when the volume is full. Its ending is then a failure that
+      // names the storage fault (a success that the store cannot show is not claimed).
+      if (!is_terminal(state)) throw;
+      storage_error = to_job_error(e);
+      if (state == pb::JOB_STATE_SUCCEEDED) {
+        recorded_state = pb::JOB_STATE_FAILED;
+        info.set_state(recorded_state);
+        event.mutable_state()->set_state(recorded_state);
+        info.set_result_bytes(0);
+        event.set_result_bytes(0);
+      }
+      if (!error || state == pb::JOB_STATE_SUCCEEDED) {
+        *info.mutable_error() = *storage_error;
+        *event.mutable_state()->mutable_error() = *storage_error;
+      }
+      job.unrecorded_ = true;
+    }
+    job.info_ = std::move(info);
     job.events_.push_back(std::move(event));
     job.changed_.notify_all();
   }
-  if (is_terminal(state)) {
-    metrics_.increment("a3d_jobs_finished_total",
-                       {{"kind", stage_name(job.kind())}, {"state", pb::job_state_word(state)}});
-    if (error)
-      spdlog::info("job={} {}: {}", job.id(), pb::job_state_word(state), error->message());
+  if (is_terminal(recorded_state)) {
+    metrics_.increment("a3d_jobs_finished_total", {{"kind", stage_name(job.kind())},
+                                                   {"state", pb::job_state_word(recorded_state)}});
+    const pb::Job info = job.snapshot();
+    if (storage_error)
+      spdlog::error("job={} {} but the store could not record it: {}", job.id(),
+                    pb::job_state_word(recorded_state), storage_error->message());
+    else if (info.has_error())
+      spdlog::info("job={} {}: {}", job.id(), pb::job_state_word(recorded_state), info.error().message());
     else
-      spdlog::info("job={} {} ({} result bytes)", job.id(), pb::job_state_word(state), result_bytes);
+      spdlog::info("job={} {} ({} result bytes)", job.id(), pb::job_state_word(recorded_state), result_bytes);
   }
+  return true;
 }
 
 std::shared_ptr<Job> JobManager::find(const std::string& id) {
@@ -404,33 +473,47 @@ std::shared_ptr<Job> JobManager::find(const std::string& id) {
   return load(id);
 }
 
+// A finished job is read from the store each time it is asked for and is not kept: memory holds
+// only the jobs that are queued or running, whatever the uptime.
 std::shared_ptr<Job> JobManager::load(const std::string& id) {
   auto stored = store_.load(id);
   if (!stored) return nullptr;
+  {
+    // It may have been submitted (and so be newer in memory) since the look-up in find().
+    std::lock_guard lock(mu_);
+    if (auto it = jobs_.find(id); it != jobs_.end()) return it->second;
+  }
   const Stage* stage = stages_.find(stored->info.kind());
   auto job = std::make_shared<Job>(stored->info, stored->request, stored->request_digest,
                                    stage && stage->heavy(stored->request));
   job->events_ = store_.events(id, 0);
-  std::lock_guard lock(mu_);
-  if (auto it = jobs_.find(id); it != jobs_.end()) return it->second;
-  remember_locked(job);
   return job;
 }
 
-void JobManager::remember_locked(const std::shared_ptr<Job>& job) {
-  jobs_[job->id()] = job;
-  if (jobs_.size() <= kMaxRemembered) return;
-  // Forget the finished job that finished first; the store still has it.
-  std::string oldest;
-  int64_t oldest_ms = INT64_MAX;
-  for (const auto& [id, j] : jobs_) {
-    const pb::Job info = j->snapshot();
-    if (is_terminal(info.state()) && info.finished_unix_ms() < oldest_ms && j != job) {
-      oldest_ms = info.finished_unix_ms();
-      oldest = id;
-    }
+void JobManager::forget_locked(const std::shared_ptr<Job>& job) {
+  {
+    std::lock_guard job_lock(job->mu_);
+    // An ending the store could not record stays in memory: the store would show it running.
+    if (!is_terminal(job->info_.state()) || job->unrecorded_) return;
   }
-  if (!oldest.empty()) jobs_.erase(oldest);
+  if (auto it = jobs_.find(job->id()); it != jobs_.end() && it->second == job) jobs_.erase(it);
+}
+
+std::optional<pb::Job> JobManager::info(const std::string& id) {
+  {
+    std::lock_guard lock(mu_);
+    if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
+  }
+  auto stored = store_.load(id);
+  if (!stored) return std::nullopt;
+  std::lock_guard lock(mu_);
+  if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
+  return stored->info;
+}
+
+int JobManager::jobs_in_memory() const {
+  std::lock_guard lock(mu_);
+  return static_cast<int>(jobs_.size());
 }
 
 pb::Job JobManager::cancel(const std::string& id) {
@@ -452,6 +535,9 @@ pb::Job JobManager::cancel(const std::string& id) {
   if (was_queued) {
     const pb::JobError error = make_error(ErrorCode::kCancelled, "cancelled while queued");
     change_state(*job, pb::JOB_STATE_CANCELLED, &error);
+    std::lock_guard lock(mu_);
+    forget_locked(job);
+    update_gauges_locked();
   }
   spdlog::info("job={} cancel requested", id);
   return job->snapshot();
@@ -492,6 +578,8 @@ void JobManager::drain(std::chrono::milliseconds grace) {
     const pb::JobError error =
         make_error(ErrorCode::kUnavailable, "the server was draining before the job started");
     change_state(*job, pb::JOB_STATE_INTERRUPTED, &error);
+    std::lock_guard lock(mu_);
+    forget_locked(job);
   }
   std::unique_lock lock(mu_);
   if (!idle_.wait_for(lock, grace, [&] { return running_.empty(); })) {
@@ -538,6 +626,7 @@ void JobManager::update_gauges_locked() {
   for (const auto& job : running_) heavy += job->heavy();
   metrics_.set("a3d_jobs_running", {{"pool", "heavy"}}, heavy);
   metrics_.set("a3d_jobs_running", {{"pool", "light"}}, static_cast<double>(running_.size() - heavy));
+  metrics_.set("a3d_jobs_in_memory", {}, static_cast<double>(jobs_.size()));
 }
 
 int JobManager::expire_now() {
@@ -554,18 +643,41 @@ int JobManager::expire_now() {
   return removed;
 }
 
+// Expires old finished jobs every few minutes, and fails queued jobs as their deadlines pass, so
+// that a timeout bounds the wait in the queue as well as the run.
 void JobManager::janitor() {
+  using Clock = std::chrono::steady_clock;
+  constexpr auto kExpiryPeriod = std::chrono::minutes(5);
+  auto next_expiry = Clock::now() + kExpiryPeriod;
   std::unique_lock lock(mu_);
   while (!stopping_) {
-    janitor_wake_.wait_for(lock, std::chrono::minutes(5));
+    auto wake = next_expiry;
+    if (auto deadline = next_queued_deadline_locked()) wake = std::min(wake, *deadline);
+    janitor_wake_.wait_until(lock, wake);
     if (stopping_) break;
+    const auto now = Clock::now();
+    std::vector<std::shared_ptr<Job>> expired = take_expired_queued_locked(now);
+    const bool expire_store = now >= next_expiry;
+    if (expire_store) next_expiry = now + kExpiryPeriod;
     lock.unlock();
-    try {
-      expire_now();
-    } catch (const std::exception& e) {
-      spdlog::error("expiring old jobs failed: {}", e.what());
+    for (const auto& job : expired) {
+      job->token_.cancel();
+      const double waited = std::chrono::duration<double>(now - job->queued_at_).count();
+      const pb::JobError error = make_error(
+          ErrorCode::kDeadlineExceeded,
+          fmt::format("the job's deadline passed while it waited in the queue ({:.1f} s)", waited));
+      change_state(*job, pb::JOB_STATE_FAILED, &error);
+    }
+    if (expire_store) {
+      try {
+        expire_now();
+      } catch (const std::exception& e) {
+        spdlog::error("expiring old jobs failed: {}", e.what());
+      }
     }
     lock.lock();
+    for (const auto& job : expired) forget_locked(job);
+    if (!expired.empty()) update_gauges_locked();
   }
 }
 

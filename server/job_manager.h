@@ -57,7 +57,9 @@ class Job {
   CancellationToken token_;
   std::vector<pb::JobEvent> events_;
   bool interrupt_requested_ = false;  // drain: a cancel that ends as INTERRUPTED
+  bool unrecorded_ = false;           // its ending could not be stored (the volume was full)
   std::chrono::steady_clock::time_point queued_at_;
+  std::optional<std::chrono::steady_clock::time_point> deadline_;  // set before it is queued
   std::chrono::steady_clock::time_point started_at_;
   mutable std::mutex mu_;
   mutable std::condition_variable changed_;
@@ -87,6 +89,7 @@ class JobManager {
                     std::optional<std::chrono::steady_clock::time_point> deadline);
 
   std::shared_ptr<Job> find(const std::string& id);  // nullptr if unknown
+  std::optional<pb::Job> info(const std::string& id);  // the record only, no event log
   pb::Job cancel(const std::string& id);             // throws kNotFound
   std::vector<pb::Job> list(const std::vector<pb::JobState>& states, int limit,
                             int64_t created_before_ms);
@@ -97,7 +100,9 @@ class JobManager {
   void drain(std::chrono::milliseconds grace);
   bool draining() const;
 
+  const JobStore& store() const { return store_; }
   int queue_depth() const;
+  int jobs_in_memory() const;
   int running() const;
   double retry_after_s() const;  // a hint for clients refused with RESOURCE_EXHAUSTED
   int expire_now();
@@ -119,11 +124,16 @@ class JobManager {
   // Appends one event to the job's log: numbered, stored, then visible to watchers.
   // `durable_payload` false: the store gets the event without its images (they are in the result).
   void publish(Job& job, pb::JobEvent event, bool durable_payload = true);
-  void change_state(Job& job, pb::JobState state, const pb::JobError* error = nullptr,
+  // Stores, then shows, a state change. A non-terminal change that cannot be stored throws; an
+  // ending is always shown (see the .cpp). False if the job had already ended.
+  bool change_state(Job& job, pb::JobState state, const pb::JobError* error = nullptr,
                     int64_t result_bytes = 0);
-  void remember_locked(const std::shared_ptr<Job>& job);
+  // Drops a finished job from memory (the store serves it from now on).
+  void forget_locked(const std::shared_ptr<Job>& job);
   std::shared_ptr<Job> load(const std::string& id);
   void update_gauges_locked();
+  std::optional<std::chrono::steady_clock::time_point> next_queued_deadline_locked() const;
+  std::vector<std::shared_ptr<Job>> take_expired_queued_locked(std::chrono::steady_clock::time_point now);
   void janitor();
 
   const ServerConfig& config_;
@@ -136,7 +146,9 @@ class JobManager {
   std::condition_variable idle_;
   std::condition_variable janitor_wake_;
   Queue heavy_queue_, light_queue_;
-  std::map<std::string, std::shared_ptr<Job>> jobs_;  // active + recently used
+  // The queued and running jobs (at most max_queue + heavy_slots + light_workers), and endings
+  // the store could not record.
+  std::map<std::string, std::shared_ptr<Job>> jobs_;
   std::set<std::shared_ptr<Job>> running_;
   uint64_t next_order_ = 0;
   bool accepting_ = true;

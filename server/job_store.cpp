@@ -1,9 +1,15 @@
 #include "server/job_store.h"
 
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
+#include <fcntl.h>
+#include <sys/resource.h>
+#include <sys/statvfs.h>
+#include <spdlog/spdlog.h>
 #include <sqlite3.h>
 #include <unistd.h>
 
@@ -13,12 +19,56 @@ namespace a3d::server {
 namespace fs = std::filesystem;
 namespace {
 
+bool volume_full(int err) { return err == ENOSPC || err == EDQUOT || err == EFBIG; }
+
+// SQLite turns ENOSPC into SQLITE_FULL, but EFBIG (a file-size limit) and EDQUOT reach us only as
+// SQLITE_IOERR with the errno gone, so a failed write is checked against the volume itself.
+// Returns why the volume is exhausted, or "" when it is not.
+std::string exhaustion_of(const std::string& dir) {
+  struct statvfs volume {};
+  if (::statvfs(dir.c_str(), &volume) == 0 &&
+      static_cast<uint64_t>(volume.f_bavail) * volume.f_frsize < (1u << 20))
+    return "less than 1 MiB left";
+  rlimit limit{};
+  if (::getrlimit(RLIMIT_FSIZE, &limit) == 0 && limit.rlim_cur != RLIM_INFINITY) {
+    for (const char* name : {"/jobs.db", "/jobs.db-wal"}) {
+      std::error_code ec;
+      const uintmax_t size = fs::file_size(dir + name, ec);
+      // Within a few pages of the limit: the next transaction cannot fit.
+      if (!ec && size + (64u << 10) >= limit.rlim_cur)
+        return fmt::format("the file-size limit of {} bytes is reached", limit.rlim_cur);
+    }
+  }
+  return {};
+}
+
+// One classification of SQLite failures: a full volume is the operator's to fix and a client may
+// retry elsewhere (RESOURCE_EXHAUSTED), a duplicate key is the caller's (FAILED_PRECONDITION),
+// the rest is INTERNAL. Each names the data directory and the statement.
+[[noreturn]] void sqlite_failure(sqlite3* db, int rc, const std::string& dir, const std::string& what) {
+  const int primary = rc & 0xff;
+  const int err = sqlite3_system_errno(db);
+  const char* message = sqlite3_errmsg(db);
+  if (primary == SQLITE_FULL || ((primary == SQLITE_IOERR || primary == SQLITE_CANTOPEN) && volume_full(err)))
+    fail(ErrorCode::kResourceExhausted, "job store: the volume holding '{}' is full: {} failed ({}{}{})",
+         dir, what, message, err ? ": " : "", err ? std::strerror(err) : "");
+  if (primary == SQLITE_IOERR || primary == SQLITE_CANTOPEN) {
+    if (const std::string why = exhaustion_of(dir); !why.empty())
+      fail(ErrorCode::kResourceExhausted, "job store: the volume holding '{}' is full ({}): {} failed ({})",
+           dir, why, what, message);
+  }
+  if (primary == SQLITE_CONSTRAINT)
+    fail(ErrorCode::kFailedPrecondition, "job store: {} failed: {}", what, message);
+  internal_error("job store '{}': {} failed: {}{}{}", dir, what, message, err ? ": " : "",
+                 err ? std::strerror(err) : "");
+}
+
 // RAII prepared statement.
 class Statement {
  public:
-  Statement(sqlite3* db, const char* sql) : db_(db) {
-    if (sqlite3_prepare_v2(db, sql, -1, &stmt_, nullptr) != SQLITE_OK)
-      internal_error("job store: preparing '{}': {}", sql, sqlite3_errmsg(db));
+  Statement(sqlite3* db, const std::string& dir, const char* sql) : db_(db), dir_(dir), sql_(sql) {
+    const int rc = sqlite3_prepare_v2(db, sql, -1, &stmt_, nullptr);
+    if (rc != SQLITE_OK) sqlite_failure(db_, rc, dir_, fmt::format("preparing '{}'", sql));
   }
   ~Statement() { sqlite3_finalize(stmt_); }
   Statement& bind(int i, const std::string& text) {
@@ -38,7 +88,7 @@ class Statement {
     int rc = sqlite3_step(stmt_);
     if (rc == SQLITE_ROW) return true;
     if (rc == SQLITE_DONE) return false;
-    internal_error("job store: {}", sqlite3_errmsg(db_));
+    sqlite_failure(db_, rc, dir_, fmt::format("'{}'", sql_));
   }
   void run() { while (step()) {} }
   std::string blob(int col) const {
@@ -50,6 +100,8 @@ class Statement {
 
  private:
   sqlite3* db_;
+  const std::string& dir_;
+  const char* sql_;
   sqlite3_stmt* stmt_ = nullptr;
 };
 
@@ -77,6 +129,7 @@ JobStore::JobStore(const std::string& dir) : dir_(dir) {
     fail(ErrorCode::kFailedPrecondition, "job store: cannot open '{}': {}", path,
          db_ ? sqlite3_errmsg(db_) : "out of memory");
   sqlite3_busy_timeout(db_, 5000);
+  sqlite3_extended_result_codes(db_, 1);
   // WAL: readers do not block the writer; NORMAL sync is durable across process crashes (the
   // case a kill -9 tests), losing at most the last transactions on power loss.
   exec("PRAGMA journal_mode=WAL");
@@ -92,18 +145,57 @@ JobStore::JobStore(const std::string& dir) : dir_(dir) {
 JobStore::~JobStore() { sqlite3_close(db_); }
 
 void JobStore::exec(const char* sql) const {
-  char* message = nullptr;
-  if (sqlite3_exec(db_, sql, nullptr, nullptr, &message) != SQLITE_OK) {
-    std::string text = message ? message : "unknown error";
-    sqlite3_free(message);
-    internal_error("job store: '{}' failed: {}", sql, text);
-  }
+  const int rc = sqlite3_exec(db_, sql, nullptr, nullptr, nullptr);
+  if (rc != SQLITE_OK) sqlite_failure(db_, rc, dir_, fmt::format("'{}'", sql));
 }
 
-void JobStore::insert(const StoredJob& job) {
-  std::lock_guard lock(mu_);
-  Statement(db_, "INSERT INTO jobs (id, state, created_ms, digest, request, info)"
-                 " VALUES (?, ?, ?, ?, ?, ?)")
+// After a failed COMMIT SQLite may already have rolled the transaction back (it does on a full
+// disk); a second ROLLBACK would then fail, and it must not replace the error being reported.
+void JobStore::rollback_quietly() const {
+  if (!sqlite3_get_autocommit(db_)) sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+}
+
+template <typename Body>
+void JobStore::write(Body&& body) {
+  try {
+    body();
+  } catch (const Error& e) {
+    // A refused duplicate is the caller's mistake, not a fault of the volume.
+    if (e.code() != ErrorCode::kFailedPrecondition) note_write(false, e.what());
+    throw;
+  }
+  note_write(true, {});
+}
+
+void JobStore::note_write(bool ok, const std::string& fault) {
+  if (writable_.load() == ok && ok) return;  // the common case: no lock on a healthy store
+  std::function<void(bool, const std::string&)> listener;
+  {
+    std::lock_guard lock(fault_mu_);
+    const bool changed = writable_.exchange(ok) != ok;
+    fault_ = fault;
+    if (!changed) return;
+    listener = listener_;
+  }
+  if (ok) spdlog::info("job store '{}' is writable again", dir_);
+  else spdlog::error("job store '{}' cannot be written: {}", dir_, fault);
+  if (listener) listener(ok, fault);
+}
+
+std::string JobStore::fault() const {
+  std::lock_guard lock(fault_mu_);
+  return fault_;
+}
+
+void JobStore::set_listener(std::function<void(bool, const std::string&)> listener) {
+  std::lock_guard lock(fault_mu_);
+  listener_ = std::move(listener);
+}
+
+namespace {
+void insert_row(sqlite3* db, const std::string& dir, const StoredJob& job) {
+  Statement(db, dir, "INSERT INTO jobs (id, state, created_ms, digest, request, info)"
+                     " VALUES (?, ?, ?, ?, ?, ?)")
       .bind_text(1, job.info.id())
       .bind(2, static_cast<int64_t>(job.info.state()))
       .bind(3, job.info.created_unix_ms())
@@ -112,51 +204,77 @@ void JobStore::insert(const StoredJob& job) {
       .bind(6, job.info.SerializeAsString())
       .run();
 }
-
-void JobStore::update(const pb::Job& info) {
-  std::lock_guard lock(mu_);
-  Statement(db_, "UPDATE jobs SET state = ?, finished_ms = ?, info = ? WHERE id = ?")
+void update_row(sqlite3* db, const std::string& dir, const pb::Job& info) {
+  Statement(db, dir, "UPDATE jobs SET state = ?, finished_ms = ?, info = ? WHERE id = ?")
       .bind(1, static_cast<int64_t>(info.state()))
       .bind(2, info.finished_unix_ms())
       .bind(3, info.SerializeAsString())
       .bind_text(4, info.id())
       .run();
 }
-
-void JobStore::append_event(const pb::JobEvent& event) {
-  std::lock_guard lock(mu_);
-  Statement(db_, "INSERT INTO events (job_id, seq, event) VALUES (?, ?, ?)")
+void insert_event(sqlite3* db, const std::string& dir, const pb::JobEvent& event) {
+  Statement(db, dir, "INSERT INTO events (job_id, seq, event) VALUES (?, ?, ?)")
       .bind_text(1, event.job_id())
       .bind(2, event.sequence())
       .bind(3, event.SerializeAsString())
       .run();
 }
+}  // namespace
+
+void JobStore::insert(const StoredJob& job) {
+  write([&] {
+    std::lock_guard lock(mu_);
+    insert_row(db_, dir_, job);
+  });
+}
+
+void JobStore::insert_with_event(const StoredJob& job, const pb::JobEvent& event) {
+  write([&] {
+    std::lock_guard lock(mu_);
+    exec("BEGIN IMMEDIATE");
+    try {
+      insert_row(db_, dir_, job);
+      insert_event(db_, dir_, event);
+      exec("COMMIT");
+    } catch (...) {
+      rollback_quietly();
+      throw;
+    }
+  });
+}
+
+void JobStore::update(const pb::Job& info) {
+  write([&] {
+    std::lock_guard lock(mu_);
+    update_row(db_, dir_, info);
+  });
+}
+
+void JobStore::append_event(const pb::JobEvent& event) {
+  write([&] {
+    std::lock_guard lock(mu_);
+    insert_event(db_, dir_, event);
+  });
+}
 
 void JobStore::update_with_event(const pb::Job& info, const pb::JobEvent& event) {
-  std::lock_guard lock(mu_);
-  exec("BEGIN IMMEDIATE");
-  try {
-    Statement(db_, "UPDATE jobs SET state = ?, finished_ms = ?, info = ? WHERE id = ?")
-        .bind(1, static_cast<int64_t>(info.state()))
-        .bind(2, info.finished_unix_ms())
-        .bind(3, info.SerializeAsString())
-        .bind_text(4, info.id())
-        .run();
-    Statement(db_, "INSERT INTO events (job_id, seq, event) VALUES (?, ?, ?)")
-        .bind_text(1, event.job_id())
-        .bind(2, event.sequence())
-        .bind(3, event.SerializeAsString())
-        .run();
-    exec("COMMIT");
-  } catch (...) {
-    exec("ROLLBACK");
-    throw;
-  }
+  write([&] {
+    std::lock_guard lock(mu_);
+    exec("BEGIN IMMEDIATE");
+    try {
+      update_row(db_, dir_, info);
+      insert_event(db_, dir_, event);
+      exec("COMMIT");
+    } catch (...) {
+      rollback_quietly();
+      throw;
+    }
+  });
 }
 
 std::optional<StoredJob> JobStore::load(const std::string& id) const {
   std::lock_guard lock(mu_);
-  Statement q(db_, "SELECT info, request, digest FROM jobs WHERE id = ?");
+  Statement q(db_, dir_, "SELECT info, request, digest FROM jobs WHERE id = ?");
   q.bind_text(1, id);
   if (!q.step()) return std::nullopt;
   StoredJob job;
@@ -168,7 +286,7 @@ std::optional<StoredJob> JobStore::load(const std::string& id) const {
 
 std::vector<pb::JobEvent> JobStore::events(const std::string& id, int64_t after_sequence) const {
   std::lock_guard lock(mu_);
-  Statement q(db_, "SELECT event FROM events WHERE job_id = ? AND seq > ? ORDER BY seq");
+  Statement q(db_, dir_, "SELECT event FROM events WHERE job_id = ? AND seq > ? ORDER BY seq");
   q.bind_text(1, id).bind(2, after_sequence);
   std::vector<pb::JobEvent> out;
   while (q.step()) out.push_back(parse<pb::JobEvent>(q.blob(0), "event"));
@@ -178,7 +296,7 @@ std::vector<pb::JobEvent> JobStore::events(const std::string& id, int64_t after_
 std::vector<pb::Job> JobStore::list(const std::vector<pb::JobState>& states, int limit,
                                     int64_t created_before_ms) const {
   std::lock_guard lock(mu_);
-  Statement q(db_, "SELECT info, state FROM jobs WHERE created_ms < ? ORDER BY created_ms DESC, id");
+  Statement q(db_, dir_, "SELECT info, state FROM jobs WHERE created_ms < ? ORDER BY created_ms DESC, id");
   q.bind(1, created_before_ms > 0 ? created_before_ms : INT64_MAX);
   std::vector<pb::Job> out;
   while (static_cast<int>(out.size()) < limit && q.step()) {
@@ -193,7 +311,7 @@ std::vector<StoredJob> JobStore::unfinished() const {
   std::vector<std::string> ids;
   {
     std::lock_guard lock(mu_);
-    Statement q(db_, "SELECT id FROM jobs WHERE state IN (?, ?) ORDER BY created_ms");
+    Statement q(db_, dir_, "SELECT id FROM jobs WHERE state IN (?, ?) ORDER BY created_ms");
     q.bind(1, static_cast<int64_t>(pb::JOB_STATE_QUEUED))
         .bind(2, static_cast<int64_t>(pb::JOB_STATE_RUNNING));
     while (q.step()) ids.push_back(q.blob(0));
@@ -209,17 +327,48 @@ std::string JobStore::result_path(const std::string& id) const {
 }
 
 void JobStore::write_result(const std::string& id, const std::string& bytes) {
-  const std::string path = result_path(id);
-  const std::string temp = path + ".tmp";
-  std::FILE* f = std::fopen(temp.c_str(), "wb");
-  if (!f) internal_error("job store: cannot create '{}'", temp);
-  const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size() &&
-                  std::fflush(f) == 0 && ::fsync(fileno(f)) == 0;
-  std::fclose(f);
-  if (!ok) internal_error("job store: writing '{}' failed", temp);
-  std::error_code ec;
-  fs::rename(temp, path, ec);
-  if (ec) internal_error("job store: rename to '{}' failed: {}", path, ec.message());
+  write([&] {
+    const std::string path = result_path(id);
+    const std::string temp = path + ".tmp";
+    // POSIX calls rather than stdio, so that the errno of the call that failed is the one reported.
+    auto failed = [&](const char* step) {
+      const int err = errno;
+      std::error_code ignored;
+      fs::remove(temp, ignored);  // a half-written temp file would keep the volume full
+      if (volume_full(err))
+        fail(ErrorCode::kResourceExhausted, "job store: the volume holding '{}' is full: {} '{}' failed: {}",
+             dir_, step, temp, std::strerror(err));
+      internal_error("job store: {} '{}' failed: {}", step, temp, std::strerror(err));
+    };
+    const int fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (fd < 0) failed("creating");
+    size_t done = 0;
+    while (done < bytes.size()) {
+      const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) {
+        if (n == 0) errno = ENOSPC;
+        const int err = errno;
+        ::close(fd);
+        errno = err;
+        failed("writing");
+      }
+      done += static_cast<size_t>(n);
+    }
+    if (::fsync(fd) != 0) {
+      const int err = errno;
+      ::close(fd);
+      errno = err;
+      failed("syncing");
+    }
+    if (::close(fd) != 0) failed("closing");
+    std::error_code ec;
+    fs::rename(temp, path, ec);
+    if (ec) {
+      errno = ec.value();
+      failed("renaming");
+    }
+  });
 }
 
 std::optional<std::string> JobStore::read_result(const std::string& id) const {
@@ -229,8 +378,8 @@ std::optional<std::string> JobStore::read_result(const std::string& id) const {
 }
 
 void JobStore::remove_job_locked(const std::string& id) {
-  Statement(db_, "DELETE FROM events WHERE job_id = ?").bind_text(1, id).run();
-  Statement(db_, "DELETE FROM jobs WHERE id = ?").bind_text(1, id).run();
+  Statement(db_, dir_, "DELETE FROM events WHERE job_id = ?").bind_text(1, id).run();
+  Statement(db_, dir_, "DELETE FROM jobs WHERE id = ?").bind_text(1, id).run();
   std::error_code ec;
   fs::remove(result_path(id), ec);
 }
@@ -240,7 +389,7 @@ int JobStore::expire(int64_t finished_before_ms, int max_kept) {
   std::vector<std::string> doomed;
   {
     // Newest finished first: everything past `max_kept`, or finished too long ago, goes.
-    Statement q(db_, "SELECT id, finished_ms, state FROM jobs WHERE finished_ms > 0"
+    Statement q(db_, dir_, "SELECT id, finished_ms, state FROM jobs WHERE finished_ms > 0"
                      " ORDER BY finished_ms DESC");
     int kept = 0;
     while (q.step()) {
@@ -255,7 +404,7 @@ int JobStore::expire(int64_t finished_before_ms, int max_kept) {
     for (const std::string& id : doomed) remove_job_locked(id);
     exec("COMMIT");
   } catch (...) {
-    exec("ROLLBACK");
+    rollback_quietly();
     throw;
   }
   return static_cast<int>(doomed.size());

@@ -1,9 +1,16 @@
 // Durable job records: SQLite (WAL) for job metadata and the event log, one file per finished
 // result under results/. A finished result is written (temp file + rename) before the job is
 // marked succeeded, so a crash never leaves a succeeded job without its result.
+//
+// Storage faults are errors of the write that met them, never of the process: a full volume
+// (ENOSPC, EDQUOT, or EFBIG under a file-size limit; SQLITE_FULL) throws kResourceExhausted
+// naming the data directory, other I/O failures kInternal. The store remembers whether its last
+// write failed (writable()) and tells a listener when that changes, for health and metrics.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
+#include <functional>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -31,6 +38,8 @@ class JobStore {
   JobStore& operator=(const JobStore&) = delete;
 
   void insert(const StoredJob& job);
+  // Inserts the record and its first event in one transaction: a job is never stored without it.
+  void insert_with_event(const StoredJob& job, const pb::JobEvent& event);
   void update(const pb::Job& info);
   void append_event(const pb::JobEvent& event);
   // Updates the record and appends its event in one transaction.
@@ -47,17 +56,32 @@ class JobStore {
   std::optional<std::string> read_result(const std::string& id) const;
   std::string result_path(const std::string& id) const;
 
+  // False after a write failed, until a write succeeds again; `fault()` says what failed.
+  bool writable() const { return writable_.load(); }
+  std::string fault() const;
+  // Called (outside the store's lock) whenever writable() changes; nullptr removes it.
+  void set_listener(std::function<void(bool writable, const std::string& fault)> listener);
+
   // Deletes finished jobs (records, events, results) finished before `finished_before_ms`, and
   // beyond the newest `max_kept` finished ones. Returns how many were removed.
   int expire(int64_t finished_before_ms, int max_kept);
 
  private:
   void exec(const char* sql) const;
+  void rollback_quietly() const;
+  // Runs one write, recording whether the store is writable.
+  template <typename Body>
+  void write(Body&& body);
+  void note_write(bool ok, const std::string& fault);
   void remove_job_locked(const std::string& id);
 
   std::string dir_;
   sqlite3* db_ = nullptr;
   mutable std::mutex mu_;
+  std::atomic<bool> writable_{true};
+  mutable std::mutex fault_mu_;
+  std::string fault_;  // guarded by fault_mu_
+  std::function<void(bool, const std::string&)> listener_;  // guarded by fault_mu_
 };
 
 }  // namespace a3d::server

@@ -108,10 +108,21 @@ void ServerApp::start() {
   grpc::HealthCheckServiceInterface* health = p.server->GetHealthCheckService();
   // NOT_SERVING until the job store is recovered and the stages are up.
   health->SetServingStatus(false);
+  // The store's own health: a full volume refuses new jobs but keeps reads going, so it is a
+  // service of its own rather than readiness (which would take reads away too).
+  const std::string store_service = std::string(kServiceName) + "/store";
+  p.metrics.describe("a3d_store_writable", Metrics::Type::kGauge,
+                     "1 while the job store can be written, 0 after a write failed (full volume)");
+  p.metrics.set("a3d_store_writable", {}, p.store->writable() ? 1 : 0);
+  p.store->set_listener([health, store_service, &metrics = p.metrics](bool writable, const std::string&) {
+    health->SetServingStatus(store_service, writable);
+    metrics.set("a3d_store_writable", {}, writable ? 1 : 0);
+  });
   p.jobs->start();
   // SetServingStatus(bool) sets every service, so the per-stage statuses come after it.
   health->SetServingStatus(true);
   health->SetServingStatus(kServiceName, true);
+  health->SetServingStatus(store_service, p.store->writable());
   for (const StageDescriptor& d : public_stages()) {
     const Stage* stage = p.stages.find(d.kind);
     health->SetServingStatus(std::string(kServiceName) + "/" + d.name,
@@ -146,6 +157,7 @@ void ServerApp::drain_and_stop() {
   p.server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(5));
   p.metrics_http.reset();
   p.jobs.reset();
+  p.store->set_listener(nullptr);
   spdlog::info("stopped");
 }
 

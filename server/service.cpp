@@ -99,7 +99,7 @@ void Articulate3DService::canonicalize_asset(pb::AssetInput* asset) {
 grpc::Status Articulate3DService::stage_call(grpc::ServerContext* context, pb::JobRequest request,
                                              const pb::JobOptions& options,
                                              grpc::ServerWriter<pb::JobEvent>* writer) {
-  validate_job_options(options);
+  validate_job_options(options, config_);
   const auto kind = static_cast<pb::JobKind>(request.request_case());
   Stage* stage = stages_.find(kind);
   if (!stage || !stage->status().serving) {
@@ -231,9 +231,9 @@ grpc::Status Articulate3DService::RunDiagnostic(grpc::ServerContext* context,
 grpc::Status Articulate3DService::GetJob(grpc::ServerContext* context, const pb::GetJobRequest* request,
                                          pb::Job* response) {
   return guarded(context, "GetJob", Scope::kRead, [&] {
-    auto job = jobs_.find(request->job_id());
-    if (!job) not_found("job '{}' does not exist", request->job_id());
-    *response = job->snapshot();
+    auto info = jobs_.info(request->job_id());
+    if (!info) not_found("job '{}' does not exist", request->job_id());
+    *response = std::move(*info);
     return grpc::Status::OK;
   });
 }
@@ -278,9 +278,9 @@ grpc::Status Articulate3DService::GetResult(grpc::ServerContext* context,
                                             const pb::GetResultRequest* request,
                                             grpc::ServerWriter<pb::ResultChunk>* writer) {
   return guarded(context, "GetResult", Scope::kRead, [&] {
-    auto job = jobs_.find(request->job_id());
-    if (!job) not_found("job '{}' does not exist", request->job_id());
-    const pb::Job info = job->snapshot();
+    auto found = jobs_.info(request->job_id());
+    if (!found) not_found("job '{}' does not exist", request->job_id());
+    const pb::Job info = std::move(*found);
     if (info.state() != pb::JOB_STATE_SUCCEEDED)
       fail(ErrorCode::kFailedPrecondition, "job '{}' is {}; only a succeeded job has a result",
            info.id(), pb::job_state_word(info.state()));
@@ -394,6 +394,8 @@ grpc::Status Articulate3DService::GetServerInfo(grpc::ServerContext* context,
     response->set_tls(tls_);
     response->set_draining(jobs_.draining());
     response->set_queue_depth(jobs_.queue_depth());
+    response->set_store_writable(jobs_.store().writable());
+    response->set_store_detail(jobs_.store().fault());
     return grpc::Status::OK;
   });
 }

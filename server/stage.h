@@ -92,7 +92,10 @@ const char* stage_name(pb::JobKind kind);
 StageRegistry make_stage_registry(const StageEnvironment& environment);
 
 // Shared request checks, so that every stage names problems the same way.
-void validate_job_options(const pb::JobOptions& options);
+void validate_job_options(const pb::JobOptions& options, const ServerConfig& config);
+// At most `max_chars` of client text, non-printable bytes as '?': safe to echo in an error (a
+// status message travels in metadata, whose size is limited).
+std::string printable_prefix(const std::string& text, size_t max_chars = 64);
 void validate_asset_input(const pb::AssetInput& asset, const ServerConfig& config);
 void validate_view_set(const pb::ViewSet& views, const ServerConfig& config);
 void validate_prompt(const std::string& prompt, const char* field, const ServerConfig& config,

@@ -81,11 +81,24 @@ bool valid_job_id(const std::string& id) {
   return id != "." && id != "..";
 }
 
-void validate_job_options(const pb::JobOptions& options) {
+void validate_job_options(const pb::JobOptions& options, const ServerConfig& config) {
   if (!options.job_id().empty() && !valid_job_id(options.job_id()))
     invalid_argument("options.job_id '{}' must be 1..64 characters of [A-Za-z0-9._-]",
-                     options.job_id().substr(0, 80));
-  if (!(options.timeout_s() >= 0)) invalid_argument("options.timeout_s must be >= 0");
+                     printable_prefix(options.job_id()));
+  // NaN fails both comparisons; +Inf and 1e300 fail the upper one.
+  if (!(options.timeout_s() >= 0 && options.timeout_s() <= config.max_timeout_s))
+    invalid_argument("options.timeout_s {} is outside [0, {}] (max_timeout_s; 0 = no timeout)",
+                     options.timeout_s(), config.max_timeout_s);
+}
+
+std::string printable_prefix(const std::string& text, size_t max_chars) {
+  std::string out;
+  for (size_t i = 0; i < text.size() && out.size() < max_chars; ++i) {
+    const unsigned char c = static_cast<unsigned char>(text[i]);
+    out += c >= 0x20 && c < 0x7f ? static_cast<char>(c) : '?';
+  }
+  if (text.size() > max_chars) out += "...";
+  return out;
 }
 
 void validate_asset_input(const pb::AssetInput& asset, const ServerConfig& config) {
