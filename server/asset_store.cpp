@@ -6,6 +6,7 @@
 #include <random>
 
 #include <openssl/evp.h>
+#include <spdlog/spdlog.h>
 
 #include "core/error.h"
 
@@ -57,6 +58,14 @@ AssetStore::AssetStore(std::string dir) : dir_(std::move(dir)) {
   std::error_code ec;
   fs::create_directories(dir_, ec);
   if (ec) fail(ErrorCode::kFailedPrecondition, "asset store '{}': {}", dir_, ec.message());
+  // Uploads that a crash cut short leave their temp files; no upload runs before the store opens.
+  int removed = 0;
+  for (const auto& entry : fs::directory_iterator(dir_, ec)) {
+    if (entry.path().filename().string().rfind(".upload-", 0) != 0) continue;
+    std::error_code remove_ec;
+    if (fs::remove(entry.path(), remove_ec)) ++removed;
+  }
+  if (removed > 0) spdlog::info("asset store '{}': removed {} interrupted uploads", dir_, removed);
 }
 
 std::string AssetStore::path_of(const std::string& sha256) const {

@@ -346,8 +346,8 @@ void JobManager::run(const std::shared_ptr<Job>& job) {
     Context context(*this, *job);
     const pb::JobResult result = stage->run(job->request(), context);
     const std::string bytes = result.SerializeAsString();
-    store_.write_result(job->id(), bytes);
-    change_state(*job, pb::JOB_STATE_SUCCEEDED, nullptr, static_cast<int64_t>(bytes.size()));
+    const std::string digest = store_.write_result(job->id(), bytes);
+    change_state(*job, pb::JOB_STATE_SUCCEEDED, nullptr, static_cast<int64_t>(bytes.size()), digest);
   } catch (const Error& e) {
     bool interrupted;
     {
@@ -404,7 +404,7 @@ void JobManager::publish(Job& job, pb::JobEvent event, bool durable_payload) {
 }
 
 bool JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* error,
-                              int64_t result_bytes) {
+                              int64_t result_bytes, const std::string& result_sha256) {
   pb::JobState recorded_state = state;
   std::optional<pb::JobError> storage_error;
   {
@@ -417,6 +417,7 @@ bool JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* 
     if (is_terminal(state)) info.set_finished_unix_ms(now);
     if (error) *info.mutable_error() = *error;
     info.set_result_bytes(result_bytes);
+    info.set_result_sha256(result_sha256);
     pb::JobEvent event;
     event.set_job_id(job.id());
     event.set_sequence(info.last_sequence() + 1);
@@ -438,6 +439,7 @@ bool JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* 
         info.set_state(recorded_state);
         event.mutable_state()->set_state(recorded_state);
         info.set_result_bytes(0);
+        info.clear_result_sha256();
         event.set_result_bytes(0);
       }
       if (!error || state == pb::JOB_STATE_SUCCEEDED) {
@@ -483,6 +485,7 @@ std::shared_ptr<Job> JobManager::load(const std::string& id) {
     std::lock_guard lock(mu_);
     if (auto it = jobs_.find(id); it != jobs_.end()) return it->second;
   }
+  check_result_file(&stored->info);
   const Stage* stage = stages_.find(stored->info.kind());
   auto job = std::make_shared<Job>(stored->info, stored->request, stored->request_digest,
                                    stage && stage->heavy(stored->request));
@@ -506,8 +509,11 @@ std::optional<pb::Job> JobManager::info(const std::string& id) {
   }
   auto stored = store_.load(id);
   if (!stored) return std::nullopt;
-  std::lock_guard lock(mu_);
-  if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
+  {
+    std::lock_guard lock(mu_);
+    if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
+  }
+  check_result_file(&stored->info);
   return stored->info;
 }
 
@@ -553,8 +559,62 @@ std::vector<pb::Job> JobManager::list(const std::vector<pb::JobState>& states, i
   return jobs;
 }
 
-std::optional<std::string> JobManager::result(const std::string& id) const {
-  return store_.read_result(id);
+std::string JobManager::result(const pb::Job& info) {
+  std::optional<std::string> bytes = store_.read_result(info.id());
+  if (!bytes)
+    fail_lost_result(info, fmt::format("the result file of job '{}' is missing from the store", info.id()));
+  if (!info.result_sha256().empty()) {
+    const std::string digest = sha256_hex(*bytes);
+    if (digest != info.result_sha256())
+      fail_lost_result(info, fmt::format("the result file of job '{}' is corrupt: its sha256 is {}, "
+                                         "but {} was stored when it was written",
+                                         info.id(), digest, info.result_sha256()));
+  } else if (static_cast<int64_t>(bytes->size()) != info.result_bytes()) {
+    // A job finished before digests were stored: its size is all there is to check.
+    fail_lost_result(info, fmt::format("the result file of job '{}' is corrupt: {} bytes, but {} "
+                                       "were written", info.id(), bytes->size(), info.result_bytes()));
+  }
+  return std::move(*bytes);
+}
+
+bool JobManager::check_result_file(pb::Job* info) {
+  if (info->state() != pb::JOB_STATE_SUCCEEDED) return true;
+  const int64_t size = store_.result_size(info->id());
+  if (size == info->result_bytes()) return true;
+  try {
+    fail_lost_result(*info, size < 0 ? fmt::format("the result file of job '{}' is missing from the store", info->id())
+                                     : fmt::format("the result file of job '{}' is corrupt: {} bytes, but {} were written",
+                                                   info->id(), size, info->result_bytes()));
+  } catch (const Error&) {
+  }
+  if (auto stored = store_.load(info->id())) *info = stored->info;
+  return false;
+}
+
+void JobManager::fail_lost_result(const pb::Job& info, const std::string& message) {
+  // The job's own state says so from now on, for GetJob, WatchJob and ListJobs alike: a client
+  // must run it again rather than trust (or keep retrying) a result that is gone.
+  const pb::JobError error = make_error(ErrorCode::kFailedPrecondition, message + "; run the job again");
+  pb::Job failed = info;
+  failed.set_state(pb::JOB_STATE_FAILED);
+  *failed.mutable_error() = error;
+  failed.set_result_bytes(0);
+  failed.clear_result_sha256();
+  // The SUCCEEDED event is replaced rather than followed: a client stops at the first ending.
+  pb::JobEvent event;
+  event.set_job_id(info.id());
+  event.set_sequence(info.last_sequence());
+  event.set_unix_ms(now_unix_ms());
+  event.mutable_state()->set_state(pb::JOB_STATE_FAILED);
+  *event.mutable_state()->mutable_error() = error;
+  try {
+    store_.replace_ending(failed, event);
+    spdlog::error("job={} marked failed: {}", info.id(), message);
+  } catch (const Error& e) {
+    // The store cannot be written; the caller gets the error below all the same.
+    spdlog::warn("job={} {}; marking it failed did not succeed: {}", info.id(), message, e.what());
+  }
+  throw Error(ErrorCode::kFailedPrecondition, error.message());
 }
 
 void JobManager::drain(std::chrono::milliseconds grace) {

@@ -93,7 +93,9 @@ class JobManager {
   pb::Job cancel(const std::string& id);             // throws kNotFound
   std::vector<pb::Job> list(const std::vector<pb::JobState>& states, int limit,
                             int64_t created_before_ms);
-  std::optional<std::string> result(const std::string& id) const;  // serialized JobResult
+  // The serialized JobResult of a succeeded job, checked against the digest stored when it was
+  // written. A missing or altered file marks the job FAILED and throws kFailedPrecondition.
+  std::string result(const pb::Job& info);
 
   // Stops accepting jobs, interrupts the queued ones, lets running ones finish for `grace`, then
   // interrupts those too and stops the workers.
@@ -127,7 +129,11 @@ class JobManager {
   // Stores, then shows, a state change. A non-terminal change that cannot be stored throws; an
   // ending is always shown (see the .cpp). False if the job had already ended.
   bool change_state(Job& job, pb::JobState state, const pb::JobError* error = nullptr,
-                    int64_t result_bytes = 0);
+                    int64_t result_bytes = 0, const std::string& result_sha256 = {});
+  // A succeeded job whose result file is missing or of the wrong size is marked FAILED; `info`
+  // is updated. Cheap (a stat): it runs on every read of a finished job's record.
+  bool check_result_file(pb::Job* info);
+  [[noreturn]] void fail_lost_result(const pb::Job& info, const std::string& message);
   // Drops a finished job from memory (the store serves it from now on).
   void forget_locked(const std::shared_ptr<Job>& job);
   std::shared_ptr<Job> load(const std::string& id);

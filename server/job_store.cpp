@@ -14,6 +14,7 @@
 #include <unistd.h>
 
 #include "core/error.h"
+#include "server/asset_store.h"
 
 namespace a3d::server {
 namespace fs = std::filesystem;
@@ -119,17 +120,62 @@ bool is_finished(pb::JobState s) {
 
 }  // namespace
 
+namespace {
+// PRAGMA application_id of a jobs.db written by this server ("A3JS").
+constexpr int64_t kApplicationId = 0x41334a53;
+}  // namespace
+
 JobStore::JobStore(const std::string& dir) : dir_(dir) {
   std::error_code ec;
   fs::create_directories(dir_ + "/results", ec);
   if (ec) fail(ErrorCode::kFailedPrecondition, "job store '{}': {}", dir_, ec.message());
   const std::string path = dir_ + "/jobs.db";
+  // SQLite takes an empty file for an empty database; for a store that had jobs it means they
+  // are gone (a truncation, a bad copy), and starting afresh would hide that.
+  if (fs::is_regular_file(path, ec) && fs::file_size(path, ec) == 0 && !ec)
+    fail(ErrorCode::kFailedPrecondition,
+         "job store: '{}' is empty (0 bytes): the jobs it held are lost; refusing to start over "
+         "it (move it away to start with an empty store)", path);
   if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr) !=
-      SQLITE_OK)
-    fail(ErrorCode::kFailedPrecondition, "job store: cannot open '{}': {}", path,
-         db_ ? sqlite3_errmsg(db_) : "out of memory");
-  sqlite3_busy_timeout(db_, 5000);
-  sqlite3_extended_result_codes(db_, 1);
+      SQLITE_OK) {
+    const std::string message = db_ ? sqlite3_errmsg(db_) : "out of memory";
+    sqlite3_close(db_);
+    fail(ErrorCode::kFailedPrecondition, "job store: cannot open '{}': {}", path, message);
+  }
+  try {
+    sqlite3_busy_timeout(db_, 5000);
+    sqlite3_extended_result_codes(db_, 1);
+    open_schema(path);
+  } catch (...) {
+    sqlite3_close(db_);
+    throw;
+  }
+  remove_temp_files();
+}
+
+void JobStore::open_schema(const std::string& path) {
+  int64_t application_id = 0;
+  int64_t objects = 0;
+  bool ours = false;
+  try {
+    Statement id(db_, dir_, "PRAGMA application_id");
+    if (id.step()) application_id = id.integer(0);
+    Statement q(db_, dir_, "SELECT count(*), count(CASE WHEN name IN ('jobs', 'events') THEN 1 END)"
+                           " FROM sqlite_master");
+    if (q.step()) {
+      objects = q.integer(0);
+      ours = q.integer(1) == 2;
+    }
+  } catch (const Error& e) {
+    fail(ErrorCode::kFailedPrecondition,
+         "job store: '{}' is not a job store database ({}); refusing to start over it", path, e.what());
+  }
+  // A store from before the application id was set has our two tables and id 0.
+  const bool fresh = application_id == 0 && objects == 0;
+  if (application_id != kApplicationId && !fresh && !(application_id == 0 && ours))
+    fail(ErrorCode::kFailedPrecondition,
+         "job store: '{}' is an SQLite database of something else (application_id {}, {} schema "
+         "objects); refusing to use it as the job store", path, application_id, objects);
   // WAL: readers do not block the writer; NORMAL sync is durable across process crashes (the
   // case a kill -9 tests), losing at most the last transactions on power loss.
   exec("PRAGMA journal_mode=WAL");
@@ -140,6 +186,21 @@ JobStore::JobStore(const std::string& dir) : dir_(dir) {
   exec("CREATE INDEX IF NOT EXISTS jobs_created ON jobs(created_ms)");
   exec("CREATE TABLE IF NOT EXISTS events (job_id TEXT NOT NULL, seq INTEGER NOT NULL,"
        " event BLOB NOT NULL, PRIMARY KEY (job_id, seq)) WITHOUT ROWID");
+  if (application_id != kApplicationId)
+    exec(fmt::format("PRAGMA application_id = {}", kApplicationId).c_str());
+}
+
+// A kill during write_result leaves its temp file; nothing refers to it.
+void JobStore::remove_temp_files() {
+  int removed = 0;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(dir_ + "/results", ec)) {
+    if (entry.path().extension() != ".tmp") continue;
+    std::error_code remove_ec;
+    if (fs::remove(entry.path(), remove_ec)) ++removed;
+  }
+  if (removed > 0)
+    spdlog::info("job store '{}': removed {} temp files left by an interrupted write", dir_, removed);
 }
 
 JobStore::~JobStore() { sqlite3_close(db_); }
@@ -272,6 +333,25 @@ void JobStore::update_with_event(const pb::Job& info, const pb::JobEvent& event)
   });
 }
 
+void JobStore::replace_ending(const pb::Job& info, const pb::JobEvent& event) {
+  write([&] {
+    std::lock_guard lock(mu_);
+    exec("BEGIN IMMEDIATE");
+    try {
+      update_row(db_, dir_, info);
+      Statement(db_, dir_, "UPDATE events SET event = ? WHERE job_id = ? AND seq = ?")
+          .bind(1, event.SerializeAsString())
+          .bind_text(2, event.job_id())
+          .bind(3, event.sequence())
+          .run();
+      exec("COMMIT");
+    } catch (...) {
+      rollback_quietly();
+      throw;
+    }
+  });
+}
+
 std::optional<StoredJob> JobStore::load(const std::string& id) const {
   std::lock_guard lock(mu_);
   Statement q(db_, dir_, "SELECT info, request, digest FROM jobs WHERE id = ?");
@@ -326,7 +406,8 @@ std::string JobStore::result_path(const std::string& id) const {
   return dir_ + "/results/" + id + ".pb";
 }
 
-void JobStore::write_result(const std::string& id, const std::string& bytes) {
+std::string JobStore::write_result(const std::string& id, const std::string& bytes) {
+  const std::string digest = sha256_hex(bytes);
   write([&] {
     const std::string path = result_path(id);
     const std::string temp = path + ".tmp";
@@ -369,6 +450,13 @@ void JobStore::write_result(const std::string& id, const std::string& bytes) {
       failed("renaming");
     }
   });
+  return digest;
+}
+
+int64_t JobStore::result_size(const std::string& id) const {
+  std::error_code ec;
+  const uintmax_t size = fs::file_size(result_path(id), ec);
+  return ec ? -1 : static_cast<int64_t>(size);
 }
 
 std::optional<std::string> JobStore::read_result(const std::string& id) const {

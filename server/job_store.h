@@ -32,6 +32,9 @@ struct StoredJob {
 
 class JobStore {
  public:
+  // Opens (or creates) the store in `dir`. Throws kFailedPrecondition for a jobs.db that is
+  // empty (0 bytes), not SQLite, or SQLite of something else: starting afresh over it would lose
+  // every job silently. Removes the temp files a crash left in results/.
   explicit JobStore(const std::string& dir);
   ~JobStore();
   JobStore(const JobStore&) = delete;
@@ -45,6 +48,9 @@ class JobStore {
   // Updates the record and appends its event in one transaction.
   void update_with_event(const pb::Job& info, const pb::JobEvent& event);
 
+  // Replaces the record and its final event (same sequence number) in one transaction.
+  void replace_ending(const pb::Job& info, const pb::JobEvent& event);
+
   std::optional<StoredJob> load(const std::string& id) const;
   std::vector<pb::JobEvent> events(const std::string& id, int64_t after_sequence) const;
   std::vector<pb::Job> list(const std::vector<pb::JobState>& states, int limit,
@@ -52,7 +58,10 @@ class JobStore {
   // Jobs that were queued or running when the server last stopped, oldest first.
   std::vector<StoredJob> unfinished() const;
 
-  void write_result(const std::string& id, const std::string& bytes);
+  // Returns the SHA-256 (hex) of `bytes`, to be stored with the job's record.
+  std::string write_result(const std::string& id, const std::string& bytes);
+  // The size of the stored result file, -1 if there is none.
+  int64_t result_size(const std::string& id) const;
   std::optional<std::string> read_result(const std::string& id) const;
   std::string result_path(const std::string& id) const;
 
@@ -67,6 +76,8 @@ class JobStore {
   int expire(int64_t finished_before_ms, int max_kept);
 
  private:
+  void open_schema(const std::string& path);
+  void remove_temp_files();
   void exec(const char* sql) const;
   void rollback_quietly() const;
   // Runs one write, recording whether the store is writable.

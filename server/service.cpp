@@ -144,7 +144,8 @@ grpc::Status Articulate3DService::stream_events(grpc::ServerContext* context,
     for (pb::JobEvent& event : batch) {
       if (event.has_state() && event.state().state() == pb::JOB_STATE_SUCCEEDED &&
           event.result_bytes() <= config_.inline_result_bytes) {
-        if (auto bytes = jobs_.result(job->id())) event.mutable_result()->ParseFromString(*bytes);
+        // Throws (and marks the job FAILED) when the stored result is missing or corrupt.
+        event.mutable_result()->ParseFromString(jobs_.result(job->snapshot()));
       }
       if (!writer->Write(event)) {
         write_failed = true;
@@ -284,8 +285,7 @@ grpc::Status Articulate3DService::GetResult(grpc::ServerContext* context,
     if (info.state() != pb::JOB_STATE_SUCCEEDED)
       fail(ErrorCode::kFailedPrecondition, "job '{}' is {}; only a succeeded job has a result",
            info.id(), pb::job_state_word(info.state()));
-    auto bytes = jobs_.result(info.id());
-    if (!bytes) not_found("the result of job '{}' has expired", info.id());
+    const std::optional<std::string> bytes = jobs_.result(info);
     const int64_t total = static_cast<int64_t>(bytes->size());
     if (request->offset() < 0 || request->offset() > total)
       invalid_argument("offset {} is outside [0, {}]", request->offset(), total);
@@ -293,7 +293,7 @@ grpc::Status Articulate3DService::GetResult(grpc::ServerContext* context,
     const int64_t chunk = request->chunk_bytes() == 0
                               ? config_.result_chunk_bytes
                               : std::min<int64_t>(request->chunk_bytes(), config_.result_chunk_bytes);
-    const std::string digest = sha256_hex(*bytes);
+    const std::string digest = info.result_sha256().empty() ? sha256_hex(*bytes) : info.result_sha256();
     int64_t offset = request->offset();
     do {
       pb::ResultChunk out;

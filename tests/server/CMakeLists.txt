@@ -5,7 +5,7 @@ a3d_add_test(test_server_units SOURCES server_units_test.cpp LIBS a3d_server)
 a3d_add_test(test_server_integration
   SOURCES server_process.cpp server_integration_test.cpp server_longevity_test.cpp cli_test.cpp
           model_stages_test.cpp
-  LIBS a3d_server a3d_asset PkgConfig::A3D_HTTPLIB)
+  LIBS a3d_server a3d_asset PkgConfig::A3D_HTTPLIB PkgConfig::A3D_SQLITE)
 add_dependencies(test_server_integration articulate3d-server articulate3d-cli)
 target_compile_definitions(test_server_integration PRIVATE
   A3D_SERVER_BINARY="$<TARGET_FILE:articulate3d-server>"

@@ -4,11 +4,14 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 
 #include <gtest/gtest.h>
 #include <httplib.h>
+#include <sqlite3.h>
 
+#include "server/asset_store.h"
 #include "server_process.h"
 #include "stream_helpers.h"
 #include "support/test_support.h"
@@ -205,6 +208,152 @@ TEST(Timeouts, TimeoutIsValidatedAndEnforcedInTheQueue) {
   EXPECT_EQ(job.state(), pb::JOB_STATE_FAILED);
   EXPECT_EQ(job.started_unix_ms(), 0);  // it never ran
   EXPECT_EQ(get_job(*stub, "blocker").state(), pb::JOB_STATE_RUNNING);
+}
+
+std::string read_result(pb::Articulate3D::Stub& stub, const std::string& id, grpc::Status* status,
+                        std::string* chunk_digest = nullptr) {
+  grpc::ClientContext context;
+  pb::GetResultRequest get;
+  get.set_job_id(id);
+  auto reader = stub.GetResult(&context, get);
+  std::string bytes;
+  pb::ResultChunk chunk;
+  while (reader->Read(&chunk)) {
+    bytes += chunk.data();
+    if (chunk_digest) *chunk_digest = chunk.sha256();
+  }
+  *status = reader->Finish();
+  return bytes;
+}
+
+StreamOutcome watch_job(pb::Articulate3D::Stub& stub, const std::string& id) {
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  pb::WatchJobRequest watch;
+  watch.set_job_id(id);
+  auto reader = stub.WatchJob(&context, watch);
+  return drain_stream(context, reader);
+}
+
+void overwrite(const std::string& path, std::streamoff at, const std::string& bytes) {
+  std::fstream file(path, std::ios::in | std::ios::out | std::ios::binary);
+  ASSERT_TRUE(file) << path;
+  file.seekp(at);
+  file.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+}
+
+// The digest taken when a result is written is checked on every read: 50 overwritten bytes or a
+// deleted file are reported as such, and the job's state says FAILED from then on.
+TEST(Integrity, CorruptOrMissingResultsAreReportedAndFailTheJob) {
+  const std::string dir = temp_dir("a3d-integrity");
+  auto server = start_server(dir, {});
+  auto stub = server->stub();
+  for (const auto& [id, bytes] : std::vector<std::pair<std::string, int>>{
+           {"intact", 5000}, {"corrupt-inline", 5000}, {"corrupt-big", 3 << 20}, {"deleted", 5000}}) {
+    pb::DiagnosticRequest r = diagnostic(1, 0, id);
+    r.set_payload_bytes(bytes);
+    ASSERT_TRUE(run_diagnostic(*stub, r).status.ok()) << id;
+  }
+  const pb::Job intact = get_job(*stub, "intact");
+  grpc::Status status;
+  std::string chunk_digest;
+  const std::string bytes = read_result(*stub, "intact", &status, &chunk_digest);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  EXPECT_EQ(intact.result_sha256(), server::sha256_hex(bytes));
+  EXPECT_EQ(chunk_digest, intact.result_sha256());
+
+  const std::string results = dir + "/store/results/";
+  overwrite(results + "corrupt-inline.pb", 1000, std::string(50, 'x'));
+  overwrite(results + "corrupt-big.pb", 1 << 20, std::string(50, 'x'));
+  std::filesystem::remove(results + "deleted.pb");
+
+  // An inline result is checked before it rides on the final event.
+  const StreamOutcome watched = watch_job(*stub, "corrupt-inline");
+  EXPECT_EQ(watched.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_TRUE(contains(watched.status.error_message(), "corrupt")) << watched.status.error_message();
+  const pb::Job inline_job = get_job(*stub, "corrupt-inline");
+  EXPECT_EQ(inline_job.state(), pb::JOB_STATE_FAILED);
+  EXPECT_TRUE(contains(inline_job.error().message(), "corrupt")) << inline_job.error().message();
+
+  read_result(*stub, "corrupt-big", &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_TRUE(contains(status.error_message(), "corrupt")) << status.error_message();
+  EXPECT_EQ(get_job(*stub, "corrupt-big").state(), pb::JOB_STATE_FAILED);
+
+  // A deleted result: the record says so at once, and the log ends with that failure.
+  const pb::Job deleted = get_job(*stub, "deleted");
+  EXPECT_EQ(deleted.state(), pb::JOB_STATE_FAILED);
+  EXPECT_TRUE(contains(deleted.error().message(), "missing")) << deleted.error().message();
+  const StreamOutcome log = watch_job(*stub, "deleted");
+  EXPECT_EQ(log.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  ASSERT_FALSE(log.events.empty());
+  expect_gap_free(log.events, 1);
+  EXPECT_EQ(log.events.back().state().state(), pb::JOB_STATE_FAILED);
+
+  // The intact one is untouched, and the marks survive a restart.
+  server->signal(SIGTERM);
+  ASSERT_EQ(server->wait_exit(), 0);
+  server = start_server(dir, {});
+  stub = server->stub();
+  EXPECT_EQ(get_job(*stub, "intact").state(), pb::JOB_STATE_SUCCEEDED);
+  EXPECT_EQ(get_job(*stub, "corrupt-big").state(), pb::JOB_STATE_FAILED);
+}
+
+void make_sqlite(const std::string& path, const char* sql) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+  sqlite3_close(db);
+}
+
+// A jobs.db that lost its jobs or belongs to something else stops the start (exit 1, a message
+// naming it) instead of being silently replaced by an empty store; a store from before the
+// application id was stamped still opens; temp files that a crash left are removed.
+TEST(Integrity, EmptyOrForeignJobDatabaseIsAStartupError) {
+  struct Case {
+    const char* name;
+    std::function<void(const std::string&)> make;
+    const char* message;
+  };
+  const std::vector<Case> cases = {
+      {"empty", [](const std::string& db) { std::ofstream{db}; }, "is empty (0 bytes)"},
+      {"not-sqlite", [](const std::string& db) { std::ofstream{db} << std::string(8192, 'z'); },
+       "is not a job store database"},
+      {"other-sqlite",
+       [](const std::string& db) { make_sqlite(db, "CREATE TABLE users (name TEXT); INSERT INTO users VALUES ('a')"); },
+       "SQLite database of something else"},
+  };
+  for (const Case& c : cases) {
+    const std::string dir = temp_dir(std::string("a3d-db-") + c.name);
+    std::filesystem::create_directories(dir + "/store");
+    c.make(dir + "/store/jobs.db");
+    ServerProcess server(dir, {"--diagnostics"});
+    EXPECT_FALSE(server.start()) << c.name;
+    EXPECT_EQ(server.exit_code(), 1) << c.name << "\n" << server.log();
+    EXPECT_TRUE(contains(server.log(), c.message)) << c.name << "\n" << server.log();
+    EXPECT_TRUE(contains(server.log(), "jobs.db")) << server.log();
+  }
+
+  const std::string dir = temp_dir("a3d-db-legacy");
+  std::filesystem::create_directories(dir + "/store/results");
+  std::filesystem::create_directories(dir + "/store/assets");
+  make_sqlite(dir + "/store/jobs.db",
+              "CREATE TABLE jobs (id TEXT PRIMARY KEY, state INTEGER NOT NULL, created_ms INTEGER NOT NULL,"
+              " finished_ms INTEGER NOT NULL DEFAULT 0, digest TEXT NOT NULL, request BLOB NOT NULL,"
+              " info BLOB NOT NULL);"
+              "CREATE TABLE events (job_id TEXT NOT NULL, seq INTEGER NOT NULL, event BLOB NOT NULL,"
+              " PRIMARY KEY (job_id, seq)) WITHOUT ROWID");
+  std::ofstream(dir + "/store/results/crashed.pb.tmp") << "half a result";
+  std::ofstream(dir + "/store/assets/.upload-1-2") << "half an asset";
+  auto server = start_server(dir, {});
+  EXPECT_FALSE(std::filesystem::exists(dir + "/store/results/crashed.pb.tmp"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/store/assets/.upload-1-2"));
+  auto stub = server->stub();
+  ASSERT_TRUE(run_diagnostic(*stub, diagnostic(1, 0, "after-upgrade")).status.ok());
+  server->signal(SIGTERM);
+  ASSERT_EQ(server->wait_exit(), 0);
+  server = start_server(dir, {});  // now stamped with the application id, and still ours
+  EXPECT_EQ(get_job(*server->stub(), "after-upgrade").state(), pb::JOB_STATE_SUCCEEDED);
 }
 
 }  // namespace

@@ -54,6 +54,7 @@ bool ServerProcess::start(bool wait_for_health) {
     int status = 0;
     if (::waitpid(pid_, &status, WNOHANG) == pid_) {
       pid_ = -1;
+      exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
       return true;
     }
     std::ifstream in(port_file_);

@@ -36,6 +36,7 @@ class ServerProcess {
   // Waits for the process to exit; returns its exit status (or -1 on timeout, after SIGKILL).
   int wait_exit(std::chrono::milliseconds timeout = std::chrono::seconds(40));
   bool running() const { return pid_ > 0; }
+  int exit_code() const { return exit_code_; }  // of a start() that found the process exited
 
   int port() const { return port_; }
   std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
@@ -53,6 +54,7 @@ class ServerProcess {
   pid_t pid_ = -1;
   int port_ = 0;
   int64_t file_size_limit_ = 0;
+  int exit_code_ = -1;
 };
 
 std::string server_binary();
