@@ -66,8 +66,7 @@ class ArticulateStage final : public Stage {
                        "supported (set views.views and views.size)");
     validate_prompt(r.prompt(), "prompt", config_, false);
     validate_prompt(r.source_prompt(), "source_prompt", config_, false);
-    for (int i = 0; i < r.more_prompts_size(); ++i)
-      validate_prompt(r.more_prompts(i), "more_prompts[]", config_, true);
+    validate_prompt_list(r.more_prompts(), "more_prompts", config_);
     if (!std::isfinite(r.target_time()) || r.target_time() < 0)
       invalid_argument("target_time {} must be finite and >= 0", r.target_time());
     const pipeline::ArticulateOptions o = options(r);

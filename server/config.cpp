@@ -45,6 +45,7 @@ const Setting kSettings[] = {
     {"max_message_bytes", &ServerConfig::max_message_bytes, "gRPC send/receive message limit"},
     {"max_asset_bytes", &ServerConfig::max_asset_bytes, "largest glTF/GLB accepted"},
     {"max_prompt_chars", &ServerConfig::max_prompt_chars, "longest prompt accepted"},
+    {"max_more_prompts", &ServerConfig::max_more_prompts, "most more_prompts in one Articulate job"},
     {"max_views", &ServerConfig::max_views, "most views per request"},
     {"max_image_size", &ServerConfig::max_image_size, "largest image side in pixels"},
     {"max_steps", &ServerConfig::max_steps, "most DDIM / solver / diagnostic steps"},
@@ -253,6 +254,8 @@ void validate(const ServerConfig& c) {
           "max_asset_bytes ({}) must leave room inside max_message_bytes ({}) for the request",
           c.max_asset_bytes, c.max_message_bytes);
   A3D_REQUIRE(c.max_prompt_chars >= 1, "max_prompt_chars: {} must be at least 1", c.max_prompt_chars);
+  A3D_REQUIRE(c.max_more_prompts >= 0 && c.max_more_prompts <= 10000,
+          "max_more_prompts: {} is outside [0, 10000]", c.max_more_prompts);
   A3D_REQUIRE(c.max_views >= 1 && c.max_views <= 64, "max_views: {} is outside [1, 64]", c.max_views);
   A3D_REQUIRE(c.max_image_size >= 16 && c.max_image_size <= 8192,
           "max_image_size: {} is outside [16, 8192]", c.max_image_size);

@@ -36,6 +36,7 @@ struct ServerConfig {
   int64_t max_message_bytes = 64LL << 20;
   int64_t max_asset_bytes = 48LL << 20;
   int max_prompt_chars = 512;
+  int max_more_prompts = 32;  // Articulate text mode: further prompts in one job
   int max_views = 16;
   int max_image_size = 1024;
   int max_steps = 1000;

@@ -177,14 +177,21 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
   }
   const std::string digest = sha256_hex(without_options);
 
+  // An interrupted job (a server stop) is run again under its id when the same request comes
+  // back: re-attaching would answer UNAVAILABLE forever to a client that retries.
+  bool rerun_interrupted = false;
   if (!options.job_id().empty()) {
     if (auto existing = find(options.job_id())) {
       if (existing->digest() != digest)
         fail(ErrorCode::kFailedPrecondition,
              "job id '{}' already names a different request; choose another id",
              options.job_id());
-      spdlog::info("job={} re-attached", existing->id());
-      return {existing, true};
+      if (existing->snapshot().state() == pb::JOB_STATE_INTERRUPTED) {
+        rerun_interrupted = true;
+      } else {
+        spdlog::info("job={} re-attached", existing->id());
+        return {existing, true};
+      }
     }
   }
 
@@ -228,6 +235,9 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
              job->id());
       return {existing, true};
     }
+    // Under mu_, so that of two concurrent re-runs one removes and inserts, the other attaches.
+    if (rerun_interrupted && store_.remove_if(job->id(), pb::JOB_STATE_INTERRUPTED))
+      spdlog::info("job={} was interrupted; running it again under its id", job->id());
     StoredJob stored{info, job->request(), digest};
     stored.info.set_state(pb::JOB_STATE_QUEUED);
     stored.info.set_last_sequence(1);

@@ -472,6 +472,25 @@ void JobStore::remove_job_locked(const std::string& id) {
   fs::remove(result_path(id), ec);
 }
 
+bool JobStore::remove_if(const std::string& id, pb::JobState state) {
+  bool removed = false;
+  write([&] {
+    std::lock_guard lock(mu_);
+    exec("BEGIN IMMEDIATE");
+    try {
+      Statement q(db_, dir_, "SELECT state FROM jobs WHERE id = ?");
+      q.bind_text(1, id);
+      removed = q.step() && q.integer(0) == static_cast<int64_t>(state);
+      if (removed) remove_job_locked(id);
+      exec("COMMIT");
+    } catch (...) {
+      rollback_quietly();
+      throw;
+    }
+  });
+  return removed;
+}
+
 int JobStore::expire(int64_t finished_before_ms, int max_kept) {
   std::lock_guard lock(mu_);
   std::vector<std::string> doomed;

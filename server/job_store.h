@@ -74,6 +74,8 @@ class JobStore {
   // Deletes finished jobs (records, events, results) finished before `finished_before_ms`, and
   // beyond the newest `max_kept` finished ones. Returns how many were removed.
   int expire(int64_t finished_before_ms, int max_kept);
+  // Deletes one job (record, events, result file) if it is in `state`; true if it was.
+  bool remove_if(const std::string& id, pb::JobState state);
 
  private:
   void open_schema(const std::string& path);

@@ -232,6 +232,7 @@ grpc::Status Articulate3DService::RunDiagnostic(grpc::ServerContext* context,
 grpc::Status Articulate3DService::GetJob(grpc::ServerContext* context, const pb::GetJobRequest* request,
                                          pb::Job* response) {
   return guarded(context, "GetJob", Scope::kRead, [&] {
+    validate_job_id(request->job_id(), "job_id");
     auto info = jobs_.info(request->job_id());
     if (!info) not_found("job '{}' does not exist", request->job_id());
     *response = std::move(*info);
@@ -243,6 +244,7 @@ grpc::Status Articulate3DService::WatchJob(grpc::ServerContext* context,
                                            const pb::WatchJobRequest* request,
                                            grpc::ServerWriter<pb::JobEvent>* writer) {
   return guarded(context, "WatchJob", Scope::kRead, [&] {
+    validate_job_id(request->job_id(), "job_id");
     if (request->after_sequence() < 0)
       invalid_argument("after_sequence {} is negative", request->after_sequence());
     auto job = jobs_.find(request->job_id());
@@ -255,6 +257,7 @@ grpc::Status Articulate3DService::WatchJob(grpc::ServerContext* context,
 grpc::Status Articulate3DService::CancelJob(grpc::ServerContext* context,
                                             const pb::CancelJobRequest* request, pb::Job* response) {
   return guarded(context, "CancelJob", Scope::kRun, [&] {
+    validate_job_id(request->job_id(), "job_id");
     *response = jobs_.cancel(request->job_id());
     return grpc::Status::OK;
   });
@@ -279,6 +282,7 @@ grpc::Status Articulate3DService::GetResult(grpc::ServerContext* context,
                                             const pb::GetResultRequest* request,
                                             grpc::ServerWriter<pb::ResultChunk>* writer) {
   return guarded(context, "GetResult", Scope::kRead, [&] {
+    validate_job_id(request->job_id(), "job_id");
     auto found = jobs_.info(request->job_id());
     if (!found) not_found("job '{}' does not exist", request->job_id());
     const pb::Job info = std::move(*found);
@@ -387,6 +391,9 @@ grpc::Status Articulate3DService::GetServerInfo(grpc::ServerContext* context,
     limits->set_max_steps(config_.max_steps);
     limits->set_inline_result_bytes(config_.inline_result_bytes);
     limits->set_result_chunk_bytes(config_.result_chunk_bytes);
+    limits->set_max_more_prompts(config_.max_more_prompts);
+    limits->set_max_timeout_s(config_.max_timeout_s);
+    limits->set_max_job_id_chars(kMaxJobIdChars);
     response->set_heavy_slots(config_.heavy_slots);
     response->set_light_workers(config_.light_workers);
     response->set_intra_op_threads(intra_op_threads_);

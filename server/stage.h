@@ -100,7 +100,14 @@ void validate_asset_input(const pb::AssetInput& asset, const ServerConfig& confi
 void validate_view_set(const pb::ViewSet& views, const ServerConfig& config);
 void validate_prompt(const std::string& prompt, const char* field, const ServerConfig& config,
                      bool required);
+// A list of further prompts: at most max_more_prompts, each like validate_prompt(required).
+void validate_prompt_list(const google::protobuf::RepeatedPtrField<std::string>& prompts,
+                          const char* field, const ServerConfig& config);
+constexpr int kMaxJobIdChars = 64;
 bool valid_job_id(const std::string& id);
+// Throws kInvalidArgument unless `id` (of a job to look up) is a valid job id: a long or binary
+// id is refused before it is echoed into a NOT_FOUND message.
+void validate_job_id(const std::string& id, const char* field);
 
 // The glTF/GLB bytes of an asset input (inline or from the asset store).
 std::string asset_bytes(const pb::AssetInput& asset, const AssetStore& store);

@@ -1,6 +1,7 @@
 #include "server/stage_views.h"
 
 #include "asset/gltf_io.h"
+#include "core/error.h"
 #include "asset/pose.h"
 
 namespace a3d::server {
@@ -33,8 +34,17 @@ asset::Asset load_request_asset(const std::string& bytes, const std::string& fil
                                 int64_t max_bytes) {
   asset::LoadLimits limits;
   limits.max_bytes = static_cast<size_t>(max_bytes);
-  return asset::load_asset_bytes({reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()},
-                                 filename.empty() ? "asset.glb" : filename, limits);
+  try {
+    return asset::load_asset_bytes({reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()},
+                                   filename.empty() ? "asset.glb" : filename, limits);
+  } catch (const Error& e) {
+    // The asset library says RESOURCE_EXHAUSTED for its limits (images, nodes, accessors, pixels),
+    // but to a client that code means "retry later" (a full queue); the same asset fails the
+    // same way every time, so it is an invalid argument here.
+    if (e.code() == ErrorCode::kResourceExhausted)
+      throw Error(ErrorCode::kInvalidArgument, fmt::format("{} (a limit of this server)", e.what()));
+    throw;
+  }
 }
 
 }  // namespace a3d::server

@@ -74,7 +74,7 @@ StageRegistry make_stage_registry(const StageEnvironment& environment) {
 }
 
 bool valid_job_id(const std::string& id) {
-  if (id.empty() || id.size() > 64) return false;
+  if (id.empty() || id.size() > static_cast<size_t>(kMaxJobIdChars)) return false;
   for (char c : id)
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-'))
       return false;
@@ -150,6 +150,23 @@ void validate_prompt(const std::string& prompt, const char* field, const ServerC
   if (static_cast<int>(prompt.size()) > config.max_prompt_chars)
     invalid_argument("{} is {} characters, over the limit of {}", field, prompt.size(),
                      config.max_prompt_chars);
+}
+
+void validate_prompt_list(const google::protobuf::RepeatedPtrField<std::string>& prompts,
+                          const char* field, const ServerConfig& config) {
+  // Each prompt is a pose solved in the same job: the count bounds the job's run time.
+  if (prompts.size() > config.max_more_prompts)
+    invalid_argument("{} has {} prompts, over the limit of {} (max_more_prompts)", field,
+                     prompts.size(), config.max_more_prompts);
+  for (int i = 0; i < prompts.size(); ++i) {
+    const std::string name = fmt::format("{}[{}]", field, i);
+    validate_prompt(prompts.Get(i), name.c_str(), config, true);
+  }
+}
+
+void validate_job_id(const std::string& id, const char* field) {
+  if (!valid_job_id(id))
+    invalid_argument("{} '{}' must be 1..64 characters of [A-Za-z0-9._-]", field, printable_prefix(id));
 }
 
 std::string asset_bytes(const pb::AssetInput& asset, const AssetStore& store) {

@@ -356,5 +356,95 @@ TEST(Integrity, EmptyOrForeignJobDatabaseIsAStartupError) {
   EXPECT_EQ(get_job(*server->stub(), "after-upgrade").state(), pb::JOB_STATE_SUCCEEDED);
 }
 
+// A job interrupted by a server stop runs again when the same request comes back under its id;
+// before, the id answered UNAVAILABLE forever and a retrying client looped.
+TEST(Codes, InterruptedJobRunsAgainUnderItsId) {
+  const std::string dir = temp_dir("a3d-rerun");
+  auto server = start_server(dir, {});
+  auto stub = server->stub();
+  const pb::DiagnosticRequest request = diagnostic(1000, 20, "cut-short", true);
+  ASSERT_EQ(run_diagnostic(*stub, request, 3).events.size(), 3u);
+  ASSERT_TRUE(eventually([&] { return get_job(*stub, "cut-short").state() == pb::JOB_STATE_RUNNING; }));
+  server->signal(SIGKILL);
+  server->wait_exit();
+  server = start_server(dir, {});
+  stub = server->stub();
+  ASSERT_EQ(get_job(*stub, "cut-short").state(), pb::JOB_STATE_INTERRUPTED);
+
+  // Different work under the id is still refused, naming the id.
+  const StreamOutcome other = run_diagnostic(*stub, diagnostic(2, 0, "cut-short"));
+  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_TRUE(contains(other.status.error_message(), "cut-short")) << other.status.error_message();
+  // The same work (other per-call options are fine) runs from the start.
+  pb::DiagnosticRequest again = request;
+  again.mutable_options()->set_priority(3);
+  const StreamOutcome rerun = run_diagnostic(*stub, again, 4);
+  ASSERT_EQ(rerun.events.size(), 4u);
+  EXPECT_EQ(rerun.initial_metadata.at("a3d-attached"), "0");
+  expect_gap_free(rerun.events, 1);
+  EXPECT_EQ(rerun.events[0].state().state(), pb::JOB_STATE_QUEUED);
+  ASSERT_TRUE(eventually([&] { return get_job(*stub, "cut-short").state() == pb::JOB_STATE_RUNNING; }));
+}
+
+// Ids given to look a job up are checked like ids given to create one: a 10 KB or binary id is
+// INVALID_ARGUMENT with a short message, not echoed whole into a NOT_FOUND status.
+TEST(Codes, LookupsRefuseMalformedJobIds) {
+  auto server = start_server(temp_dir("a3d-ids"), {});
+  auto stub = server->stub();
+  for (const std::string& id : {std::string(10000, 'a'), std::string("bad\x01id"), std::string()}) {
+    grpc::Status status;
+    get_job(*stub, id, &status);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << id.size();
+    EXPECT_TRUE(contains(status.error_message(), "job_id")) << status.error_message();
+    EXPECT_LT(status.error_message().size(), 200u);
+    const StreamOutcome watched = watch_job(*stub, id);
+    EXPECT_EQ(watched.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    read_result(*stub, id, &status);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    grpc::ClientContext cancel_context;
+    pb::CancelJobRequest cancel;
+    cancel.set_job_id(id);
+    pb::Job job;
+    EXPECT_EQ(stub->CancelJob(&cancel_context, cancel, &job).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  }
+  grpc::Status status;
+  get_job(*stub, "never-submitted", &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::NOT_FOUND);
+}
+
+TEST(Codes, ServerInfoNamesTheNewLimits) {
+  auto server = start_server(temp_dir("a3d-limits"), {"--max-more-prompts", "7", "--max-timeout-s", "600"});
+  auto stub = server->stub();
+  const pb::ServerInfo info = server_info(*stub);
+  EXPECT_EQ(info.limits().max_more_prompts(), 7);
+  EXPECT_EQ(info.limits().max_timeout_s(), 600);
+  EXPECT_EQ(info.limits().max_job_id_chars(), 64);
+  EXPECT_TRUE(info.store_writable());
+  EXPECT_EQ(info.store_detail(), "");
+}
+
+#if A3D_SERVER_HAVE_RENDER
+// An asset over one of the loader's limits fails the same way every time: INVALID_ARGUMENT, not
+// the RESOURCE_EXHAUSTED of a full queue that tells a client to retry.
+TEST(Codes, AssetLimitsArePermanentRefusals) {
+  auto server = start_server(temp_dir("a3d-asset-limit"), {});
+  auto stub = server->stub();
+  std::string gltf = R"({"asset":{"version":"2.0"},"images":[)";
+  for (int i = 0; i < 65; ++i) gltf += std::string(i ? "," : "") + R"({"uri":"data:image/png;base64,AAAA"})";
+  gltf += "]}";
+  pb::RenderRequest request;
+  request.mutable_asset()->set_data(gltf);
+  request.mutable_asset()->set_filename("many-images.gltf");
+  request.mutable_views()->set_views(1);
+  request.mutable_views()->set_size(64);
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+  auto reader = stub->Render(&context, request);
+  const StreamOutcome out = drain_stream(context, reader);
+  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << out.status.error_message();
+  EXPECT_TRUE(contains(out.status.error_message(), "65 images")) << out.status.error_message();
+}
+#endif
+
 }  // namespace
 }  // namespace a3d::test

@@ -2,6 +2,7 @@
 // store, the error mapping.
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include <gtest/gtest.h>
 
@@ -15,6 +16,7 @@
 #endif
 #include "server/job_store.h"
 #include "server/metrics.h"
+#include "server/stage.h"
 #include "support/test_support.h"
 
 namespace a3d::server {
@@ -168,6 +170,36 @@ TEST(AssetStore, PutIsContentAddressedAndSkipsStoredBytes) {
   int files = 0;
   for (const auto& entry : std::filesystem::directory_iterator(dir)) files += entry.is_regular_file();
   EXPECT_EQ(files, 1);
+}
+
+TEST(Validation, MorePromptsAreCountedAndEachChecked) {
+  ServerConfig config;
+  config.max_more_prompts = 3;
+  google::protobuf::RepeatedPtrField<std::string> prompts;
+  for (int i = 0; i < 3; ++i) *prompts.Add() = "a dog sitting";
+  validate_prompt_list(prompts, "more_prompts", config);  // at the limit: accepted
+  *prompts.Add() = "a dog lying";
+  EXPECT_NE(error_of([&] { validate_prompt_list(prompts, "more_prompts", config); })
+                .find("more_prompts has 4 prompts, over the limit of 3 (max_more_prompts)"),
+            std::string::npos);
+  prompts.RemoveLast();
+  *prompts.Mutable(1) = " ";
+  EXPECT_NE(error_of([&] { validate_prompt_list(prompts, "more_prompts", config); }).find("more_prompts[1] is empty"),
+            std::string::npos);
+}
+
+TEST(Validation, JobOptionsTimeoutAndIds) {
+  ServerConfig config;
+  articulate3d::v1::JobOptions options;
+  options.set_timeout_s(std::numeric_limits<double>::infinity());
+  EXPECT_NE(error_of([&] { validate_job_options(options, config); }).find("timeout_s inf is outside [0, 86400]"),
+            std::string::npos);
+  options.set_timeout_s(86400);
+  validate_job_options(options, config);
+  options.set_job_id(std::string(5000, 'x'));
+  const std::string message = error_of([&] { validate_job_options(options, config); });
+  EXPECT_NE(message.find("must be 1..64 characters"), std::string::npos);
+  EXPECT_LT(message.size(), 200u);
 }
 
 #if A3D_SERVER_HAVE_RENDER
