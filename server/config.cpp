@@ -44,6 +44,9 @@ const Setting kSettings[] = {
     {"interrupted_policy", &ServerConfig::interrupted_policy, "after restart: report | requeue"},
     {"max_message_bytes", &ServerConfig::max_message_bytes, "gRPC send/receive message limit"},
     {"max_asset_bytes", &ServerConfig::max_asset_bytes, "largest glTF/GLB accepted"},
+    {"max_texture_pixels", &ServerConfig::max_texture_pixels,
+     "decoded texture pixels per asset, all images summed"},
+    {"asset_cache_bytes", &ServerConfig::asset_cache_bytes, "memory for parsed assets kept between jobs"},
     {"max_prompt_chars", &ServerConfig::max_prompt_chars, "longest prompt accepted"},
     {"max_more_prompts", &ServerConfig::max_more_prompts, "most more_prompts in one Articulate job"},
     {"max_views", &ServerConfig::max_views, "most views per request"},
@@ -253,6 +256,9 @@ void validate(const ServerConfig& c) {
   A3D_REQUIRE(c.max_asset_bytes <= c.max_message_bytes - 4096,
           "max_asset_bytes ({}) must leave room inside max_message_bytes ({}) for the request",
           c.max_asset_bytes, c.max_message_bytes);
+  A3D_REQUIRE(c.max_texture_pixels >= (1 << 20), "max_texture_pixels: {} is below 1048576 (1024²)",
+          c.max_texture_pixels);
+  A3D_REQUIRE(c.asset_cache_bytes >= 0, "asset_cache_bytes: {} is negative", c.asset_cache_bytes);
   A3D_REQUIRE(c.max_prompt_chars >= 1, "max_prompt_chars: {} must be at least 1", c.max_prompt_chars);
   A3D_REQUIRE(c.max_more_prompts >= 0 && c.max_more_prompts <= 10000,
           "max_more_prompts: {} is outside [0, 10000]", c.max_more_prompts);

@@ -35,6 +35,8 @@ struct ServerConfig {
   // Limits
   int64_t max_message_bytes = 64LL << 20;
   int64_t max_asset_bytes = 48LL << 20;
+  int64_t max_texture_pixels = 64LL << 20;  // decoded texture pixels per asset, summed (RGBA8)
+  int64_t asset_cache_bytes = 1LL << 30;    // parsed assets kept for the next jobs, estimated
   int max_prompt_chars = 512;
   int max_more_prompts = 32;  // Articulate text mode: further prompts in one job
   int max_views = 16;

@@ -22,9 +22,31 @@ pb::Image to_image(const cv::Mat& mat, pb::Image::Format format) {
   return image;
 }
 
+std::optional<std::pair<uint32_t, uint32_t>> png_size(const std::string& bytes) {
+  // Signature, then the IHDR chunk (length 13, type, width, height big-endian), always first.
+  static const char kSignature[] = "\x89PNG\r\n\x1a\n";
+  if (bytes.size() < 24 || bytes.compare(0, 8, kSignature, 8) != 0 || bytes.compare(12, 4, "IHDR") != 0)
+    return std::nullopt;
+  auto be32 = [&](size_t at) {
+    uint32_t v = 0;
+    for (size_t i = 0; i < 4; ++i) v = (v << 8) | static_cast<unsigned char>(bytes[at + i]);
+    return v;
+  };
+  return std::make_pair(be32(16), be32(20));
+}
+
 cv::Mat decode_u8_image(const pb::Image& image, const std::string& field, int width, int height) {
   cv::Mat out;
   if (image.format() == pb::Image::FORMAT_PNG) {
+    // The size comes from the header, before anything is decoded: a 500 KB PNG can declare
+    // 12000² pixels (1.1 GB decoded), and this runs on the RPC thread before admission.
+    const auto size = png_size(image.data());
+    if (!size) invalid_argument("{} is not a readable PNG (no PNG signature and IHDR header)", field);
+    const auto [w, h] = *size;
+    if ((width > 0 && w != static_cast<uint32_t>(width)) || (height > 0 && h != static_cast<uint32_t>(height)))
+      invalid_argument("{} is {}x{} (PNG header), the views are {}x{}", field, w, h, width, height);
+    if (w == 0 || h == 0 || w > kMaxDecodedSide || h > kMaxDecodedSide)
+      invalid_argument("{} is {}x{} (PNG header), outside [1, {}] per side", field, w, h, kMaxDecodedSide);
     const cv::Mat bytes(1, static_cast<int>(image.data().size()), CV_8UC1,
                         const_cast<char*>(image.data().data()));
     cv::Mat decoded = image.data().empty() ? cv::Mat() : cv::imdecode(bytes, cv::IMREAD_UNCHANGED);

@@ -15,6 +15,17 @@
 namespace a3d::server {
 
 #if A3D_SERVER_HAVE_RENDER
+int64_t estimated_bytes(const asset::Asset& asset, size_t source_bytes) {
+  const asset::SkinnedMesh& m = asset.mesh;
+  int64_t bytes = static_cast<int64_t>(source_bytes);  // the document keeps the encoded buffers
+  for (const asset::Texture& t : asset.textures) bytes += static_cast<int64_t>(t.rgba.size());
+  bytes += static_cast<int64_t>(m.positions.size() * sizeof(m.positions[0]) +
+                                m.normals.size() * sizeof(m.normals[0]) + m.uv0.size() * sizeof(m.uv0[0]) +
+                                m.colors.size() * sizeof(m.colors[0]) + m.indices.size() * sizeof(m.indices[0]) +
+                                m.joints.size() * sizeof(m.joints[0]) + m.weights.size() * sizeof(m.weights[0]));
+  return bytes;
+}
+
 std::shared_ptr<const asset::Asset> ParsedAssetCache::get(const articulate3d::v1::AssetInput& input,
                                                           const AssetStore& store, int64_t max_bytes) {
   // Inline bytes are keyed by their digest too; the service stores them before the job runs, so
@@ -24,24 +35,43 @@ std::shared_ptr<const asset::Asset> ParsedAssetCache::get(const articulate3d::v1
   {
     std::lock_guard lock(mu_);
     for (auto it = entries_.begin(); it != entries_.end(); ++it)
-      if (it->first == key) {
+      if (it->key == key) {
         entries_.splice(entries_.begin(), entries_, it);
-        return it->second;
+        return it->asset;
       }
   }
   const std::string bytes =
       input.source_case() == articulate3d::v1::AssetInput::kSha256 ? store.get(key) : input.data();
   auto parsed = std::make_shared<const asset::Asset>(
-      load_request_asset(bytes, input.filename(), max_bytes));
+      load_request_asset(bytes, input.filename(), max_bytes, max_texture_pixels_));
+  const int64_t size = estimated_bytes(*parsed, bytes.size());
   std::lock_guard lock(mu_);
-  entries_.emplace_front(key, parsed);
-  while (entries_.size() > capacity_) entries_.pop_back();
+  if (size > budget_bytes_) return parsed;  // used by this job only, never kept
+  for (const Entry& e : entries_)
+    if (e.key == key) return e.asset;  // a concurrent job parsed it too
+  entries_.push_front({key, parsed, size});
+  bytes_ += size;
+  while (bytes_ > budget_bytes_) {
+    bytes_ -= entries_.back().bytes;
+    entries_.pop_back();
+  }
   return parsed;
 }
 #endif
 
+int64_t ParsedAssetCache::bytes() const {
+  std::lock_guard lock(mu_);
+  return bytes_;
+}
+
+size_t ParsedAssetCache::entries() const {
+  std::lock_guard lock(mu_);
+  return entries_.size();
+}
+
 std::shared_ptr<Resident> load_resident(const ServerConfig& config, const ThreadSettings& threads) {
   auto resident = std::make_shared<Resident>();
+  resident->assets.configure(config.asset_cache_bytes, config.max_texture_pixels);
 #if A3D_SERVER_HAVE_RENDER
   render::RendererConfig renderer_config;
   renderer_config.threads = threads;

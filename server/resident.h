@@ -31,19 +31,37 @@ namespace a3d::server {
 class AssetStore;
 
 // Parsed assets by digest (most recently used first), so that many jobs on one uploaded asset
-// parse its glTF once and the renderer's geometry cache (keyed by content) keeps hitting.
+// parse its glTF once and the renderer's geometry cache (keyed by content) keeps hitting. Bounded
+// by the estimated memory of the parsed assets (asset_cache_bytes), not by their number: one
+// asset with large textures weighs as much as hundreds of small ones.
 class ParsedAssetCache {
  public:
-  explicit ParsedAssetCache(size_t capacity = 8) : capacity_(capacity) {}
+  ParsedAssetCache() = default;
+  void configure(int64_t budget_bytes, int64_t max_texture_pixels) {
+    budget_bytes_ = budget_bytes;
+    max_texture_pixels_ = max_texture_pixels;
+  }
   // The asset of a request (inline bytes or an uploaded digest); throws like load_request_asset.
   std::shared_ptr<const asset::Asset> get(const articulate3d::v1::AssetInput& input,
                                           const AssetStore& store, int64_t max_bytes);
+  int64_t bytes() const;
+  size_t entries() const;
 
  private:
-  size_t capacity_;
-  std::mutex mu_;
-  std::list<std::pair<std::string, std::shared_ptr<const asset::Asset>>> entries_;
+  struct Entry {
+    std::string key;
+    std::shared_ptr<const asset::Asset> asset;
+    int64_t bytes;
+  };
+  int64_t budget_bytes_ = 1LL << 30;
+  int64_t max_texture_pixels_ = 64LL << 20;
+  mutable std::mutex mu_;
+  std::list<Entry> entries_;
+  int64_t bytes_ = 0;  // guarded by mu_
 };
+
+// What a parsed asset holds in memory, roughly: its decoded textures, mesh arrays and source.
+int64_t estimated_bytes(const asset::Asset& asset, size_t source_bytes);
 
 struct ResidentModel {
   std::string name;          // "mvdream"

@@ -31,9 +31,10 @@ render::Framing rest_framing(const asset::Asset& asset) {
 }
 
 asset::Asset load_request_asset(const std::string& bytes, const std::string& filename,
-                                int64_t max_bytes) {
+                                int64_t max_bytes, int64_t max_texture_pixels) {
   asset::LoadLimits limits;
   limits.max_bytes = static_cast<size_t>(max_bytes);
+  limits.max_texture_pixels = static_cast<size_t>(max_texture_pixels);
   try {
     return asset::load_asset_bytes({reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size()},
                                    filename.empty() ? "asset.glb" : filename, limits);

@@ -19,6 +19,6 @@ render::Framing rest_framing(const asset::Asset& asset);
 
 // Loads the glTF/GLB bytes of a request with the server's byte limit.
 asset::Asset load_request_asset(const std::string& bytes, const std::string& filename,
-                                int64_t max_bytes);
+                                int64_t max_bytes, int64_t max_texture_pixels);
 
 }  // namespace a3d::server

@@ -28,6 +28,7 @@ struct LoadContext {
   std::vector<std::string>* warnings = nullptr;
   fs::path root;            // canonical folder external files must stay in; empty: none allowed
   size_t bytes_budget = 0;  // what external files may still add
+  size_t pixels_decoded = 0;  // by the images loaded so far
 };
 
 std::string sniff_mime(const unsigned char* bytes, int size) {
@@ -64,6 +65,13 @@ bool load_image(tinygltf::Image* image, const int index, std::string* err, std::
   if (w <= 0 || h <= 0 || size_t(w) > ctx.limits->max_texture_size || size_t(h) > ctx.limits->max_texture_size)
     fail(ErrorCode::kResourceExhausted, "{}: image {} is {}x{} pixels, the limit is {} per side", ctx.name, index, w, h,
          ctx.limits->max_texture_size);
+  // From the header too, before stb allocates: the sum over images bounds the asset's memory.
+  const size_t image_pixels = size_t(w) * size_t(h);
+  if (ctx.pixels_decoded + image_pixels > ctx.limits->max_texture_pixels)
+    fail(ErrorCode::kResourceExhausted,
+         "{}: image {} ({}x{}) takes the decoded textures to {} pixels, the limit is {} per asset",
+         ctx.name, index, w, h, ctx.pixels_decoded + image_pixels, ctx.limits->max_texture_pixels);
+  ctx.pixels_decoded += image_pixels;
   unsigned char* pixels = stbi_load_from_memory(bytes, size, &w, &h, &comp, 4);
   if (!pixels) {
     const std::string msg = fmt::format("image {} '{}' could not be decoded ({}); it is kept but not used", index,

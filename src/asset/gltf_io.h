@@ -23,6 +23,9 @@ struct LoadLimits {
   size_t max_nodes = 100'000;                 // in the whole document
   size_t max_texture_size = 8192;             // width and height of any decoded image, in pixels
   size_t max_images = 64;                     // decoded images
+  // Summed over every decoded image (RGBA8: 4 bytes each). The per-side and count limits alone
+  // let a 1 MB file of zero-filled PNGs decode to 16 GiB; this default keeps their product.
+  size_t max_texture_pixels = size_t{64} * 8192 * 8192;
   size_t max_animations = 1024;               // clips
   size_t max_keyframes = 20'000'000;          // summed over every channel of every clip
   size_t max_accessor_elements = 50'000'000;  // count of any one accessor

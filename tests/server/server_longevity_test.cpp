@@ -10,6 +10,9 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <sqlite3.h>
+#if A3D_SERVER_HAVE_RENDER
+#include <opencv2/imgcodecs.hpp>
+#endif
 
 #include "server/asset_store.h"
 #include "server_process.h"
@@ -443,6 +446,49 @@ TEST(Codes, AssetLimitsArePermanentRefusals) {
   const StreamOutcome out = drain_stream(context, reader);
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << out.status.error_message();
   EXPECT_TRUE(contains(out.status.error_message(), "65 images")) << out.status.error_message();
+}
+#endif
+
+#if A3D_SERVER_HAVE_RENDER
+std::string base64(const std::vector<uchar>& bytes) {
+  static const char* kAlphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  for (size_t i = 0; i < bytes.size(); i += 3) {
+    const uint32_t n = (uint32_t{bytes[i]} << 16) | (i + 1 < bytes.size() ? uint32_t{bytes[i + 1]} << 8 : 0) |
+                       (i + 2 < bytes.size() ? uint32_t{bytes[i + 2]} : 0);
+    out += kAlphabet[(n >> 18) & 63];
+    out += kAlphabet[(n >> 12) & 63];
+    out += i + 1 < bytes.size() ? kAlphabet[(n >> 6) & 63] : '=';
+    out += i + 2 < bytes.size() ? kAlphabet[n & 63] : '=';
+  }
+  return out;
+}
+
+// A decompression bomb: three zero-filled 2048² PNGs (a few KB each) decode to 12.6 million
+// pixels, over a limit of 8 million summed per asset, though each image is within the per-side
+// limit. The third image is refused from its header, before it is decoded.
+TEST(DecodedSize, TexturePixelsAreSummedPerAsset) {
+  auto server = start_server(temp_dir("a3d-bomb"), {"--max-texture-pixels", "8388608"});
+  auto stub = server->stub();
+  std::vector<uchar> png;
+  ASSERT_TRUE(cv::imencode(".png", cv::Mat::zeros(2048, 2048, CV_8UC1), png));
+  ASSERT_LT(png.size(), 64u << 10);
+  const std::string uri = "data:image/png;base64," + base64(png);
+  std::string gltf = R"({"asset":{"version":"2.0"},"images":[)";
+  for (int i = 0; i < 3; ++i) gltf += std::string(i ? "," : "") + R"({"uri":")" + uri + R"("})";
+  gltf += "]}";
+  pb::RenderRequest request;
+  request.mutable_asset()->set_data(gltf);
+  request.mutable_asset()->set_filename("bomb.gltf");
+  request.mutable_views()->set_views(1);
+  request.mutable_views()->set_size(64);
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+  auto reader = stub->Render(&context, request);
+  const StreamOutcome out = drain_stream(context, reader);
+  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << out.status.error_message();
+  EXPECT_TRUE(contains(out.status.error_message(), "image 2 (2048x2048) takes the decoded textures to 12582912 pixels, the limit is 8388608"))
+      << out.status.error_message();
 }
 #endif
 

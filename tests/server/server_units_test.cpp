@@ -13,6 +13,7 @@
 #include "server/error_map.h"
 #if A3D_SERVER_HAVE_RENDER
 #include "server/image_codec.h"
+#include "server/resident.h"
 #endif
 #include "server/job_store.h"
 #include "server/metrics.h"
@@ -221,9 +222,60 @@ TEST(ImageCodec, ClientImagesAreCheckedAgainstTheirHeaders) {
   image.set_format(articulate3d::v1::Image::FORMAT_PNG);
   EXPECT_NE(error_of([&] { decode_u8_image(image, "images[2]"); }).find("images[2] is not a readable PNG"),
             std::string::npos);
+  // A PNG's size is read from its header: one that declares 12000² is refused before decoding
+  // (the rest of it is not even image data, which a decoder would report instead).
+  std::string bomb("\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR", 16);
+  for (uint32_t side : {12000u, 12000u})
+    for (int shift : {24, 16, 8, 0}) bomb += static_cast<char>((side >> shift) & 0xff);
+  bomb += std::string(100, '\0');
+  image.set_data(bomb);
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[3]", 256, 256); })
+                .find("images[3] is 12000x12000 (PNG header), the views are 256x256"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[4]"); }).find("outside [1, 8192] per side"),
+            std::string::npos);
+  // A JPEG sent as FORMAT_PNG is not decoded either.
+  image.set_data(std::string("\xff\xd8\xff\xe0", 4) + std::string(100, '\0'));
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[5]"); }).find("images[5] is not a readable PNG"),
+            std::string::npos);
   // And back to the raw wire form.
   const articulate3d::v1::Image raw = to_image(mat, articulate3d::v1::Image::FORMAT_U8);
   EXPECT_EQ(raw.data().size(), 24u);
+}
+
+// The parsed-asset cache is bounded by the memory its assets hold, not by their count.
+TEST(ParsedAssetCache, IsBoundedInBytes) {
+  const std::string dir = test::temp_dir("a3d-cache");
+  AssetStore store(dir);
+  auto input = [&](const char* file) {
+    const std::vector<unsigned char> bytes = test::read_file(test::shared_path(std::string("assets/khronos/") + file));
+    articulate3d::v1::AssetInput in;
+    in.set_sha256(store.put(std::string(bytes.begin(), bytes.end())));
+    in.set_filename(file);
+    return in;
+  };
+  const auto fox = input("Fox.glb"), cesium = input("CesiumMan.glb"), figure = input("RiggedFigure.glb");
+  ParsedAssetCache probe;
+  probe.get(cesium, store, 48 << 20);
+  const int64_t cesium_bytes = probe.bytes();
+  ASSERT_GT(cesium_bytes, 490956);  // at least its source; its texture decodes to more
+
+  ParsedAssetCache cache;
+  cache.configure(cesium_bytes + 1, 64 << 20);
+  const auto first = cache.get(fox, store, 48 << 20);
+  EXPECT_EQ(cache.get(fox, store, 48 << 20), first);  // a hit: the same parsed asset
+  cache.get(figure, store, 48 << 20);
+  EXPECT_EQ(cache.entries(), 2u);
+  cache.get(cesium, store, 48 << 20);  // alone it fits the budget: the others make room
+  EXPECT_EQ(cache.entries(), 1u);
+  EXPECT_EQ(cache.bytes(), cesium_bytes);
+  EXPECT_NE(cache.get(fox, store, 48 << 20), first);  // evicted, parsed again
+
+  ParsedAssetCache tiny;
+  tiny.configure(1000, 64 << 20);  // smaller than any asset: nothing is kept
+  tiny.get(fox, store, 48 << 20);
+  EXPECT_EQ(tiny.entries(), 0u);
+  EXPECT_EQ(tiny.bytes(), 0);
 }
 #endif
 
