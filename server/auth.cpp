@@ -3,6 +3,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "server/asset_store.h"
+
 namespace a3d::server {
 namespace {
 
@@ -79,7 +81,7 @@ Authorizer Authorizer::from_config(const std::string& tokens_file, const std::st
 
 AuthDecision Authorizer::check(const std::string& authorization, Scope needed) const {
   using O = AuthDecision::Outcome;
-  if (!enabled()) return {O::kAllowed, {}};
+  if (!enabled()) return {O::kAllowed, {}, {}};
   static const std::string kPrefix = "Bearer ";
   if (authorization.empty())
     return {O::kUnauthenticated, "missing 'authorization: Bearer <token>' metadata"};
@@ -89,12 +91,14 @@ AuthDecision Authorizer::check(const std::string& authorization, Scope needed) c
   const std::set<Scope>* scopes = nullptr;
   for (const auto& [known, s] : tokens_)
     if (same(known, token)) scopes = &s;
-  if (!scopes) return {O::kUnauthenticated, "the bearer token is not valid"};
-  if (scopes->count(Scope::kAdmin) || scopes->count(needed)) return {O::kAllowed, {}};
+  if (!scopes) return {O::kUnauthenticated, "the bearer token is not valid", {}};
+  // The principal is derived from the token, so that the store never holds a token itself.
+  const Caller caller{"t-" + sha256_hex(token).substr(0, 16), scopes->count(Scope::kAdmin) > 0};
+  if (scopes->count(Scope::kAdmin) || scopes->count(needed)) return {O::kAllowed, {}, caller};
   // run implies read: a client that may start jobs may also watch them.
-  if (needed == Scope::kRead && scopes->count(Scope::kRun)) return {O::kAllowed, {}};
+  if (needed == Scope::kRead && scopes->count(Scope::kRun)) return {O::kAllowed, {}, caller};
   return {O::kPermissionDenied,
-          fmt::format("the token lacks the '{}' scope this call needs", scope_name(needed))};
+          fmt::format("the token lacks the '{}' scope this call needs", scope_name(needed)), {}};
 }
 
 }  // namespace a3d::server

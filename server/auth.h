@@ -2,6 +2,7 @@
 // and/or an inline list ("TOKEN=SCOPE,SCOPE;..."). Scopes: read (jobs, results, server info),
 // run (stage RPCs, uploads, cancelling), admin (everything). With no token configured, auth is
 // off. Health and reflection are never authenticated (probes must work without secrets).
+// Each token is a principal that owns the jobs it creates (see Caller).
 #pragma once
 
 #include <map>
@@ -14,9 +15,19 @@ namespace a3d::server {
 
 enum class Scope { kRead, kRun, kAdmin };
 
+// Who makes a call. A job belongs to the principal that created it; other principals see
+// NOT_FOUND for it unless they hold the admin scope. With auth off every caller is the same
+// anonymous principal (""), and jobs without an owner are everyone's.
+struct Caller {
+  std::string principal;  // "t-" + the first 16 hex digits of the token's SHA-256; "" = anonymous
+  bool admin = false;
+  bool sees(const std::string& owner) const { return admin || owner.empty() || owner == principal; }
+};
+
 struct AuthDecision {
   enum class Outcome { kAllowed, kUnauthenticated, kPermissionDenied } outcome;
   std::string message;
+  Caller caller;
 };
 
 class Authorizer {

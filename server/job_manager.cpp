@@ -1,8 +1,7 @@
 #include "server/job_manager.h"
 
 #include <algorithm>
-#include <random>
-
+#include <openssl/rand.h>
 #include <spdlog/spdlog.h>
 
 #include "articulate3d/v1/job_state.h"
@@ -13,9 +12,18 @@
 namespace a3d::server {
 namespace {
 
+// 128 bits from OpenSSL's CSPRNG: a server-chosen id can be neither guessed nor predicted from
+// earlier ones (it is all a read token needs to look a job of its own principal up).
 std::string new_job_id() {
-  static thread_local std::mt19937_64 rng{std::random_device{}()};
-  return fmt::format("j-{:016x}", rng());
+  unsigned char bytes[16];
+  if (RAND_bytes(bytes, sizeof bytes) != 1) internal_error("job id: OpenSSL RAND_bytes failed");
+  std::string id = "j-";
+  static const char* kHex = "0123456789abcdef";
+  for (unsigned char b : bytes) {
+    id += kHex[b >> 4];
+    id += kHex[b & 15];
+  }
+  return id;
 }
 
 pb::JobError make_error(ErrorCode code, const std::string& message) {
@@ -37,9 +45,9 @@ int64_t now_unix_ms() {
 
 // ---------------------------------------------------------------------------------------------
 
-Job::Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy)
+Job::Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy, std::string owner)
     : info_(std::move(info)), request_(std::move(request)), digest_(std::move(digest)),
-      heavy_(heavy) {}
+      heavy_(heavy), owner_(std::move(owner)) {}
 
 pb::Job Job::snapshot() const {
   std::lock_guard lock(mu_);
@@ -133,7 +141,7 @@ void JobManager::start() {
     stored.info.set_last_sequence(events.empty() ? 0 : events.back().sequence());
     const Stage* stage = stages_.find(stored.info.kind());
     auto job = std::make_shared<Job>(stored.info, stored.request, stored.request_digest,
-                                     stage && stage->heavy(stored.request));
+                                     stage && stage->heavy(stored.request), stored.owner);
     job->events_ = std::move(events);
     if (requeue && stage && (!job->heavy() || config_.heavy_slots > 0)) {
       change_state(*job, pb::JOB_STATE_QUEUED);
@@ -157,7 +165,8 @@ void JobManager::start() {
 }
 
 Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOptions& options,
-                              std::optional<std::chrono::steady_clock::time_point> deadline) {
+                              std::optional<std::chrono::steady_clock::time_point> deadline,
+                              const Caller& caller) {
   // The id is bound to the request without its per-call options, so a client re-sending the
   // same work with another priority or timeout still re-attaches.
   pb::JobRequest canonical = request;
@@ -181,7 +190,10 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
   // back: re-attaching would answer UNAVAILABLE forever to a client that retries.
   bool rerun_interrupted = false;
   if (!options.job_id().empty()) {
-    if (auto existing = find(options.job_id())) {
+    if (auto existing = find_any(options.job_id())) {
+      // Another client's id: taken, without saying whose or what it runs.
+      if (!caller.sees(existing->owner()))
+        fail(ErrorCode::kFailedPrecondition, "job id '{}' is taken; choose another id", options.job_id());
       if (existing->digest() != digest)
         fail(ErrorCode::kFailedPrecondition,
              "job id '{}' already names a different request; choose another id",
@@ -201,7 +213,7 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
   info.set_kind(kind);
   info.set_priority(std::clamp(options.priority(), -10, 10));
   info.set_created_unix_ms(now_unix_ms());
-  auto job = std::make_shared<Job>(info, std::move(canonical), digest, heavy);
+  auto job = std::make_shared<Job>(info, std::move(canonical), digest, heavy, caller.principal);
   if (options.timeout_s() > 0) {
     const auto by_timeout = std::chrono::steady_clock::now() +
                             std::chrono::duration_cast<std::chrono::steady_clock::duration>(
@@ -230,6 +242,8 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     // A concurrent submit of the same id may have won the race.
     if (jobs_.count(job->id())) {
       auto existing = jobs_[job->id()];
+      if (!caller.sees(existing->owner()))
+        fail(ErrorCode::kFailedPrecondition, "job id '{}' is taken; choose another id", job->id());
       if (existing->digest() != digest)
         fail(ErrorCode::kFailedPrecondition, "job id '{}' already names a different request",
              job->id());
@@ -238,7 +252,7 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     // Under mu_, so that of two concurrent re-runs one removes and inserts, the other attaches.
     if (rerun_interrupted && store_.remove_if(job->id(), pb::JOB_STATE_INTERRUPTED))
       spdlog::info("job={} was interrupted; running it again under its id", job->id());
-    StoredJob stored{info, job->request(), digest};
+    StoredJob stored{info, job->request(), digest, caller.principal};
     stored.info.set_state(pb::JOB_STATE_QUEUED);
     stored.info.set_last_sequence(1);
     // The first event of every job is its QUEUED state, stored with the record in one
@@ -477,7 +491,12 @@ bool JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* 
   return true;
 }
 
-std::shared_ptr<Job> JobManager::find(const std::string& id) {
+std::shared_ptr<Job> JobManager::find(const std::string& id, const Caller& caller) {
+  std::shared_ptr<Job> job = find_any(id);
+  return job && caller.sees(job->owner()) ? job : nullptr;
+}
+
+std::shared_ptr<Job> JobManager::find_any(const std::string& id) {
   {
     std::lock_guard lock(mu_);
     if (auto it = jobs_.find(id); it != jobs_.end()) return it->second;
@@ -498,7 +517,7 @@ std::shared_ptr<Job> JobManager::load(const std::string& id) {
   check_result_file(&stored->info);
   const Stage* stage = stages_.find(stored->info.kind());
   auto job = std::make_shared<Job>(stored->info, stored->request, stored->request_digest,
-                                   stage && stage->heavy(stored->request));
+                                   stage && stage->heavy(stored->request), stored->owner);
   job->events_ = store_.events(id, 0);
   return job;
 }
@@ -512,13 +531,14 @@ void JobManager::forget_locked(const std::shared_ptr<Job>& job) {
   if (auto it = jobs_.find(job->id()); it != jobs_.end() && it->second == job) jobs_.erase(it);
 }
 
-std::optional<pb::Job> JobManager::info(const std::string& id) {
+std::optional<pb::Job> JobManager::info(const std::string& id, const Caller& caller) {
   {
     std::lock_guard lock(mu_);
-    if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
+    if (auto it = jobs_.find(id); it != jobs_.end())
+      return caller.sees(it->second->owner()) ? std::optional(it->second->snapshot()) : std::nullopt;
   }
   auto stored = store_.load(id);
-  if (!stored) return std::nullopt;
+  if (!stored || !caller.sees(stored->owner)) return std::nullopt;
   {
     std::lock_guard lock(mu_);
     if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
@@ -532,8 +552,8 @@ int JobManager::jobs_in_memory() const {
   return static_cast<int>(jobs_.size());
 }
 
-pb::Job JobManager::cancel(const std::string& id) {
-  std::shared_ptr<Job> job = find(id);
+pb::Job JobManager::cancel(const std::string& id, const Caller& caller) {
+  std::shared_ptr<Job> job = find(id, caller);
   if (!job) not_found("job '{}' does not exist", id);
   bool was_queued = false;
   {
@@ -560,9 +580,10 @@ pb::Job JobManager::cancel(const std::string& id) {
 }
 
 std::vector<pb::Job> JobManager::list(const std::vector<pb::JobState>& states, int limit,
-                                      int64_t created_before_ms) {
+                                      int64_t created_before_ms, const Caller& caller) {
   // In-memory records are newer than the store's only for state; the store has every job.
-  std::vector<pb::Job> jobs = store_.list(states, limit, created_before_ms);
+  std::vector<pb::Job> jobs = store_.list(states, limit, created_before_ms,
+                                          caller.admin ? std::nullopt : std::optional(caller.principal));
   std::lock_guard lock(mu_);
   for (pb::Job& j : jobs)
     if (auto it = jobs_.find(j.id()); it != jobs_.end()) j = it->second->snapshot();

@@ -18,6 +18,7 @@
 
 #include "articulate3d/v1/articulate3d.pb.h"
 #include "core/progress.h"
+#include "server/auth.h"
 #include "server/config.h"
 #include "server/job_store.h"
 #include "server/metrics.h"
@@ -32,7 +33,7 @@ int64_t now_unix_ms();
 
 class Job {
  public:
-  Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy);
+  Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy, std::string owner);
 
   const std::string& id() const { return info_.id(); }
   pb::JobKind kind() const { return info_.kind(); }
@@ -40,6 +41,7 @@ class Job {
   bool heavy() const { return heavy_; }
   const pb::JobRequest& request() const { return request_; }
   const std::string& digest() const { return digest_; }
+  const std::string& owner() const { return owner_; }
   const CancellationToken& token() const { return token_; }
 
   pb::Job snapshot() const;
@@ -54,6 +56,7 @@ class Job {
   const pb::JobRequest request_;
   const std::string digest_;
   const bool heavy_;
+  const std::string owner_;
   CancellationToken token_;
   std::vector<pb::JobEvent> events_;
   bool interrupt_requested_ = false;  // drain: a cancel that ends as INTERRUPTED
@@ -85,14 +88,17 @@ class JobManager {
   // Queues `request` as a new job, or re-attaches when options.job_id names a job with the same
   // request. Throws a3d::Error: kResourceExhausted (queue full), kUnavailable (draining, or no
   // worker for heavy jobs), kFailedPrecondition (the id names a different request).
+  // The job belongs to `caller`; an id that names another principal's job is "taken".
   Submission submit(const pb::JobRequest& request, const pb::JobOptions& options,
-                    std::optional<std::chrono::steady_clock::time_point> deadline);
+                    std::optional<std::chrono::steady_clock::time_point> deadline,
+                    const Caller& caller = {});
 
-  std::shared_ptr<Job> find(const std::string& id);  // nullptr if unknown
-  std::optional<pb::Job> info(const std::string& id);  // the record only, no event log
-  pb::Job cancel(const std::string& id);             // throws kNotFound
+  // Look-ups answer as if the job did not exist when `caller` may not see it (Caller::sees).
+  std::shared_ptr<Job> find(const std::string& id, const Caller& caller);  // nullptr if unknown
+  std::optional<pb::Job> info(const std::string& id, const Caller& caller);  // no event log
+  pb::Job cancel(const std::string& id, const Caller& caller);              // throws kNotFound
   std::vector<pb::Job> list(const std::vector<pb::JobState>& states, int limit,
-                            int64_t created_before_ms);
+                            int64_t created_before_ms, const Caller& caller);
   // The serialized JobResult of a succeeded job, checked against the digest stored when it was
   // written. A missing or altered file marks the job FAILED and throws kFailedPrecondition.
   std::string result(const pb::Job& info);
@@ -136,6 +142,7 @@ class JobManager {
   [[noreturn]] void fail_lost_result(const pb::Job& info, const std::string& message);
   // Drops a finished job from memory (the store serves it from now on).
   void forget_locked(const std::shared_ptr<Job>& job);
+  std::shared_ptr<Job> find_any(const std::string& id);
   std::shared_ptr<Job> load(const std::string& id);
   void update_gauges_locked();
   std::optional<std::chrono::steady_clock::time_point> next_queued_deadline_locked() const;

@@ -186,6 +186,10 @@ void JobStore::open_schema(const std::string& path) {
   exec("CREATE INDEX IF NOT EXISTS jobs_created ON jobs(created_ms)");
   exec("CREATE TABLE IF NOT EXISTS events (job_id TEXT NOT NULL, seq INTEGER NOT NULL,"
        " event BLOB NOT NULL, PRIMARY KEY (job_id, seq)) WITHOUT ROWID");
+  // Stores from before job ownership get the column; their jobs have no owner.
+  Statement owner_column(db_, dir_, "SELECT count(*) FROM pragma_table_info('jobs') WHERE name = 'owner'");
+  if (owner_column.step() && owner_column.integer(0) == 0)
+    exec("ALTER TABLE jobs ADD COLUMN owner TEXT NOT NULL DEFAULT ''");
   if (application_id != kApplicationId)
     exec(fmt::format("PRAGMA application_id = {}", kApplicationId).c_str());
 }
@@ -255,14 +259,15 @@ void JobStore::set_listener(std::function<void(bool, const std::string&)> listen
 
 namespace {
 void insert_row(sqlite3* db, const std::string& dir, const StoredJob& job) {
-  Statement(db, dir, "INSERT INTO jobs (id, state, created_ms, digest, request, info)"
-                     " VALUES (?, ?, ?, ?, ?, ?)")
+  Statement(db, dir, "INSERT INTO jobs (id, state, created_ms, digest, request, info, owner)"
+                     " VALUES (?, ?, ?, ?, ?, ?, ?)")
       .bind_text(1, job.info.id())
       .bind(2, static_cast<int64_t>(job.info.state()))
       .bind(3, job.info.created_unix_ms())
       .bind_text(4, job.request_digest)
       .bind(5, job.request.SerializeAsString())
       .bind(6, job.info.SerializeAsString())
+      .bind_text(7, job.owner)
       .run();
 }
 void update_row(sqlite3* db, const std::string& dir, const pb::Job& info) {
@@ -354,13 +359,14 @@ void JobStore::replace_ending(const pb::Job& info, const pb::JobEvent& event) {
 
 std::optional<StoredJob> JobStore::load(const std::string& id) const {
   std::lock_guard lock(mu_);
-  Statement q(db_, dir_, "SELECT info, request, digest FROM jobs WHERE id = ?");
+  Statement q(db_, dir_, "SELECT info, request, digest, owner FROM jobs WHERE id = ?");
   q.bind_text(1, id);
   if (!q.step()) return std::nullopt;
   StoredJob job;
   job.info = parse<pb::Job>(q.blob(0), "job");
   job.request = parse<pb::JobRequest>(q.blob(1), "request");
   job.request_digest = q.blob(2);
+  job.owner = q.blob(3);
   return job;
 }
 
@@ -374,10 +380,14 @@ std::vector<pb::JobEvent> JobStore::events(const std::string& id, int64_t after_
 }
 
 std::vector<pb::Job> JobStore::list(const std::vector<pb::JobState>& states, int limit,
-                                    int64_t created_before_ms) const {
+                                    int64_t created_before_ms,
+                                    const std::optional<std::string>& owner) const {
   std::lock_guard lock(mu_);
-  Statement q(db_, dir_, "SELECT info, state FROM jobs WHERE created_ms < ? ORDER BY created_ms DESC, id");
+  Statement q(db_, dir_, "SELECT info, state FROM jobs WHERE created_ms < ?"
+                         " AND (? OR owner = '' OR owner = ?) ORDER BY created_ms DESC, id");
   q.bind(1, created_before_ms > 0 ? created_before_ms : INT64_MAX);
+  q.bind(2, static_cast<int64_t>(!owner.has_value()));
+  q.bind_text(3, owner.value_or(""));
   std::vector<pb::Job> out;
   while (static_cast<int>(out.size()) < limit && q.step()) {
     const auto state = static_cast<pb::JobState>(q.integer(1));

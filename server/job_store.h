@@ -28,6 +28,7 @@ struct StoredJob {
   pb::Job info;
   pb::JobRequest request;
   std::string request_digest;
+  std::string owner;  // the principal that created it (see auth.h); "" = no owner
 };
 
 class JobStore {
@@ -53,8 +54,10 @@ class JobStore {
 
   std::optional<StoredJob> load(const std::string& id) const;
   std::vector<pb::JobEvent> events(const std::string& id, int64_t after_sequence) const;
+  // Newest first. `owner` set: only that principal's jobs and jobs without an owner.
   std::vector<pb::Job> list(const std::vector<pb::JobState>& states, int limit,
-                            int64_t created_before_ms) const;
+                            int64_t created_before_ms,
+                            const std::optional<std::string>& owner = std::nullopt) const;
   // Jobs that were queued or running when the server last stopped, oldest first.
   std::vector<StoredJob> unfinished() const;
 

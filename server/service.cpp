@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <fstream>
+#include <type_traits>
 
 #include <spdlog/spdlog.h>
 
@@ -64,7 +65,8 @@ grpc::Status Articulate3DService::guarded(grpc::ServerContext* context, const ch
     status = grpc::Status(grpc::StatusCode::PERMISSION_DENIED, decision.message);
   } else {
     try {
-      status = body();
+      if constexpr (std::is_invocable_v<Body, const Caller&>) status = body(decision.caller);
+      else status = body();
     } catch (const Error& e) {
       status = to_grpc_status(e);
       if (e.code() == ErrorCode::kResourceExhausted)
@@ -97,7 +99,7 @@ void Articulate3DService::canonicalize_asset(pb::AssetInput* asset) {
 }
 
 grpc::Status Articulate3DService::stage_call(grpc::ServerContext* context, pb::JobRequest request,
-                                             const pb::JobOptions& options,
+                                             const pb::JobOptions& options, const Caller& caller,
                                              grpc::ServerWriter<pb::JobEvent>* writer) {
   validate_job_options(options, config_);
   const auto kind = static_cast<pb::JobKind>(request.request_case());
@@ -125,7 +127,7 @@ grpc::Status Articulate3DService::stage_call(grpc::ServerContext* context, pb::J
     deadline = std::chrono::steady_clock::now() +
                std::chrono::duration_cast<std::chrono::steady_clock::duration>(remaining);
   }
-  Submission submission = jobs_.submit(request, options, deadline);
+  Submission submission = jobs_.submit(request, options, deadline, caller);
   context->AddInitialMetadata("a3d-job-id", submission.job->id());
   context->AddInitialMetadata("a3d-attached", submission.attached ? "1" : "0");
   return stream_events(context, submission.job, 0, cancel_on_disconnect && !submission.attached,
@@ -156,7 +158,7 @@ grpc::Status Articulate3DService::stream_events(grpc::ServerContext* context,
     if (write_failed || context->IsCancelled()) {
       if (cancel_on_disconnect && !is_terminal(job->snapshot().state())) {
         spdlog::info("job={} the client went away; cancelling", job->id());
-        jobs_.cancel(job->id());
+        jobs_.cancel(job->id(), Caller{{}, /*admin=*/true});  // the server's own cancel
       }
       return grpc::Status(grpc::StatusCode::CANCELLED, "the call was cancelled");
     }
@@ -169,60 +171,60 @@ grpc::Status Articulate3DService::stream_events(grpc::ServerContext* context,
 
 grpc::Status Articulate3DService::Render(grpc::ServerContext* context, const pb::RenderRequest* request,
                                          grpc::ServerWriter<pb::JobEvent>* writer) {
-  return guarded(context, "Render", Scope::kRun, [&] {
+  return guarded(context, "Render", Scope::kRun, [&](const Caller& caller) {
     pb::JobRequest job;
     *job.mutable_render() = *request;
-    return stage_call(context, std::move(job), request->options(), writer);
+    return stage_call(context, std::move(job), request->options(), caller, writer);
   });
 }
 
 grpc::Status Articulate3DService::Generate(grpc::ServerContext* context,
                                            const pb::GenerateRequest* request,
                                            grpc::ServerWriter<pb::JobEvent>* writer) {
-  return guarded(context, "Generate", Scope::kRun, [&] {
+  return guarded(context, "Generate", Scope::kRun, [&](const Caller& caller) {
     pb::JobRequest job;
     *job.mutable_generate() = *request;
-    return stage_call(context, std::move(job), request->options(), writer);
+    return stage_call(context, std::move(job), request->options(), caller, writer);
   });
 }
 
 grpc::Status Articulate3DService::DetectKeypoints(grpc::ServerContext* context,
                                                   const pb::DetectKeypointsRequest* request,
                                                   grpc::ServerWriter<pb::JobEvent>* writer) {
-  return guarded(context, "DetectKeypoints", Scope::kRun, [&] {
+  return guarded(context, "DetectKeypoints", Scope::kRun, [&](const Caller& caller) {
     pb::JobRequest job;
     *job.mutable_keypoints() = *request;
-    return stage_call(context, std::move(job), request->options(), writer);
+    return stage_call(context, std::move(job), request->options(), caller, writer);
   });
 }
 
 grpc::Status Articulate3DService::SolvePose(grpc::ServerContext* context,
                                             const pb::SolvePoseRequest* request,
                                             grpc::ServerWriter<pb::JobEvent>* writer) {
-  return guarded(context, "SolvePose", Scope::kRun, [&] {
+  return guarded(context, "SolvePose", Scope::kRun, [&](const Caller& caller) {
     pb::JobRequest job;
     *job.mutable_solve() = *request;
-    return stage_call(context, std::move(job), request->options(), writer);
+    return stage_call(context, std::move(job), request->options(), caller, writer);
   });
 }
 
 grpc::Status Articulate3DService::Articulate(grpc::ServerContext* context,
                                              const pb::ArticulateRequest* request,
                                              grpc::ServerWriter<pb::JobEvent>* writer) {
-  return guarded(context, "Articulate", Scope::kRun, [&] {
+  return guarded(context, "Articulate", Scope::kRun, [&](const Caller& caller) {
     pb::JobRequest job;
     *job.mutable_articulate() = *request;
-    return stage_call(context, std::move(job), request->options(), writer);
+    return stage_call(context, std::move(job), request->options(), caller, writer);
   });
 }
 
 grpc::Status Articulate3DService::RunDiagnostic(grpc::ServerContext* context,
                                                 const pb::DiagnosticRequest* request,
                                                 grpc::ServerWriter<pb::JobEvent>* writer) {
-  return guarded(context, "RunDiagnostic", Scope::kRun, [&] {
+  return guarded(context, "RunDiagnostic", Scope::kRun, [&](const Caller& caller) {
     pb::JobRequest job;
     *job.mutable_diagnostic() = *request;
-    return stage_call(context, std::move(job), request->options(), writer);
+    return stage_call(context, std::move(job), request->options(), caller, writer);
   });
 }
 
@@ -231,9 +233,9 @@ grpc::Status Articulate3DService::RunDiagnostic(grpc::ServerContext* context,
 
 grpc::Status Articulate3DService::GetJob(grpc::ServerContext* context, const pb::GetJobRequest* request,
                                          pb::Job* response) {
-  return guarded(context, "GetJob", Scope::kRead, [&] {
+  return guarded(context, "GetJob", Scope::kRead, [&](const Caller& caller) {
     validate_job_id(request->job_id(), "job_id");
-    auto info = jobs_.info(request->job_id());
+    auto info = jobs_.info(request->job_id(), caller);
     if (!info) not_found("job '{}' does not exist", request->job_id());
     *response = std::move(*info);
     return grpc::Status::OK;
@@ -243,11 +245,11 @@ grpc::Status Articulate3DService::GetJob(grpc::ServerContext* context, const pb:
 grpc::Status Articulate3DService::WatchJob(grpc::ServerContext* context,
                                            const pb::WatchJobRequest* request,
                                            grpc::ServerWriter<pb::JobEvent>* writer) {
-  return guarded(context, "WatchJob", Scope::kRead, [&] {
+  return guarded(context, "WatchJob", Scope::kRead, [&](const Caller& caller) {
     validate_job_id(request->job_id(), "job_id");
     if (request->after_sequence() < 0)
       invalid_argument("after_sequence {} is negative", request->after_sequence());
-    auto job = jobs_.find(request->job_id());
+    auto job = jobs_.find(request->job_id(), caller);
     if (!job) not_found("job '{}' does not exist", request->job_id());
     context->AddInitialMetadata("a3d-job-id", job->id());
     return stream_events(context, job, request->after_sequence(), false, writer);
@@ -256,9 +258,9 @@ grpc::Status Articulate3DService::WatchJob(grpc::ServerContext* context,
 
 grpc::Status Articulate3DService::CancelJob(grpc::ServerContext* context,
                                             const pb::CancelJobRequest* request, pb::Job* response) {
-  return guarded(context, "CancelJob", Scope::kRun, [&] {
+  return guarded(context, "CancelJob", Scope::kRun, [&](const Caller& caller) {
     validate_job_id(request->job_id(), "job_id");
-    *response = jobs_.cancel(request->job_id());
+    *response = jobs_.cancel(request->job_id(), caller);
     return grpc::Status::OK;
   });
 }
@@ -266,13 +268,13 @@ grpc::Status Articulate3DService::CancelJob(grpc::ServerContext* context,
 grpc::Status Articulate3DService::ListJobs(grpc::ServerContext* context,
                                            const pb::ListJobsRequest* request,
                                            pb::ListJobsResponse* response) {
-  return guarded(context, "ListJobs", Scope::kRead, [&] {
+  return guarded(context, "ListJobs", Scope::kRead, [&](const Caller& caller) {
     if (request->limit() < 0 || request->limit() > 1000)
       invalid_argument("limit {} is outside [0, 1000]", request->limit());
     std::vector<pb::JobState> states;
     for (int s : request->states()) states.push_back(static_cast<pb::JobState>(s));
     for (pb::Job& job : jobs_.list(states, request->limit() == 0 ? 100 : request->limit(),
-                                   request->created_before_unix_ms()))
+                                   request->created_before_unix_ms(), caller))
       *response->add_jobs() = std::move(job);
     return grpc::Status::OK;
   });
@@ -281,9 +283,9 @@ grpc::Status Articulate3DService::ListJobs(grpc::ServerContext* context,
 grpc::Status Articulate3DService::GetResult(grpc::ServerContext* context,
                                             const pb::GetResultRequest* request,
                                             grpc::ServerWriter<pb::ResultChunk>* writer) {
-  return guarded(context, "GetResult", Scope::kRead, [&] {
+  return guarded(context, "GetResult", Scope::kRead, [&](const Caller& caller) {
     validate_job_id(request->job_id(), "job_id");
-    auto found = jobs_.info(request->job_id());
+    auto found = jobs_.info(request->job_id(), caller);
     if (!found) not_found("job '{}' does not exist", request->job_id());
     const pb::Job info = std::move(*found);
     if (info.state() != pb::JOB_STATE_SUCCEEDED)

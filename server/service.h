@@ -59,7 +59,8 @@ class Articulate3DService final : public pb::Articulate3D::Service {
   template <typename Body>
   grpc::Status guarded(grpc::ServerContext* context, const char* method, Scope scope, Body&& body);
   grpc::Status stage_call(grpc::ServerContext* context, pb::JobRequest request,
-                          const pb::JobOptions& options, grpc::ServerWriter<pb::JobEvent>* writer);
+                          const pb::JobOptions& options, const Caller& caller,
+                          grpc::ServerWriter<pb::JobEvent>* writer);
   grpc::Status stream_events(grpc::ServerContext* context, const std::shared_ptr<Job>& job,
                              int64_t after_sequence, bool cancel_on_disconnect,
                              grpc::ServerWriter<pb::JobEvent>* writer);

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <set>
 
 #include <gtest/gtest.h>
 #include <httplib.h>
@@ -448,6 +449,117 @@ TEST(Codes, AssetLimitsArePermanentRefusals) {
   EXPECT_TRUE(contains(out.status.error_message(), "65 images")) << out.status.error_message();
 }
 #endif
+
+// A job belongs to the token that created it: another token sees NOT_FOUND for it (and cannot
+// cancel it, list it, or take its id) unless it holds the admin scope; this survives a restart.
+TEST(Ownership, JobsBelongToTheTokenThatCreatedThem) {
+  const std::string dir = temp_dir("a3d-owners");
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir + "/tokens") << "alice-token-1 run\nbob-token-22 run\nadmin-token-3 admin\n";
+  auto server = start_server(dir, {"--auth-tokens-file", dir + "/tokens"});
+  auto stub = server->stub();
+  auto as = [](grpc::ClientContext& context, const std::string& token) {
+    context.AddMetadata("authorization", "Bearer " + token);
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+  };
+  auto run_as = [&](const std::string& token, const pb::DiagnosticRequest& r, size_t stop_after = 0) {
+    grpc::ClientContext context;
+    as(context, token);
+    auto reader = stub->RunDiagnostic(&context, r);
+    return drain_stream(context, reader, stop_after);
+  };
+  auto get_as = [&](const std::string& token, const std::string& id) {
+    grpc::ClientContext context;
+    as(context, token);
+    pb::GetJobRequest request;
+    request.set_job_id(id);
+    pb::Job job;
+    const grpc::Status status = stub->GetJob(&context, request, &job);
+    return std::make_pair(status, job);
+  };
+  auto list_as = [&](const std::string& token) {
+    grpc::ClientContext context;
+    as(context, token);
+    pb::ListJobsResponse response;
+    EXPECT_TRUE(stub->ListJobs(&context, {}, &response).ok());
+    std::set<std::string> ids;
+    for (const pb::Job& j : response.jobs()) ids.insert(j.id());
+    return ids;
+  };
+  auto cancel_as = [&](const std::string& token, const std::string& id) {
+    grpc::ClientContext context;
+    as(context, token);
+    pb::CancelJobRequest request;
+    request.set_job_id(id);
+    pb::Job job;
+    return stub->CancelJob(&context, request, &job);
+  };
+
+  ASSERT_TRUE(run_as("alice-token-1", diagnostic(2, 0, "alice-done")).status.ok());
+  ASSERT_EQ(run_as("alice-token-1", diagnostic(1000, 20, "alice-running", true), 2).events.size(), 2u);
+  const StreamOutcome bobs = run_as("bob-token-22", diagnostic(1, 0));
+  ASSERT_TRUE(bobs.status.ok()) << bobs.status.error_message();
+  const std::string bob_job = bobs.initial_metadata.at("a3d-job-id");
+
+  for (int restart = 0; restart < 2; ++restart) {
+    EXPECT_EQ(get_as("bob-token-22", "alice-done").first.error_code(), grpc::StatusCode::NOT_FOUND);
+    EXPECT_TRUE(get_as("alice-token-1", "alice-done").first.ok());
+    EXPECT_TRUE(get_as("admin-token-3", "alice-done").first.ok());
+    EXPECT_EQ(get_as("alice-token-1", bob_job).first.error_code(), grpc::StatusCode::NOT_FOUND);
+    {
+      grpc::ClientContext context;
+      as(context, "bob-token-22");
+      pb::WatchJobRequest watch;
+      watch.set_job_id("alice-done");
+      auto reader = stub->WatchJob(&context, watch);
+      EXPECT_EQ(drain_stream(context, reader).status.error_code(), grpc::StatusCode::NOT_FOUND);
+      grpc::ClientContext result_context;
+      as(result_context, "bob-token-22");
+      pb::GetResultRequest get;
+      get.set_job_id("alice-done");
+      auto chunks = stub->GetResult(&result_context, get);
+      pb::ResultChunk chunk;
+      while (chunks->Read(&chunk)) {}
+      EXPECT_EQ(chunks->Finish().error_code(), grpc::StatusCode::NOT_FOUND);
+    }
+    EXPECT_EQ(list_as("bob-token-22"), std::set<std::string>{bob_job});
+    EXPECT_EQ(list_as("alice-token-1"), (std::set<std::string>{"alice-done", "alice-running"}));
+    EXPECT_EQ(list_as("admin-token-3"), (std::set<std::string>{"alice-done", "alice-running", bob_job}));
+    // Bob can neither take Alice's id nor re-attach to her job by re-sending her request.
+    const StreamOutcome squat = run_as("bob-token-22", diagnostic(2, 0, "alice-done"));
+    EXPECT_EQ(squat.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+    EXPECT_TRUE(contains(squat.status.error_message(), "taken")) << squat.status.error_message();
+    if (restart == 0) {
+      EXPECT_EQ(cancel_as("bob-token-22", "alice-running").error_code(), grpc::StatusCode::NOT_FOUND);
+      EXPECT_EQ(get_as("alice-token-1", "alice-running").second.state(), pb::JOB_STATE_RUNNING);
+      EXPECT_TRUE(cancel_as("admin-token-3", "alice-running").ok());
+      ASSERT_TRUE(eventually([&] {
+        return get_as("alice-token-1", "alice-running").second.state() == pb::JOB_STATE_CANCELLED;
+      }));
+      server->signal(SIGTERM);
+      ASSERT_EQ(server->wait_exit(), 0);
+      server = start_server(dir, {"--auth-tokens-file", dir + "/tokens"});
+      stub = server->stub();
+    }
+  }
+}
+
+// Server-chosen ids are 128 random bits from OpenSSL's CSPRNG.
+TEST(Ownership, ServerJobIdsAreLongAndRandom) {
+  auto server = start_server(temp_dir("a3d-job-ids"), {});
+  auto stub = server->stub();
+  std::set<std::string> ids;
+  for (int i = 0; i < 20; ++i) {
+    const StreamOutcome out = run_diagnostic(*stub, diagnostic(1, 0));
+    ASSERT_TRUE(out.status.ok());
+    const std::string id = out.initial_metadata.at("a3d-job-id");
+    ASSERT_EQ(id.size(), 34u) << id;
+    EXPECT_EQ(id.rfind("j-", 0), 0u) << id;
+    EXPECT_EQ(id.find_first_not_of("0123456789abcdef", 2), std::string::npos) << id;
+    ids.insert(id);
+  }
+  EXPECT_EQ(ids.size(), 20u);
+}
 
 #if A3D_SERVER_HAVE_RENDER
 std::string base64(const std::vector<uchar>& bytes) {
