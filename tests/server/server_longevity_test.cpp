@@ -1,5 +1,10 @@
 // A server that runs for months (issue 24): storage faults, bounded memory, integrity and the
 // codes a client acts on, each against a real articulate3d-server process on 127.0.0.1.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <csignal>
 #include <cstdlib>
 #include <filesystem>
@@ -7,6 +12,7 @@
 #include <functional>
 #include <limits>
 #include <set>
+#include <thread>
 
 #include <gtest/gtest.h>
 #include <httplib.h>
@@ -542,6 +548,38 @@ TEST(Ownership, JobsBelongToTheTokenThatCreatedThem) {
       stub = server->stub();
     }
   }
+}
+
+// Idle connections to /metrics (opened, nothing sent) cannot starve a scrape: the autoscaler
+// reads this endpoint. With cpp-httplib's defaults, 12 of them held all 8 pool threads for 5 s.
+TEST(MetricsEndpoint, IdleConnectionsDoNotStarveAScrape) {
+  auto server = start_server(temp_dir("a3d-idle"), {"--metrics-listen", "127.0.0.1:0"});
+  const int port = metrics_port(*server);
+  ASSERT_GT(port, 0) << server->log();
+  std::vector<int> idle;
+  for (int i = 0; i < 12; ++i) {
+    const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_port = htons(static_cast<uint16_t>(port));
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(::connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof address), 0);
+    idle.push_back(fd);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the server has accepted them
+  const auto start = std::chrono::steady_clock::now();
+  const std::string body = scrape(port);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_TRUE(contains(body, "a3d_queue_depth")) << body;
+  EXPECT_LT(seconds, 1.0);
+  // And an idle connection is closed by the server within its 1 s read timeout.
+  char byte;
+  timeval timeout{3, 0};
+  ::setsockopt(idle.front(), SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof timeout);
+  const auto wait_start = std::chrono::steady_clock::now();
+  EXPECT_EQ(::recv(idle.front(), &byte, 1, 0), 0);  // orderly close, not the 3 s timeout
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - wait_start).count(), 2.0);
+  for (int fd : idle) ::close(fd);
 }
 
 // Server-chosen ids are 128 random bits from OpenSSL's CSPRNG.
