@@ -28,6 +28,8 @@ struct Setting {
 const Setting kSettings[] = {
     {"listen", &ServerConfig::listen, "gRPC address host:port (port 0 = any free port)"},
     {"metrics_listen", &ServerConfig::metrics_listen, "Prometheus /metrics address, empty = off"},
+    {"health_listen", &ServerConfig::health_listen,
+     "plaintext gRPC health-only address (probes when TLS is on), empty = off"},
     {"port_file", &ServerConfig::port_file, "write the bound gRPC port to this file"},
     {"data_dir", &ServerConfig::data_dir, "job store, results and uploaded assets"},
     {"model_dir", &ServerConfig::model_dir, "model directory (model.json + weights)"},
@@ -235,6 +237,8 @@ void validate(const ServerConfig& c) {
   A3D_REQUIRE(valid_host_port(c.listen), "listen: '{}' is not host:port", c.listen);
   A3D_REQUIRE(c.metrics_listen.empty() || valid_host_port(c.metrics_listen),
           "metrics_listen: '{}' is not host:port", c.metrics_listen);
+  A3D_REQUIRE(c.health_listen.empty() || valid_host_port(c.health_listen),
+          "health_listen: '{}' is not host:port", c.health_listen);
   A3D_REQUIRE(!c.data_dir.empty(), "data_dir must not be empty");
   A3D_REQUIRE(c.heavy_slots >= 0 && c.heavy_slots <= 64, "heavy_slots: {} is outside [0, 64]",
           c.heavy_slots);

@@ -14,6 +14,7 @@ struct ServerConfig {
   // Network
   std::string listen = "0.0.0.0:50051";  // host:port; port 0 picks a free one (see port_file)
   std::string metrics_listen;            // host:port of the Prometheus /metrics endpoint, "" = off
+  std::string health_listen;             // host:port of a plaintext health-only gRPC port, "" = off
   std::string port_file;                 // if set, the bound gRPC port is written here
   // Storage
   std::string data_dir = "a3d-data";     // job store (SQLite), results, uploaded assets

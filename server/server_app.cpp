@@ -1,16 +1,20 @@
 #include "server/server_app.h"
 
 #include <fstream>
+#include <map>
+#include <mutex>
 #include <sstream>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
+#include <grpcpp/ext/health_check_service_server_builder_option.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/security/server_credentials.h>
 #include <spdlog/spdlog.h>
 
 #include "core/error.h"
 #include "core/threads.h"
+#include "grpc/health/v1/health.grpc.pb.h"
 #include "server/asset_store.h"
 #include "server/auth.h"
 #include "server/job_manager.h"
@@ -45,6 +49,42 @@ std::shared_ptr<grpc::ServerCredentials> credentials(const ServerConfig& config)
   return grpc::SslServerCredentials(options);
 }
 
+// The health statuses again, for the plaintext health-only port: Kubernetes' gRPC probes cannot
+// present a client certificate, so with (mutual) TLS on they need a port without it. Check only
+// (what probes call); every status is set wherever the main health service's is.
+class HealthMirror final : public grpc::health::v1::Health::Service {
+ public:
+  void set(const std::string& service, bool serving) {
+    std::lock_guard lock(mu_);
+    if (!shut_down_) statuses_[service] = serving;
+  }
+  void set_all(bool serving) {
+    std::lock_guard lock(mu_);
+    if (shut_down_) return;
+    for (auto& [name, status] : statuses_) status = serving;
+    statuses_[""] = serving;
+  }
+  void shutdown() {  // like HealthCheckServiceInterface::Shutdown: NOT_SERVING from now on
+    std::lock_guard lock(mu_);
+    for (auto& [name, status] : statuses_) status = false;
+    shut_down_ = true;
+  }
+  grpc::Status Check(grpc::ServerContext*, const grpc::health::v1::HealthCheckRequest* request,
+                     grpc::health::v1::HealthCheckResponse* response) override {
+    std::lock_guard lock(mu_);
+    auto it = statuses_.find(request->service());
+    if (it == statuses_.end()) return grpc::Status(grpc::StatusCode::NOT_FOUND, "unknown service");
+    response->set_status(it->second ? grpc::health::v1::HealthCheckResponse::SERVING
+                                    : grpc::health::v1::HealthCheckResponse::NOT_SERVING);
+    return grpc::Status::OK;
+  }
+
+ private:
+  std::mutex mu_;
+  std::map<std::string, bool> statuses_;
+  bool shut_down_ = false;
+};
+
 }  // namespace
 
 struct ServerApp::Parts {
@@ -57,7 +97,10 @@ struct ServerApp::Parts {
   std::unique_ptr<Articulate3DService> service;
   std::unique_ptr<grpc::Server> server;
   std::unique_ptr<MetricsHttpServer> metrics_http;
+  HealthMirror health_mirror;
+  std::unique_ptr<grpc::Server> health_server;  // the plaintext health-only port, if any
   int port = 0;
+  int health_port = 0;
   bool stopped = false;
 };
 
@@ -106,27 +149,43 @@ void ServerApp::start() {
     fail(ErrorCode::kFailedPrecondition, "listen: cannot bind '{}'", config_.listen);
 
   grpc::HealthCheckServiceInterface* health = p.server->GetHealthCheckService();
+  HealthMirror* mirror = &p.health_mirror;
+  auto set_health = [health, mirror](const std::string& service, bool serving) {
+    health->SetServingStatus(service, serving);
+    mirror->set(service, serving);
+  };
   // NOT_SERVING until the job store is recovered and the stages are up.
   health->SetServingStatus(false);
+  mirror->set_all(false);
   // The store's own health: a full volume refuses new jobs but keeps reads going, so it is a
   // service of its own rather than readiness (which would take reads away too).
   const std::string store_service = std::string(kServiceName) + "/store";
   p.metrics.describe("a3d_store_writable", Metrics::Type::kGauge,
                      "1 while the job store can be written, 0 after a write failed (full volume)");
   p.metrics.set("a3d_store_writable", {}, p.store->writable() ? 1 : 0);
-  p.store->set_listener([health, store_service, &metrics = p.metrics](bool writable, const std::string&) {
-    health->SetServingStatus(store_service, writable);
+  p.store->set_listener([set_health, store_service, &metrics = p.metrics](bool writable, const std::string&) {
+    set_health(store_service, writable);
     metrics.set("a3d_store_writable", {}, writable ? 1 : 0);
   });
+  if (!config_.health_listen.empty()) {
+    grpc::ServerBuilder health_builder;
+    // Only the mirror: the default health service (enabled above for every server) is not added.
+    health_builder.SetOption(std::make_unique<grpc::HealthCheckServiceServerBuilderOption>(nullptr));
+    health_builder.AddListeningPort(config_.health_listen, grpc::InsecureServerCredentials(), &p.health_port);
+    health_builder.RegisterService(&p.health_mirror);
+    p.health_server = health_builder.BuildAndStart();
+    if (!p.health_server || p.health_port == 0)
+      fail(ErrorCode::kFailedPrecondition, "health_listen: cannot bind '{}'", config_.health_listen);
+  }
   p.jobs->start();
   // SetServingStatus(bool) sets every service, so the per-stage statuses come after it.
   health->SetServingStatus(true);
-  health->SetServingStatus(kServiceName, true);
-  health->SetServingStatus(store_service, p.store->writable());
+  mirror->set_all(true);
+  set_health(kServiceName, true);
+  set_health(store_service, p.store->writable());
   for (const StageDescriptor& d : public_stages()) {
     const Stage* stage = p.stages.find(d.kind);
-    health->SetServingStatus(std::string(kServiceName) + "/" + d.name,
-                             stage && stage->status().serving);
+    set_health(std::string(kServiceName) + "/" + d.name, stage && stage->status().serving);
   }
 
   if (!config_.metrics_listen.empty())
@@ -137,10 +196,11 @@ void ServerApp::start() {
     std::rename(temp.c_str(), config_.port_file.c_str());  // readers never see a partial file
   }
   spdlog::info("serving on port {} (tls {}, auth {}, heavy slots {}, light workers {}, "
-               "intra-op threads {}, metrics {})",
+               "intra-op threads {}, metrics {}, health port {})",
                p.port, config_.tls_cert_file.empty() ? "off" : "on",
                p.auth.enabled() ? "on" : "off", config_.heavy_slots, config_.light_workers,
-               threads.intra_op, p.metrics_http ? std::to_string(p.metrics_http->port()) : "off");
+               threads.intra_op, p.metrics_http ? std::to_string(p.metrics_http->port()) : "off",
+               p.health_server ? std::to_string(p.health_port) : "off");
 }
 
 int ServerApp::port() const { return parts_->port; }
@@ -153,9 +213,11 @@ void ServerApp::drain_and_stop() {
   spdlog::info("draining (grace {} s)", config_.drain_grace_s);
   // Probes see NOT_SERVING first, so load balancers stop routing here while jobs finish.
   p.server->GetHealthCheckService()->Shutdown();
+  p.health_mirror.shutdown();
   p.jobs->drain(std::chrono::milliseconds(static_cast<int64_t>(config_.drain_grace_s * 1000)));
   p.server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(5));
   p.metrics_http.reset();
+  if (p.health_server) p.health_server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
   p.jobs.reset();
   p.store->set_listener(nullptr);
   spdlog::info("stopped");

@@ -582,6 +582,62 @@ TEST(MetricsEndpoint, IdleConnectionsDoNotStarveAScrape) {
   for (int fd : idle) ::close(fd);
 }
 
+std::string slurp_file(const std::string& path) {
+  std::ifstream in(path);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+// With TLS on, a plaintext port serves the health statuses (and nothing else) for Kubernetes'
+// gRPC probes, which cannot present client certificates; it follows the drain like the TLS one.
+TEST(HealthPort, PlaintextHealthOnlyPortWhenTlsIsOn) {
+  const std::string d = temp_dir("a3d-health-port");
+  std::filesystem::create_directories(d);
+  const std::string make_cert = "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=localhost"
+                                " -addext subjectAltName=DNS:localhost -keyout " + d + "/server.key -out " +
+                                d + "/server.pem >/dev/null 2>&1";
+  ASSERT_EQ(std::system(make_cert.c_str()), 0);
+  ServerProcess server(d, {"--diagnostics", "--tls-cert-file", d + "/server.pem", "--tls-key-file",
+                           d + "/server.key", "--health-listen", "127.0.0.1:0", "--drain-grace-s", "20"});
+  server.start(/*wait_for_health=*/false);
+  ASSERT_GT(server.port(), 0) << server.log();
+  ASSERT_TRUE(eventually([&] { return contains(server.log(), "health port "); })) << server.log();
+  const std::string log = server.log();
+  const int health_port = std::atoi(log.c_str() + log.find("health port ") + 12);
+  ASSERT_GT(health_port, 0) << log;
+  auto plain = grpc::CreateChannel("127.0.0.1:" + std::to_string(health_port), grpc::InsecureChannelCredentials());
+  ASSERT_TRUE(eventually([&] { return health(plain, "") == HealthCheckResponse::SERVING; })) << server.log();
+  EXPECT_EQ(health(plain, "articulate3d.v1.Articulate3D"), HealthCheckResponse::SERVING);
+  EXPECT_EQ(health(plain, "articulate3d.v1.Articulate3D/store"), HealthCheckResponse::SERVING);
+  EXPECT_EQ(health(plain, "articulate3d.v1.Articulate3D/diagnostic"), HealthCheckResponse::SERVING);
+  EXPECT_EQ(health(plain, "articulate3d.v1.Articulate3D/generate"), HealthCheckResponse::NOT_SERVING);
+  {
+    // Only health: the service itself is not on the plaintext port.
+    auto stub = pb::Articulate3D::NewStub(plain);
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(3));
+    pb::ServerInfo info;
+    EXPECT_EQ(stub->GetServerInfo(&context, {}, &info).error_code(), grpc::StatusCode::UNIMPLEMENTED);
+  }
+  // A job over TLS keeps the drain going while the probe port reports it.
+  grpc::SslCredentialsOptions trust;
+  trust.pem_root_certs = slurp_file(d + "/server.pem");
+  auto stub = pb::Articulate3D::NewStub(server.channel(grpc::SslCredentials(trust), "localhost"));
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+  auto reader = stub->RunDiagnostic(&context, diagnostic(100, 20, "keeps-draining"));
+  pb::JobEvent event;
+  bool running = false;
+  while (!running && reader->Read(&event))
+    running = event.has_state() && event.state().state() == pb::JOB_STATE_RUNNING;
+  ASSERT_TRUE(running);
+  server.signal(SIGTERM);
+  EXPECT_TRUE(eventually([&] { return health(plain, "articulate3d.v1.Articulate3D") == HealthCheckResponse::NOT_SERVING; }))
+      << server.log();
+  while (reader->Read(&event)) {}
+  EXPECT_TRUE(reader->Finish().ok());
+  EXPECT_EQ(server.wait_exit(), 0) << server.log();
+}
+
 // Server-chosen ids are 128 random bits from OpenSSL's CSPRNG.
 TEST(Ownership, ServerJobIdsAreLongAndRandom) {
   auto server = start_server(temp_dir("a3d-job-ids"), {});
