@@ -13,3 +13,13 @@ if(A3D_SERVER_WITH_RENDER AND A3D_BENCH_RENDER_SOURCES MATCHES "renderer\\.cpp")
   target_link_libraries(bench_server PRIVATE a3d_render a3d_asset)
   target_compile_definitions(bench_server PRIVATE A3D_BENCH_DIRECT_RENDER=1)
 endif()
+
+# Soak: 5,000 mixed jobs through a real server, its RSS every 500 (issue 24: memory must be flat).
+# Run: bench_server_soak [--jobs 5000] [--clients 4] [--every 500]; results in REPORT.md.
+add_executable(bench_server_soak bench_server_soak.cpp ${PROJECT_SOURCE_DIR}/tests/server/server_process.cpp)
+target_include_directories(bench_server_soak PRIVATE ${PROJECT_SOURCE_DIR}/tests/server)
+target_link_libraries(bench_server_soak PRIVATE a3d_server a3d_tool_args)
+add_dependencies(bench_server_soak articulate3d-server)
+target_compile_definitions(bench_server_soak PRIVATE
+  A3D_SERVER_BINARY="$<TARGET_FILE:articulate3d-server>"
+  A3D_SHARED_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared")

@@ -36,7 +36,8 @@ class ServerProcess {
   // Waits for the process to exit; returns its exit status (or -1 on timeout, after SIGKILL).
   int wait_exit(std::chrono::milliseconds timeout = std::chrono::seconds(40));
   bool running() const { return pid_ > 0; }
-  int exit_code() const { return exit_code_; }  // of a start() that found the process exited
+  int exit_code() const { return exit_code_; }
+  pid_t pid() const { return pid_; }  // of a start() that found the process exited
 
   int port() const { return port_; }
   std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
