@@ -143,8 +143,17 @@ void JobManager::start() {
     auto job = std::make_shared<Job>(stored.info, stored.request, stored.request_digest,
                                      stage && stage->heavy(stored.request), stored.owner);
     job->events_ = std::move(events);
+    bool requeued = false;
     if (requeue && stage && (!job->heavy() || config_.heavy_slots > 0)) {
-      change_state(*job, pb::JOB_STATE_QUEUED);
+      try {
+        change_state(*job, pb::JOB_STATE_QUEUED);
+        requeued = true;
+      } catch (const Error& e) {
+        // A full volume: the job cannot be queued again (it could not record its progress).
+        spdlog::warn("job={} cannot be re-queued: {}", job->id(), e.what());
+      }
+    }
+    if (requeued) {
       std::lock_guard lock(mu_);
       jobs_[job->id()] = job;
       enqueue_locked(job);
@@ -155,10 +164,20 @@ void JobManager::start() {
           fmt::format("the server stopped while the job was {}; its partial work is lost",
                       pb::job_state_word(stored.info.state())));
       change_state(*job, pb::JOB_STATE_INTERRUPTED, &error);
+      // Read-only start: an ending the store could not take is served from memory, or the
+      // store would keep showing the job running.
+      if (job->unrecorded_) {
+        std::lock_guard lock(mu_);
+        jobs_[job->id()] = job;
+      }
       spdlog::warn("job={} interrupted by the previous server stop", job->id());
     }
   }
-  expire_now();
+  try {
+    expire_now();
+  } catch (const Error& e) {
+    spdlog::error("expiring old jobs at start-up failed: {}", e.what());
+  }
   for (int i = 0; i < config_.heavy_slots; ++i) workers_.emplace_back([this] { worker(true); });
   for (int i = 0; i < config_.light_workers; ++i) workers_.emplace_back([this] { worker(false); });
   janitor_ = std::thread([this] { janitor(); });

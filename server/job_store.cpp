@@ -151,6 +151,25 @@ JobStore::JobStore(const std::string& dir) : dir_(dir) {
     throw;
   }
   remove_temp_files();
+  probe_writable();
+}
+
+// One small write at start-up, so that a store opened on a full volume says so (health, server
+// info) before the first job finds out; the server then starts read-only rather than not at all.
+void JobStore::probe_writable() {
+  try {
+    write([&] {
+      std::lock_guard lock(mu_);
+      int64_t starts = 0;
+      {
+        Statement q(db_, dir_, "PRAGMA user_version");  // counts the starts of this store
+        if (q.step()) starts = q.integer(0);
+      }
+      exec(fmt::format("PRAGMA user_version = {}", (starts + 1) & 0x7fffffff).c_str());
+    });
+  } catch (const Error& e) {
+    spdlog::warn("job store '{}' opened read-only: {}", dir_, e.what());
+  }
 }
 
 void JobStore::open_schema(const std::string& path) {

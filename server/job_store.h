@@ -83,6 +83,7 @@ class JobStore {
  private:
   void open_schema(const std::string& path);
   void remove_temp_files();
+  void probe_writable();
   void exec(const char* sql) const;
   void rollback_quietly() const;
   // Runs one write, recording whether the store is writable.

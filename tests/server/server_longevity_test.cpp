@@ -102,6 +102,44 @@ TEST(StorageFaults, FullVolumeFailsTheJobNotTheServer) {
   EXPECT_EQ(server->wait_exit(), 0) << server->log();
 }
 
+StreamOutcome watch_job(pb::Articulate3D::Stub& stub, const std::string& id);
+
+// A server restarted on the full volume starts read-only and says so, instead of exiting: it
+// serves what the store holds, refuses new jobs with RESOURCE_EXHAUSTED, and a job the previous
+// process left running is reported INTERRUPTED (from memory: the store cannot take it).
+TEST(StorageFaults, RestartOnAFullVolumeStartsReadOnly) {
+  const std::string dir = temp_dir("a3d-full-restart");
+  const std::vector<std::string> flags = {"--max-steps", "5000", "--light-workers", "2"};
+  auto server = start_server(dir, flags, 512 << 10);
+  auto stub = server->stub();
+  ASSERT_TRUE(run_diagnostic(*stub, diagnostic(2, 0, "small")).status.ok());
+  // One 60 s step: it writes nothing while the log fills, so the store keeps it RUNNING.
+  ASSERT_EQ(run_diagnostic(*stub, diagnostic(1, 60000, "left-running", true), 1).events.size(), 1u);
+  ASSERT_TRUE(eventually([&] { return get_job(*stub, "left-running").state() == pb::JOB_STATE_RUNNING; }));
+  EXPECT_EQ(run_diagnostic(*stub, diagnostic(3000, 0, "fills-the-log")).status.error_code(),
+            grpc::StatusCode::RESOURCE_EXHAUSTED);
+  server->signal(SIGKILL);
+  server->wait_exit();
+
+  server = start_server(dir, flags, 512 << 10);
+  ASSERT_TRUE(server->running()) << server->log();
+  stub = server->stub();
+  const pb::ServerInfo info = server_info(*stub);
+  EXPECT_FALSE(info.store_writable());
+  EXPECT_TRUE(contains(info.store_detail(), "is full")) << info.store_detail();
+  EXPECT_EQ(health(server->channel(), "articulate3d.v1.Articulate3D/store"), HealthCheckResponse::NOT_SERVING);
+  EXPECT_EQ(get_job(*stub, "small").state(), pb::JOB_STATE_SUCCEEDED);
+  const pb::Job left = get_job(*stub, "left-running");
+  EXPECT_EQ(left.state(), pb::JOB_STATE_INTERRUPTED);
+  EXPECT_TRUE(contains(left.error().message(), "stopped")) << left.error().message();
+  const StreamOutcome watched = watch_job(*stub, "left-running");  // ends, instead of waiting forever
+  EXPECT_EQ(watched.status.error_code(), grpc::StatusCode::UNAVAILABLE);
+  const StreamOutcome refused = run_diagnostic(*stub, diagnostic(1, 0));
+  EXPECT_EQ(refused.status.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  server->signal(SIGTERM);
+  EXPECT_EQ(server->wait_exit(), 0) << server->log();
+}
+
 // The value of an unlabelled gauge in the Prometheus text, -1 if absent.
 double gauge(const std::string& text, const std::string& name) {
   const auto at = text.find("\n" + name + " ");
