@@ -396,6 +396,7 @@ grpc::Status Articulate3DService::GetServerInfo(grpc::ServerContext* context,
     limits->set_max_more_prompts(config_.max_more_prompts);
     limits->set_max_timeout_s(config_.max_timeout_s);
     limits->set_max_job_id_chars(kMaxJobIdChars);
+    limits->set_max_texture_pixels(config_.max_texture_pixels);
     response->set_heavy_slots(config_.heavy_slots);
     response->set_light_workers(config_.light_workers);
     response->set_intra_op_threads(intra_op_threads_);

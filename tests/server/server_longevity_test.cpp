@@ -461,12 +461,14 @@ TEST(Codes, LookupsRefuseMalformedJobIds) {
 }
 
 TEST(Codes, ServerInfoNamesTheNewLimits) {
-  auto server = start_server(temp_dir("a3d-limits"), {"--max-more-prompts", "7", "--max-timeout-s", "600"});
+  auto server = start_server(temp_dir("a3d-limits"), {"--max-more-prompts", "7", "--max-timeout-s", "600",
+                                                      "--max-texture-pixels", "4194304"});
   auto stub = server->stub();
   const pb::ServerInfo info = server_info(*stub);
   EXPECT_EQ(info.limits().max_more_prompts(), 7);
   EXPECT_EQ(info.limits().max_timeout_s(), 600);
   EXPECT_EQ(info.limits().max_job_id_chars(), 64);
+  EXPECT_EQ(info.limits().max_texture_pixels(), 4194304);
   EXPECT_TRUE(info.store_writable());
   EXPECT_EQ(info.store_detail(), "");
 }
