@@ -47,6 +47,7 @@ add_library(a3d_server STATIC
   asset_store.cpp
   job_store.cpp
   job_manager.cpp
+  data_quota.cpp
   stages.cpp
   diagnostic_stage.cpp
   resident.cpp

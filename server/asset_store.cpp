@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 
 #include <openssl/evp.h>
 #include <spdlog/spdlog.h>
@@ -66,6 +67,33 @@ AssetStore::AssetStore(std::string dir) : dir_(std::move(dir)) {
     if (fs::remove(entry.path(), remove_ec)) ++removed;
   }
   if (removed > 0) spdlog::info("asset store '{}': removed {} interrupted uploads", dir_, removed);
+  for (const auto& entry : fs::directory_iterator(dir_, ec))
+    if (entry.is_regular_file(ec)) bytes_ += static_cast<int64_t>(entry.file_size(ec));
+}
+
+int64_t AssetStore::remove_unreferenced(const std::vector<std::string>& referenced, double min_age_s) {
+  const std::set<std::string> keep(referenced.begin(), referenced.end());
+  const auto now = fs::file_time_type::clock::now();
+  int64_t freed = 0;
+  int removed = 0;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(dir_, ec)) {
+    const std::string name = entry.path().filename().string();
+    if (!is_sha256_hex(name) || keep.count(name)) continue;
+    std::error_code stat_ec;
+    const auto age = std::chrono::duration<double>(now - entry.last_write_time(stat_ec)).count();
+    const uintmax_t size = entry.file_size(stat_ec);
+    if (stat_ec || age < min_age_s) continue;
+    std::error_code remove_ec;
+    if (fs::remove(entry.path(), remove_ec)) {
+      freed += static_cast<int64_t>(size);
+      ++removed;
+    }
+  }
+  bytes_ -= freed;
+  if (removed > 0)
+    spdlog::info("asset store '{}': removed {} assets no job refers to ({} bytes)", dir_, removed, freed);
+  return freed;
 }
 
 std::string AssetStore::path_of(const std::string& sha256) const {
@@ -131,6 +159,7 @@ std::string AssetStore::Upload::commit(bool* already_present) {
     std::error_code ec;
     fs::rename(temp_path_, path, ec);  // atomic: a reader never sees a half-written asset
     if (ec) internal_error("asset store: rename to '{}' failed: {}", path, ec.message());
+    store_.bytes_ += size_;
   }
   if (already_present) *already_present = present;
   return digest;

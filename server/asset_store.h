@@ -2,7 +2,9 @@
 // referenced by any number of jobs by its digest.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
+#include <vector>
 #include <memory>
 #include <cstdio>
 #include <string>
@@ -37,6 +39,11 @@ class AssetStore {
   // Throws kNotFound naming the digest when it was never uploaded.
   std::string get(const std::string& sha256) const;
 
+  int64_t bytes() const { return bytes_.load(); }  // of the stored assets
+  // Deletes the assets not in `referenced` that are older than `min_age_s` (an upload whose job
+  // is not submitted yet must survive); returns the bytes freed.
+  int64_t remove_unreferenced(const std::vector<std::string>& referenced, double min_age_s);
+
   // A streaming upload: bytes go to a temporary file while hashed, and the file is moved to its
   // digest name on commit(). Throws kInvalidArgument past `max_bytes`.
   class Upload {
@@ -60,6 +67,7 @@ class AssetStore {
  private:
   std::string path_of(const std::string& sha256) const;
   std::string dir_;
+  mutable std::atomic<int64_t> bytes_{0};
 };
 
 }  // namespace a3d::server

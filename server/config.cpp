@@ -57,6 +57,9 @@ const Setting kSettings[] = {
     {"max_timeout_s", &ServerConfig::max_timeout_s, "largest options.timeout_s accepted"},
     {"inline_result_bytes", &ServerConfig::inline_result_bytes, "results sent on the final event"},
     {"result_chunk_bytes", &ServerConfig::result_chunk_bytes, "GetResult chunk size"},
+    {"max_data_bytes", &ServerConfig::max_data_bytes,
+     "quota of data_dir: over it, unreferenced assets go and new work is refused; 0 = none"},
+    {"asset_grace_s", &ServerConfig::asset_grace_s, "unreferenced assets younger than this are kept"},
     {"result_ttl_s", &ServerConfig::result_ttl_s, "finished jobs expire after this"},
     {"max_jobs_kept", &ServerConfig::max_jobs_kept, "finished jobs kept at most"},
     {"auth_tokens_file", &ServerConfig::auth_tokens_file, "bearer tokens, 'TOKEN SCOPES' lines"},
@@ -279,6 +282,11 @@ void validate(const ServerConfig& c) {
   A3D_REQUIRE(c.result_chunk_bytes >= 1024 && c.result_chunk_bytes <= c.max_message_bytes / 2,
           "result_chunk_bytes: {} must be within [1 KiB, max_message_bytes / 2]",
           c.result_chunk_bytes);
+  A3D_REQUIRE(c.max_data_bytes == 0 || c.max_data_bytes >= c.max_asset_bytes,
+          "max_data_bytes: {} must be 0 (none) or hold at least one asset (max_asset_bytes {})",
+          c.max_data_bytes, c.max_asset_bytes);
+  A3D_REQUIRE(c.max_data_bytes >= 0, "max_data_bytes: {} is negative", c.max_data_bytes);
+  A3D_REQUIRE(c.asset_grace_s >= 0, "asset_grace_s: {} is negative", c.asset_grace_s);
   A3D_REQUIRE(c.result_ttl_s > 0, "result_ttl_s: {} must be positive", c.result_ttl_s);
   A3D_REQUIRE(c.max_jobs_kept >= 1, "max_jobs_kept: {} must be at least 1", c.max_jobs_kept);
   A3D_REQUIRE(c.tls_cert_file.empty() == c.tls_key_file.empty(),

@@ -47,6 +47,8 @@ struct ServerConfig {
   int64_t inline_result_bytes = 1LL << 20;  // results up to this size ride on the final event
   int result_chunk_bytes = 1 << 20;
   // Retention
+  int64_t max_data_bytes = 0;    // quota of data_dir (results, assets, jobs.db); 0 = none
+  double asset_grace_s = 3600;   // an unreferenced asset younger than this is never evicted
   double result_ttl_s = 7 * 24 * 3600.0;
   int max_jobs_kept = 10000;
   // Security

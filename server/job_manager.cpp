@@ -226,6 +226,14 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     }
   }
 
+  if (admission_check_) {
+    try {
+      admission_check_();
+    } catch (const Error&) {
+      metrics_.increment("a3d_jobs_rejected_total", {{"reason", "quota"}});
+      throw;
+    }
+  }
   const bool heavy = stage->heavy(canonical);
   pb::Job info;
   info.set_id(options.job_id().empty() ? new_job_id() : options.job_id());

@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <condition_variable>
+#include <functional>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -109,6 +110,9 @@ class JobManager {
   bool draining() const;
 
   const JobStore& store() const { return store_; }
+  // Called for every new job (not a re-attach) before it is stored; it throws to refuse it.
+  // Set before start().
+  void set_admission_check(std::function<void()> check) { admission_check_ = std::move(check); }
   int queue_depth() const;
   int jobs_in_memory() const;
   int running() const;
@@ -153,6 +157,7 @@ class JobManager {
   JobStore& store_;
   const StageRegistry& stages_;
   Metrics& metrics_;
+  std::function<void()> admission_check_;
 
   mutable std::mutex mu_;
   std::condition_variable work_;

@@ -151,6 +151,8 @@ JobStore::JobStore(const std::string& dir) : dir_(dir) {
     throw;
   }
   remove_temp_files();
+  for (const auto& entry : fs::directory_iterator(dir_ + "/results", ec))
+    if (entry.is_regular_file(ec)) result_bytes_ += static_cast<int64_t>(entry.file_size(ec));
   probe_writable();
 }
 
@@ -478,6 +480,7 @@ std::string JobStore::write_result(const std::string& id, const std::string& byt
       errno = ec.value();
       failed("renaming");
     }
+    result_bytes_ += static_cast<int64_t>(bytes.size());
   });
   return digest;
 }
@@ -498,7 +501,38 @@ void JobStore::remove_job_locked(const std::string& id) {
   Statement(db_, dir_, "DELETE FROM events WHERE job_id = ?").bind_text(1, id).run();
   Statement(db_, dir_, "DELETE FROM jobs WHERE id = ?").bind_text(1, id).run();
   std::error_code ec;
-  fs::remove(result_path(id), ec);
+  const uintmax_t size = fs::file_size(result_path(id), ec);
+  if (!ec && fs::remove(result_path(id), ec)) result_bytes_ -= static_cast<int64_t>(size);
+}
+
+int64_t JobStore::data_bytes() const {
+  int64_t bytes = result_bytes_.load();
+  for (const char* name : {"/jobs.db", "/jobs.db-wal", "/jobs.db-shm"}) {
+    std::error_code ec;
+    const uintmax_t size = fs::file_size(dir_ + name, ec);
+    if (!ec) bytes += static_cast<int64_t>(size);
+  }
+  return bytes;
+}
+
+std::vector<std::string> JobStore::referenced_assets() const {
+  std::lock_guard lock(mu_);
+  Statement q(db_, dir_, "SELECT request FROM jobs");
+  std::vector<std::string> out;
+  while (q.step()) {
+    const pb::JobRequest request = parse<pb::JobRequest>(q.blob(0), "request");
+    // Every stage request that takes an asset has it as field `asset` (an AssetInput).
+    const google::protobuf::Reflection* r = request.GetReflection();
+    const google::protobuf::FieldDescriptor* which =
+        request.GetDescriptor()->FindFieldByNumber(static_cast<int>(request.request_case()));
+    if (!which || which->type() != google::protobuf::FieldDescriptor::TYPE_MESSAGE) continue;
+    const google::protobuf::Message& inner = r->GetMessage(request, which);
+    const google::protobuf::FieldDescriptor* asset = inner.GetDescriptor()->FindFieldByName("asset");
+    if (!asset || asset->type() != google::protobuf::FieldDescriptor::TYPE_MESSAGE) continue;
+    const auto& input = static_cast<const pb::AssetInput&>(inner.GetReflection()->GetMessage(inner, asset));
+    if (!input.sha256().empty()) out.push_back(input.sha256());
+  }
+  return out;
 }
 
 bool JobStore::remove_if(const std::string& id, pb::JobState state) {

@@ -68,6 +68,11 @@ class JobStore {
   std::optional<std::string> read_result(const std::string& id) const;
   std::string result_path(const std::string& id) const;
 
+  // Bytes on disk: result files (kept as a running count) plus jobs.db and its WAL (stat'ed).
+  int64_t data_bytes() const;
+  // The asset digests that stored jobs refer to (their requests keep them after canonicalisation).
+  std::vector<std::string> referenced_assets() const;
+
   // False after a write failed, until a write succeeds again; `fault()` says what failed.
   bool writable() const { return writable_.load(); }
   std::string fault() const;
@@ -96,6 +101,7 @@ class JobStore {
   sqlite3* db_ = nullptr;
   mutable std::mutex mu_;
   std::atomic<bool> writable_{true};
+  std::atomic<int64_t> result_bytes_{0};
   mutable std::mutex fault_mu_;
   std::string fault_;  // guarded by fault_mu_
   std::function<void(bool, const std::string&)> listener_;  // guarded by fault_mu_

@@ -17,6 +17,7 @@
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "server/asset_store.h"
 #include "server/auth.h"
+#include "server/data_quota.h"
 #include "server/job_manager.h"
 #include "server/job_store.h"
 #include "server/metrics.h"
@@ -94,6 +95,7 @@ struct ServerApp::Parts {
   StageRegistry stages;
   Authorizer auth;
   std::unique_ptr<JobManager> jobs;
+  std::unique_ptr<DataQuota> quota;
   std::unique_ptr<Articulate3DService> service;
   std::unique_ptr<grpc::Server> server;
   std::unique_ptr<MetricsHttpServer> metrics_http;
@@ -131,9 +133,12 @@ void ServerApp::start() {
   StageEnvironment environment{&config_, threads, p.assets.get(), load_resident(config_, threads)};
   p.stages = make_stage_registry(environment);
   p.jobs = std::make_unique<JobManager>(config_, *p.store, p.stages, p.metrics);
+  p.quota = std::make_unique<DataQuota>(config_, *p.store, *p.assets, [jobs = p.jobs.get()] { jobs->expire_now(); });
+  if (p.quota->enabled()) p.jobs->set_admission_check([quota = p.quota.get()] { quota->admit("job"); });
   p.service = std::make_unique<Articulate3DService>(config_, *p.jobs, *p.assets, p.stages, p.auth,
                                                     p.metrics);
   p.service->set_tls(!config_.tls_cert_file.empty());
+  if (p.quota->enabled()) p.service->set_quota(p.quota.get());
   p.service->set_intra_op_threads(threads.intra_op);
 
   grpc::EnableDefaultHealthCheckService(true);

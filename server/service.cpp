@@ -321,6 +321,7 @@ grpc::Status Articulate3DService::UploadAsset(grpc::ServerContext* context,
                                               grpc::ServerReader<pb::UploadAssetChunk>* reader,
                                               pb::AssetRef* response) {
   return guarded(context, "UploadAsset", Scope::kRun, [&] {
+    if (quota_) quota_->admit("upload");
     AssetStore::Upload upload(assets_, config_.max_asset_bytes);
     pb::UploadAssetChunk chunk;
     int64_t expected_size = 0;

@@ -9,6 +9,7 @@
 #include "server/asset_store.h"
 #include "server/auth.h"
 #include "server/config.h"
+#include "server/data_quota.h"
 #include "server/job_manager.h"
 #include "server/metrics.h"
 #include "server/stage.h"
@@ -53,6 +54,7 @@ class Articulate3DService final : public pb::Articulate3D::Service {
                              pb::ServerInfo* response) override;
 
   void set_tls(bool tls) { tls_ = tls; }
+  void set_quota(DataQuota* quota) { quota_ = quota; }
   void set_intra_op_threads(int threads) { intra_op_threads_ = threads; }
 
  private:
@@ -74,6 +76,7 @@ class Articulate3DService final : public pb::Articulate3D::Service {
   Metrics& metrics_;
   std::atomic<bool> tls_{false};
   std::atomic<int> intra_op_threads_{0};
+  DataQuota* quota_ = nullptr;
 };
 
 }  // namespace a3d::server

@@ -140,6 +140,71 @@ TEST(StorageFaults, RestartOnAFullVolumeStartsReadOnly) {
   EXPECT_EQ(server->wait_exit(), 0) << server->log();
 }
 
+std::string upload_blob(pb::Articulate3D::Stub& stub, size_t bytes, char fill, grpc::Status* status) {
+  grpc::ClientContext context;
+  pb::AssetRef ref;
+  auto writer = stub.UploadAsset(&context, &ref);
+  std::string data(bytes, fill);
+  for (size_t i = 0; i < data.size(); i += 4099) data[i] = static_cast<char>(i * 7);  // not all alike
+  pb::UploadAssetChunk chunk;
+  chunk.set_data(data);
+  writer->Write(chunk);
+  writer->WritesDone();
+  *status = writer->Finish();
+  return ref.sha256();
+}
+
+// A storage quota keeps clients from filling the volume: over max_data_bytes, uploaded assets that
+// no job refers to are removed, and when that is not enough new work is refused, naming the quota.
+TEST(StorageFaults, DataQuotaEvictsUnreferencedAssetsThenRefusesWork) {
+  const std::string dir = temp_dir("a3d-quota");
+  auto server = start_server(dir, {"--max-data-bytes", "4194304", "--max-asset-bytes", "2097152",
+                                   "--asset-grace-s", "0"});
+  auto stub = server->stub();
+  grpc::Status status;
+#if A3D_SERVER_HAVE_RENDER
+  // An asset a stored job refers to is kept, however old.
+  std::string fox_sha;
+  {
+    const std::vector<unsigned char> fox = read_file(shared_path("assets/khronos/Fox.glb"));
+    pb::RenderRequest render;
+    render.mutable_asset()->set_data(std::string(fox.begin(), fox.end()));
+    render.mutable_views()->set_views(1);
+    render.mutable_views()->set_size(64);
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+    auto reader = stub->Render(&context, render);
+    ASSERT_TRUE(drain_stream(context, reader).status.ok());
+    fox_sha = server::sha256_hex(std::string(fox.begin(), fox.end()));
+  }
+#endif
+  std::vector<std::string> assets;
+  for (char fill : {'a', 'b', 'c'}) {
+    assets.push_back(upload_blob(*stub, 1500000, fill, &status));
+    ASSERT_TRUE(status.ok()) << status.error_message();
+  }
+  // Now 4.5 MB of assets no job uses: the next job's admission removes them and runs.
+  ASSERT_TRUE(run_diagnostic(*stub, diagnostic(1, 0, "after-uploads")).status.ok());
+  for (const std::string& sha : assets)
+    EXPECT_FALSE(std::filesystem::exists(dir + "/store/assets/" + sha)) << sha;
+#if A3D_SERVER_HAVE_RENDER
+  EXPECT_TRUE(std::filesystem::exists(dir + "/store/assets/" + fox_sha));
+#endif
+
+  // Results are the clients' until they expire: they are not evicted, so work is refused.
+  grpc::Status refusal;
+  for (int i = 0; i < 6 && refusal.ok(); ++i) {
+    pb::DiagnosticRequest r = diagnostic(1, 0, "result-" + std::to_string(i));
+    r.set_payload_bytes(1500000);
+    refusal = run_diagnostic(*stub, r).status;
+  }
+  EXPECT_EQ(refusal.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refusal.error_message();
+  EXPECT_TRUE(contains(refusal.error_message(), "max_data_bytes 4194304")) << refusal.error_message();
+  EXPECT_EQ(get_job(*stub, "result-0").state(), pb::JOB_STATE_SUCCEEDED);  // nothing was lost
+  upload_blob(*stub, 1000, 'd', &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << status.error_message();
+}
+
 // The value of an unlabelled gauge in the Prometheus text, -1 if absent.
 double gauge(const std::string& text, const std::string& name) {
   const auto at = text.find("\n" + name + " ");
