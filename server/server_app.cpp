@@ -10,6 +10,7 @@
 #include <grpcpp/ext/health_check_service_server_builder_option.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <grpcpp/security/server_credentials.h>
+#include <grpcpp/support/server_interceptor.h>
 #include <spdlog/spdlog.h>
 
 #include "core/error.h"
@@ -49,6 +50,39 @@ std::shared_ptr<grpc::ServerCredentials> credentials(const ServerConfig& config)
   }
   return grpc::SslServerCredentials(options);
 }
+
+// gRPC answers a request it cannot parse with INTERNAL and no message; proto3 refuses a string
+// field that is not valid UTF-8 that way, before any handler runs. Every status the service
+// itself returns carries a message, so an empty INTERNAL is that refusal: it becomes the
+// INVALID_ARGUMENT it is, with a message a client can act on.
+class UnparsableRequestInterceptor final : public grpc::experimental::Interceptor {
+ public:
+  explicit UnparsableRequestInterceptor(const char* method) : method_(method ? method : "?") {}
+  void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+    if (methods->QueryInterceptionHookPoint(grpc::experimental::InterceptionHookPoints::PRE_SEND_STATUS)) {
+      const grpc::Status status = methods->GetSendStatus();
+      if (status.error_code() == grpc::StatusCode::INTERNAL && status.error_message().empty()) {
+        spdlog::debug("{}: request could not be parsed", method_);
+        methods->ModifySendStatus(grpc::Status(
+            grpc::StatusCode::INVALID_ARGUMENT,
+            fmt::format("{}: the request could not be parsed: a string field (a job id, a prompt) "
+                        "is not valid UTF-8, or the message is malformed", method_)));
+      }
+    }
+    methods->Proceed();
+  }
+
+ private:
+  std::string method_;
+};
+
+class UnparsableRequestInterceptorFactory final
+    : public grpc::experimental::ServerInterceptorFactoryInterface {
+ public:
+  grpc::experimental::Interceptor* CreateServerInterceptor(grpc::experimental::ServerRpcInfo* info) override {
+    return new UnparsableRequestInterceptor(info->method());
+  }
+};
 
 // The health statuses again, for the plaintext health-only port: Kubernetes' gRPC probes cannot
 // present a client certificate, so with (mutual) TLS on they need a port without it. Check only
@@ -149,6 +183,9 @@ void ServerApp::start() {
   builder.SetMaxSendMessageSize(static_cast<int>(config_.max_message_bytes));
   builder.AddListeningPort(config_.listen, credentials(config_), &p.port);
   builder.RegisterService(p.service.get());
+  std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> interceptors;
+  interceptors.push_back(std::make_unique<UnparsableRequestInterceptorFactory>());
+  builder.experimental().SetInterceptorCreators(std::move(interceptors));
   p.server = builder.BuildAndStart();
   if (!p.server || p.port == 0)
     fail(ErrorCode::kFailedPrecondition, "listen: cannot bind '{}'", config_.listen);

@@ -538,6 +538,23 @@ TEST(Codes, ServerInfoNamesTheNewLimits) {
   EXPECT_EQ(info.store_detail(), "");
 }
 
+// proto3 refuses strings that are not UTF-8 before any handler runs; the client gets
+// INVALID_ARGUMENT with a message (it was INTERNAL with none), for a submission and a look-up.
+TEST(Codes, InvalidUtf8IsAnInvalidArgumentWithAMessage) {
+  auto server = start_server(temp_dir("a3d-utf8"), {});
+  auto stub = server->stub();
+  const std::string bad = "caf\xc3\x28";  // a broken two-byte sequence
+  const StreamOutcome out = run_diagnostic(*stub, diagnostic(1, 0, bad));
+  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << out.status.error_message();
+  EXPECT_TRUE(contains(out.status.error_message(), "UTF-8")) << out.status.error_message();
+  grpc::Status status;
+  get_job(*stub, bad, &status);
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_TRUE(contains(status.error_message(), "GetJob")) << status.error_message();
+  // The server goes on serving valid requests.
+  EXPECT_TRUE(run_diagnostic(*stub, diagnostic(1, 0, "fine")).status.ok());
+}
+
 #if A3D_SERVER_HAVE_RENDER
 // An asset over one of the loader's limits fails the same way every time: INVALID_ARGUMENT, not
 // the RESOURCE_EXHAUSTED of a full queue that tells a client to retry.
