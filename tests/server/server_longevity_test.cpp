@@ -247,7 +247,9 @@ TEST(BoundedMemory, FinishedJobsLeaveMemoryAndAreServedFromTheStore) {
     const grpc::Status status = run_diagnostic(*stub, r).status;
     ASSERT_TRUE(status.ok()) << i << ": " << status.error_message();
   }
-  EXPECT_EQ(gauge(scrape(port), "a3d_jobs_in_memory"), 1);
+  // The worker lets go of a job just after its final event is out, hence the short wait.
+  EXPECT_TRUE(eventually([&] { return gauge(scrape(port), "a3d_jobs_in_memory") == 1; }, std::chrono::seconds(2)))
+      << scrape(port);
   grpc::ClientContext cancel_context;
   pb::CancelJobRequest cancel;
   cancel.set_job_id("running");
