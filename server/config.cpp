@@ -28,6 +28,8 @@ struct Setting {
 const Setting kSettings[] = {
     {"listen", &ServerConfig::listen, "gRPC address host:port (port 0 = any free port)"},
     {"metrics_listen", &ServerConfig::metrics_listen, "Prometheus /metrics address, empty = off"},
+    {"health_listen", &ServerConfig::health_listen,
+     "plaintext gRPC health-only address (probes when TLS is on), empty = off"},
     {"port_file", &ServerConfig::port_file, "write the bound gRPC port to this file"},
     {"data_dir", &ServerConfig::data_dir, "job store, results and uploaded assets"},
     {"model_dir", &ServerConfig::model_dir, "model directory (model.json + weights)"},
@@ -44,12 +46,20 @@ const Setting kSettings[] = {
     {"interrupted_policy", &ServerConfig::interrupted_policy, "after restart: report | requeue"},
     {"max_message_bytes", &ServerConfig::max_message_bytes, "gRPC send/receive message limit"},
     {"max_asset_bytes", &ServerConfig::max_asset_bytes, "largest glTF/GLB accepted"},
+    {"max_texture_pixels", &ServerConfig::max_texture_pixels,
+     "decoded texture pixels per asset, all images summed"},
+    {"asset_cache_bytes", &ServerConfig::asset_cache_bytes, "memory for parsed assets kept between jobs"},
     {"max_prompt_chars", &ServerConfig::max_prompt_chars, "longest prompt accepted"},
+    {"max_more_prompts", &ServerConfig::max_more_prompts, "most more_prompts in one Articulate job"},
     {"max_views", &ServerConfig::max_views, "most views per request"},
     {"max_image_size", &ServerConfig::max_image_size, "largest image side in pixels"},
     {"max_steps", &ServerConfig::max_steps, "most DDIM / solver / diagnostic steps"},
+    {"max_timeout_s", &ServerConfig::max_timeout_s, "largest options.timeout_s accepted"},
     {"inline_result_bytes", &ServerConfig::inline_result_bytes, "results sent on the final event"},
     {"result_chunk_bytes", &ServerConfig::result_chunk_bytes, "GetResult chunk size"},
+    {"max_data_bytes", &ServerConfig::max_data_bytes,
+     "quota of data_dir: over it, unreferenced assets go and new work is refused; 0 = none"},
+    {"asset_grace_s", &ServerConfig::asset_grace_s, "unreferenced assets younger than this are kept"},
     {"result_ttl_s", &ServerConfig::result_ttl_s, "finished jobs expire after this"},
     {"max_jobs_kept", &ServerConfig::max_jobs_kept, "finished jobs kept at most"},
     {"auth_tokens_file", &ServerConfig::auth_tokens_file, "bearer tokens, 'TOKEN SCOPES' lines"},
@@ -230,6 +240,8 @@ void validate(const ServerConfig& c) {
   A3D_REQUIRE(valid_host_port(c.listen), "listen: '{}' is not host:port", c.listen);
   A3D_REQUIRE(c.metrics_listen.empty() || valid_host_port(c.metrics_listen),
           "metrics_listen: '{}' is not host:port", c.metrics_listen);
+  A3D_REQUIRE(c.health_listen.empty() || valid_host_port(c.health_listen),
+          "health_listen: '{}' is not host:port", c.health_listen);
   A3D_REQUIRE(!c.data_dir.empty(), "data_dir must not be empty");
   A3D_REQUIRE(c.heavy_slots >= 0 && c.heavy_slots <= 64, "heavy_slots: {} is outside [0, 64]",
           c.heavy_slots);
@@ -251,17 +263,30 @@ void validate(const ServerConfig& c) {
   A3D_REQUIRE(c.max_asset_bytes <= c.max_message_bytes - 4096,
           "max_asset_bytes ({}) must leave room inside max_message_bytes ({}) for the request",
           c.max_asset_bytes, c.max_message_bytes);
+  A3D_REQUIRE(c.max_texture_pixels >= (1 << 20), "max_texture_pixels: {} is below 1048576 (1024²)",
+          c.max_texture_pixels);
+  A3D_REQUIRE(c.asset_cache_bytes >= 0, "asset_cache_bytes: {} is negative", c.asset_cache_bytes);
   A3D_REQUIRE(c.max_prompt_chars >= 1, "max_prompt_chars: {} must be at least 1", c.max_prompt_chars);
+  A3D_REQUIRE(c.max_more_prompts >= 0 && c.max_more_prompts <= 10000,
+          "max_more_prompts: {} is outside [0, 10000]", c.max_more_prompts);
   A3D_REQUIRE(c.max_views >= 1 && c.max_views <= 64, "max_views: {} is outside [1, 64]", c.max_views);
   A3D_REQUIRE(c.max_image_size >= 16 && c.max_image_size <= 8192,
           "max_image_size: {} is outside [16, 8192]", c.max_image_size);
   A3D_REQUIRE(c.max_steps >= 1, "max_steps: {} must be at least 1", c.max_steps);
+  // A bound keeps steady_clock + timeout within range (1e300 s would overflow the conversion).
+  A3D_REQUIRE(c.max_timeout_s >= 1 && c.max_timeout_s <= 365 * 24 * 3600.0,
+          "max_timeout_s: {} is outside [1, 31536000]", c.max_timeout_s);
   A3D_REQUIRE(c.inline_result_bytes >= 0 && c.inline_result_bytes <= c.max_message_bytes / 2,
           "inline_result_bytes: {} must be within [0, max_message_bytes / 2]",
           c.inline_result_bytes);
   A3D_REQUIRE(c.result_chunk_bytes >= 1024 && c.result_chunk_bytes <= c.max_message_bytes / 2,
           "result_chunk_bytes: {} must be within [1 KiB, max_message_bytes / 2]",
           c.result_chunk_bytes);
+  A3D_REQUIRE(c.max_data_bytes == 0 || c.max_data_bytes >= c.max_asset_bytes,
+          "max_data_bytes: {} must be 0 (none) or hold at least one asset (max_asset_bytes {})",
+          c.max_data_bytes, c.max_asset_bytes);
+  A3D_REQUIRE(c.max_data_bytes >= 0, "max_data_bytes: {} is negative", c.max_data_bytes);
+  A3D_REQUIRE(c.asset_grace_s >= 0, "asset_grace_s: {} is negative", c.asset_grace_s);
   A3D_REQUIRE(c.result_ttl_s > 0, "result_ttl_s: {} must be positive", c.result_ttl_s);
   A3D_REQUIRE(c.max_jobs_kept >= 1, "max_jobs_kept: {} must be at least 1", c.max_jobs_kept);
   A3D_REQUIRE(c.tls_cert_file.empty() == c.tls_key_file.empty(),

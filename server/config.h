@@ -14,6 +14,7 @@ struct ServerConfig {
   // Network
   std::string listen = "0.0.0.0:50051";  // host:port; port 0 picks a free one (see port_file)
   std::string metrics_listen;            // host:port of the Prometheus /metrics endpoint, "" = off
+  std::string health_listen;             // host:port of a plaintext health-only gRPC port, "" = off
   std::string port_file;                 // if set, the bound gRPC port is written here
   // Storage
   std::string data_dir = "a3d-data";     // job store (SQLite), results, uploaded assets
@@ -35,13 +36,19 @@ struct ServerConfig {
   // Limits
   int64_t max_message_bytes = 64LL << 20;
   int64_t max_asset_bytes = 48LL << 20;
+  int64_t max_texture_pixels = 64LL << 20;  // decoded texture pixels per asset, summed (RGBA8)
+  int64_t asset_cache_bytes = 1LL << 30;    // parsed assets kept for the next jobs, estimated
   int max_prompt_chars = 512;
+  int max_more_prompts = 32;  // Articulate text mode: further prompts in one job
   int max_views = 16;
   int max_image_size = 1024;
   int max_steps = 1000;
+  double max_timeout_s = 24 * 3600.0;  // largest options.timeout_s accepted
   int64_t inline_result_bytes = 1LL << 20;  // results up to this size ride on the final event
   int result_chunk_bytes = 1 << 20;
   // Retention
+  int64_t max_data_bytes = 0;    // quota of data_dir (results, assets, jobs.db); 0 = none
+  double asset_grace_s = 3600;   // an unreferenced asset younger than this is never evicted
   double result_ttl_s = 7 * 24 * 3600.0;
   int max_jobs_kept = 10000;
   // Security

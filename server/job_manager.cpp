@@ -1,8 +1,7 @@
 #include "server/job_manager.h"
 
 #include <algorithm>
-#include <random>
-
+#include <openssl/rand.h>
 #include <spdlog/spdlog.h>
 
 #include "articulate3d/v1/job_state.h"
@@ -13,11 +12,18 @@
 namespace a3d::server {
 namespace {
 
-constexpr size_t kMaxRemembered = 512;  // finished jobs kept in memory (the store has them all)
-
+// 128 bits from OpenSSL's CSPRNG: a server-chosen id can be neither guessed nor predicted from
+// earlier ones (it is all a read token needs to look a job of its own principal up).
 std::string new_job_id() {
-  static thread_local std::mt19937_64 rng{std::random_device{}()};
-  return fmt::format("j-{:016x}", rng());
+  unsigned char bytes[16];
+  if (RAND_bytes(bytes, sizeof bytes) != 1) internal_error("job id: OpenSSL RAND_bytes failed");
+  std::string id = "j-";
+  static const char* kHex = "0123456789abcdef";
+  for (unsigned char b : bytes) {
+    id += kHex[b >> 4];
+    id += kHex[b & 15];
+  }
+  return id;
 }
 
 pb::JobError make_error(ErrorCode code, const std::string& message) {
@@ -39,9 +45,9 @@ int64_t now_unix_ms() {
 
 // ---------------------------------------------------------------------------------------------
 
-Job::Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy)
+Job::Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy, std::string owner)
     : info_(std::move(info)), request_(std::move(request)), digest_(std::move(digest)),
-      heavy_(heavy) {}
+      heavy_(heavy), owner_(std::move(owner)) {}
 
 pb::Job Job::snapshot() const {
   std::lock_guard lock(mu_);
@@ -104,6 +110,8 @@ JobManager::JobManager(const ServerConfig& config, JobStore& store, const StageR
   metrics_.describe("a3d_jobs_submitted_total", T::kCounter, "Jobs accepted, by kind");
   metrics_.describe("a3d_jobs_finished_total", T::kCounter, "Jobs finished, by kind and state");
   metrics_.describe("a3d_jobs_rejected_total", T::kCounter, "Jobs refused, by reason");
+  metrics_.describe("a3d_jobs_in_memory", T::kGauge,
+                    "Jobs held in memory: the queued and running ones (finished ones are read from the store)");
   metrics_.describe("a3d_job_duration_seconds", T::kHistogram, "Running time of jobs, by kind");
   metrics_.describe("a3d_job_queue_seconds", T::kHistogram, "Time jobs waited in the queue");
   metrics_.describe("a3d_stage_steps_total", T::kCounter,
@@ -133,10 +141,19 @@ void JobManager::start() {
     stored.info.set_last_sequence(events.empty() ? 0 : events.back().sequence());
     const Stage* stage = stages_.find(stored.info.kind());
     auto job = std::make_shared<Job>(stored.info, stored.request, stored.request_digest,
-                                     stage && stage->heavy(stored.request));
+                                     stage && stage->heavy(stored.request), stored.owner);
     job->events_ = std::move(events);
+    bool requeued = false;
     if (requeue && stage && (!job->heavy() || config_.heavy_slots > 0)) {
-      change_state(*job, pb::JOB_STATE_QUEUED);
+      try {
+        change_state(*job, pb::JOB_STATE_QUEUED);
+        requeued = true;
+      } catch (const Error& e) {
+        // A full volume: the job cannot be queued again (it could not record its progress).
+        spdlog::warn("job={} cannot be re-queued: {}", job->id(), e.what());
+      }
+    }
+    if (requeued) {
       std::lock_guard lock(mu_);
       jobs_[job->id()] = job;
       enqueue_locked(job);
@@ -147,17 +164,28 @@ void JobManager::start() {
           fmt::format("the server stopped while the job was {}; its partial work is lost",
                       pb::job_state_word(stored.info.state())));
       change_state(*job, pb::JOB_STATE_INTERRUPTED, &error);
+      // Read-only start: an ending the store could not take is served from memory, or the
+      // store would keep showing the job running.
+      if (job->unrecorded_) {
+        std::lock_guard lock(mu_);
+        jobs_[job->id()] = job;
+      }
       spdlog::warn("job={} interrupted by the previous server stop", job->id());
     }
   }
-  expire_now();
+  try {
+    expire_now();
+  } catch (const Error& e) {
+    spdlog::error("expiring old jobs at start-up failed: {}", e.what());
+  }
   for (int i = 0; i < config_.heavy_slots; ++i) workers_.emplace_back([this] { worker(true); });
   for (int i = 0; i < config_.light_workers; ++i) workers_.emplace_back([this] { worker(false); });
   janitor_ = std::thread([this] { janitor(); });
 }
 
 Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOptions& options,
-                              std::optional<std::chrono::steady_clock::time_point> deadline) {
+                              std::optional<std::chrono::steady_clock::time_point> deadline,
+                              const Caller& caller) {
   // The id is bound to the request without its per-call options, so a client re-sending the
   // same work with another priority or timeout still re-attaches.
   pb::JobRequest canonical = request;
@@ -177,31 +205,52 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
   }
   const std::string digest = sha256_hex(without_options);
 
+  // An interrupted job (a server stop) is run again under its id when the same request comes
+  // back: re-attaching would answer UNAVAILABLE forever to a client that retries.
+  bool rerun_interrupted = false;
   if (!options.job_id().empty()) {
-    if (auto existing = find(options.job_id())) {
+    if (auto existing = find_any(options.job_id())) {
+      // Another client's id: taken, without saying whose or what it runs.
+      if (!caller.sees(existing->owner()))
+        fail(ErrorCode::kFailedPrecondition, "job id '{}' is taken; choose another id", options.job_id());
       if (existing->digest() != digest)
         fail(ErrorCode::kFailedPrecondition,
              "job id '{}' already names a different request; choose another id",
              options.job_id());
-      spdlog::info("job={} re-attached", existing->id());
-      return {existing, true};
+      if (existing->snapshot().state() == pb::JOB_STATE_INTERRUPTED) {
+        rerun_interrupted = true;
+      } else {
+        spdlog::info("job={} re-attached", existing->id());
+        return {existing, true};
+      }
     }
   }
 
+  if (admission_check_) {
+    try {
+      admission_check_();
+    } catch (const Error&) {
+      metrics_.increment("a3d_jobs_rejected_total", {{"reason", "quota"}});
+      throw;
+    }
+  }
   const bool heavy = stage->heavy(canonical);
   pb::Job info;
   info.set_id(options.job_id().empty() ? new_job_id() : options.job_id());
   info.set_kind(kind);
   info.set_priority(std::clamp(options.priority(), -10, 10));
   info.set_created_unix_ms(now_unix_ms());
-  auto job = std::make_shared<Job>(info, std::move(canonical), digest, heavy);
+  auto job = std::make_shared<Job>(info, std::move(canonical), digest, heavy, caller.principal);
   if (options.timeout_s() > 0) {
     const auto by_timeout = std::chrono::steady_clock::now() +
                             std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                                 std::chrono::duration<double>(options.timeout_s()));
     deadline = deadline ? std::min(*deadline, by_timeout) : by_timeout;
   }
-  if (deadline) job->token_.set_deadline(*deadline);
+  if (deadline) {
+    job->token_.set_deadline(*deadline);
+    job->deadline_ = deadline;
+  }
 
   {
     std::lock_guard lock(mu_);
@@ -220,28 +269,36 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     // A concurrent submit of the same id may have won the race.
     if (jobs_.count(job->id())) {
       auto existing = jobs_[job->id()];
+      if (!caller.sees(existing->owner()))
+        fail(ErrorCode::kFailedPrecondition, "job id '{}' is taken; choose another id", job->id());
       if (existing->digest() != digest)
         fail(ErrorCode::kFailedPrecondition, "job id '{}' already names a different request",
              job->id());
       return {existing, true};
     }
-    StoredJob stored{info, job->request(), digest};
+    // Under mu_, so that of two concurrent re-runs one removes and inserts, the other attaches.
+    if (rerun_interrupted && store_.remove_if(job->id(), pb::JOB_STATE_INTERRUPTED))
+      spdlog::info("job={} was interrupted; running it again under its id", job->id());
+    StoredJob stored{info, job->request(), digest, caller.principal};
     stored.info.set_state(pb::JOB_STATE_QUEUED);
-    job->info_.set_state(pb::JOB_STATE_QUEUED);
-    store_.insert(stored);
-    jobs_[job->id()] = job;
-  }
-  {
-    // The first event of every job is its QUEUED state.
-    std::lock_guard lock(job->mu_);
+    stored.info.set_last_sequence(1);
+    // The first event of every job is its QUEUED state, stored with the record in one
+    // transaction: a full disk refuses the job here, before anyone could watch it.
     pb::JobEvent event;
     event.mutable_state()->set_state(pb::JOB_STATE_QUEUED);
     event.set_job_id(job->id());
     event.set_sequence(1);
     event.set_unix_ms(now_unix_ms());
-    job->info_.set_last_sequence(1);
-    store_.update_with_event(job->info_, event);
+    try {
+      store_.insert_with_event(stored, event);
+    } catch (const Error& e) {
+      metrics_.increment("a3d_jobs_rejected_total", {{"reason", "store"}});
+      throw;
+    }
+    job->info_ = stored.info;
     job->events_.push_back(std::move(event));
+    jobs_[job->id()] = job;
+    update_gauges_locked();
   }
   metrics_.increment("a3d_jobs_submitted_total", {{"kind", stage_name(kind)}});
   spdlog::info("job={} kind={} priority={} queued{}", job->id(), stage_name(kind), job->priority(),
@@ -256,6 +313,9 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     const pb::JobError error =
         make_error(ErrorCode::kUnavailable, "the server was draining before the job started");
     change_state(*job, pb::JOB_STATE_INTERRUPTED, &error);
+    std::lock_guard lock(mu_);
+    forget_locked(job);
+    update_gauges_locked();
     return {job, false};
   }
   return {job, false};
@@ -266,6 +326,31 @@ void JobManager::enqueue_locked(const std::shared_ptr<Job>& job) {
   (job->heavy() ? heavy_queue_ : light_queue_)[{job->priority(), next_order_++}] = job;
   update_gauges_locked();
   work_.notify_all();
+  if (job->deadline_) janitor_wake_.notify_all();  // it may now be the first deadline due
+}
+
+std::optional<std::chrono::steady_clock::time_point> JobManager::next_queued_deadline_locked() const {
+  std::optional<std::chrono::steady_clock::time_point> first;
+  for (const Queue* q : {&heavy_queue_, &light_queue_})
+    for (const auto& [key, job] : *q)
+      if (job->deadline_ && (!first || *job->deadline_ < *first)) first = job->deadline_;
+  return first;
+}
+
+std::vector<std::shared_ptr<Job>> JobManager::take_expired_queued_locked(
+    std::chrono::steady_clock::time_point now) {
+  std::vector<std::shared_ptr<Job>> expired;
+  for (Queue* q : {&heavy_queue_, &light_queue_})
+    for (auto it = q->begin(); it != q->end();) {
+      if (it->second->deadline_ && *it->second->deadline_ <= now) {
+        expired.push_back(it->second);
+        it = q->erase(it);
+      } else {
+        ++it;
+      }
+    }
+  if (!expired.empty()) update_gauges_locked();
+  return expired;
 }
 
 void JobManager::worker(bool heavy) {
@@ -281,10 +366,16 @@ void JobManager::worker(bool heavy) {
       running_.insert(job);
       update_gauges_locked();
     }
-    run(job);
+    try {
+      run(job);
+    } catch (const std::exception& e) {
+      // run() ends every job itself; anything escaping it must not take the process down.
+      spdlog::error("job={} worker: unexpected error: {}", job->id(), e.what());
+    }
     {
       std::lock_guard lock(mu_);
       running_.erase(job);
+      forget_locked(job);
       update_gauges_locked();
     }
     idle_.notify_all();
@@ -306,8 +397,8 @@ void JobManager::run(const std::shared_ptr<Job>& job) {
     Context context(*this, *job);
     const pb::JobResult result = stage->run(job->request(), context);
     const std::string bytes = result.SerializeAsString();
-    store_.write_result(job->id(), bytes);
-    change_state(*job, pb::JOB_STATE_SUCCEEDED, nullptr, static_cast<int64_t>(bytes.size()));
+    const std::string digest = store_.write_result(job->id(), bytes);
+    change_state(*job, pb::JOB_STATE_SUCCEEDED, nullptr, static_cast<int64_t>(bytes.size()), digest);
   } catch (const Error& e) {
     bool interrupted;
     {
@@ -363,40 +454,76 @@ void JobManager::publish(Job& job, pb::JobEvent event, bool durable_payload) {
   job.changed_.notify_all();
 }
 
-void JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* error,
-                              int64_t result_bytes) {
+bool JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* error,
+                              int64_t result_bytes, const std::string& result_sha256) {
+  pb::JobState recorded_state = state;
+  std::optional<pb::JobError> storage_error;
   {
     std::lock_guard lock(job.mu_);
-    if (is_terminal(job.info_.state())) return;  // the first ending wins (cancel vs. finish)
+    if (is_terminal(job.info_.state())) return false;  // the first ending wins (cancel vs. finish)
     const int64_t now = now_unix_ms();
-    job.info_.set_state(state);
-    if (state == pb::JOB_STATE_RUNNING) job.info_.set_started_unix_ms(now);
-    if (is_terminal(state)) job.info_.set_finished_unix_ms(now);
-    if (error) *job.info_.mutable_error() = *error;
-    job.info_.set_result_bytes(result_bytes);
+    pb::Job info = job.info_;
+    info.set_state(state);
+    if (state == pb::JOB_STATE_RUNNING) info.set_started_unix_ms(now);
+    if (is_terminal(state)) info.set_finished_unix_ms(now);
+    if (error) *info.mutable_error() = *error;
+    info.set_result_bytes(result_bytes);
+    info.set_result_sha256(result_sha256);
     pb::JobEvent event;
     event.set_job_id(job.id());
-    event.set_sequence(job.info_.last_sequence() + 1);
+    event.set_sequence(info.last_sequence() + 1);
     event.set_unix_ms(now);
     event.mutable_state()->set_state(state);
     if (error) *event.mutable_state()->mutable_error() = *error;
     event.set_result_bytes(result_bytes);
-    job.info_.set_last_sequence(event.sequence());
-    store_.update_with_event(job.info_, event);
+    info.set_last_sequence(event.sequence());
+    try {
+      store_.update_with_event(info, event);
+    } catch (const Error& e) {
+      // A state that cannot be stored is not reached, except an ending: a watcher must learn
+      // that the job is over even when the volume is full. Its ending is then a failure that
+      // names the storage fault (a success that the store cannot show is not claimed).
+      if (!is_terminal(state)) throw;
+      storage_error = to_job_error(e);
+      if (state == pb::JOB_STATE_SUCCEEDED) {
+        recorded_state = pb::JOB_STATE_FAILED;
+        info.set_state(recorded_state);
+        event.mutable_state()->set_state(recorded_state);
+        info.set_result_bytes(0);
+        info.clear_result_sha256();
+        event.set_result_bytes(0);
+      }
+      if (!error || state == pb::JOB_STATE_SUCCEEDED) {
+        *info.mutable_error() = *storage_error;
+        *event.mutable_state()->mutable_error() = *storage_error;
+      }
+      job.unrecorded_ = true;
+    }
+    job.info_ = std::move(info);
     job.events_.push_back(std::move(event));
     job.changed_.notify_all();
   }
-  if (is_terminal(state)) {
-    metrics_.increment("a3d_jobs_finished_total",
-                       {{"kind", stage_name(job.kind())}, {"state", pb::job_state_word(state)}});
-    if (error)
-      spdlog::info("job={} {}: {}", job.id(), pb::job_state_word(state), error->message());
+  if (is_terminal(recorded_state)) {
+    metrics_.increment("a3d_jobs_finished_total", {{"kind", stage_name(job.kind())},
+                                                   {"state", pb::job_state_word(recorded_state)}});
+    const pb::Job info = job.snapshot();
+    if (storage_error)
+      spdlog::error("job={} {} but the store could not record it: {}", job.id(),
+                    pb::job_state_word(recorded_state), storage_error->message());
+    else if (info.has_error())
+      spdlog::info("job={} {}: {}", job.id(), pb::job_state_word(recorded_state), info.error().message());
     else
-      spdlog::info("job={} {} ({} result bytes)", job.id(), pb::job_state_word(state), result_bytes);
+      spdlog::info("job={} {} ({} result bytes)", job.id(), pb::job_state_word(recorded_state), result_bytes);
   }
+  return true;
 }
 
-std::shared_ptr<Job> JobManager::find(const std::string& id) {
+std::shared_ptr<Job> JobManager::find(const std::string& id, const Caller& caller) {
+  std::shared_ptr<Job> job = find_any(id);
+  return job && caller.sees(job->owner()) ? job : nullptr;
+}
+
+std::shared_ptr<Job> JobManager::find_any(const std::string& id) {
   {
     std::lock_guard lock(mu_);
     if (auto it = jobs_.find(id); it != jobs_.end()) return it->second;
@@ -404,37 +531,56 @@ std::shared_ptr<Job> JobManager::find(const std::string& id) {
   return load(id);
 }
 
+// A finished job is read from the store each time it is asked for and is not kept: memory holds
+// only the jobs that are queued or running, whatever the uptime.
 std::shared_ptr<Job> JobManager::load(const std::string& id) {
   auto stored = store_.load(id);
   if (!stored) return nullptr;
+  {
+    // It may have been submitted (and so be newer in memory) since the look-up in find().
+    std::lock_guard lock(mu_);
+    if (auto it = jobs_.find(id); it != jobs_.end()) return it->second;
+  }
+  check_result_file(&stored->info);
   const Stage* stage = stages_.find(stored->info.kind());
   auto job = std::make_shared<Job>(stored->info, stored->request, stored->request_digest,
-                                   stage && stage->heavy(stored->request));
+                                   stage && stage->heavy(stored->request), stored->owner);
   job->events_ = store_.events(id, 0);
-  std::lock_guard lock(mu_);
-  if (auto it = jobs_.find(id); it != jobs_.end()) return it->second;
-  remember_locked(job);
   return job;
 }
 
-void JobManager::remember_locked(const std::shared_ptr<Job>& job) {
-  jobs_[job->id()] = job;
-  if (jobs_.size() <= kMaxRemembered) return;
-  // Forget the finished job that finished first; the store still has it.
-  std::string oldest;
-  int64_t oldest_ms = INT64_MAX;
-  for (const auto& [id, j] : jobs_) {
-    const pb::Job info = j->snapshot();
-    if (is_terminal(info.state()) && info.finished_unix_ms() < oldest_ms && j != job) {
-      oldest_ms = info.finished_unix_ms();
-      oldest = id;
-    }
+void JobManager::forget_locked(const std::shared_ptr<Job>& job) {
+  {
+    std::lock_guard job_lock(job->mu_);
+    // An ending the store could not record stays in memory: the store would show it running.
+    if (!is_terminal(job->info_.state()) || job->unrecorded_) return;
   }
-  if (!oldest.empty()) jobs_.erase(oldest);
+  if (auto it = jobs_.find(job->id()); it != jobs_.end() && it->second == job) jobs_.erase(it);
 }
 
-pb::Job JobManager::cancel(const std::string& id) {
-  std::shared_ptr<Job> job = find(id);
+std::optional<pb::Job> JobManager::info(const std::string& id, const Caller& caller) {
+  {
+    std::lock_guard lock(mu_);
+    if (auto it = jobs_.find(id); it != jobs_.end())
+      return caller.sees(it->second->owner()) ? std::optional(it->second->snapshot()) : std::nullopt;
+  }
+  auto stored = store_.load(id);
+  if (!stored || !caller.sees(stored->owner)) return std::nullopt;
+  {
+    std::lock_guard lock(mu_);
+    if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
+  }
+  check_result_file(&stored->info);
+  return stored->info;
+}
+
+int JobManager::jobs_in_memory() const {
+  std::lock_guard lock(mu_);
+  return static_cast<int>(jobs_.size());
+}
+
+pb::Job JobManager::cancel(const std::string& id, const Caller& caller) {
+  std::shared_ptr<Job> job = find(id, caller);
   if (!job) not_found("job '{}' does not exist", id);
   bool was_queued = false;
   {
@@ -452,23 +598,81 @@ pb::Job JobManager::cancel(const std::string& id) {
   if (was_queued) {
     const pb::JobError error = make_error(ErrorCode::kCancelled, "cancelled while queued");
     change_state(*job, pb::JOB_STATE_CANCELLED, &error);
+    std::lock_guard lock(mu_);
+    forget_locked(job);
+    update_gauges_locked();
   }
   spdlog::info("job={} cancel requested", id);
   return job->snapshot();
 }
 
 std::vector<pb::Job> JobManager::list(const std::vector<pb::JobState>& states, int limit,
-                                      int64_t created_before_ms) {
+                                      int64_t created_before_ms, const Caller& caller) {
   // In-memory records are newer than the store's only for state; the store has every job.
-  std::vector<pb::Job> jobs = store_.list(states, limit, created_before_ms);
+  std::vector<pb::Job> jobs = store_.list(states, limit, created_before_ms,
+                                          caller.admin ? std::nullopt : std::optional(caller.principal));
   std::lock_guard lock(mu_);
   for (pb::Job& j : jobs)
     if (auto it = jobs_.find(j.id()); it != jobs_.end()) j = it->second->snapshot();
   return jobs;
 }
 
-std::optional<std::string> JobManager::result(const std::string& id) const {
-  return store_.read_result(id);
+std::string JobManager::result(const pb::Job& info) {
+  std::optional<std::string> bytes = store_.read_result(info.id());
+  if (!bytes)
+    fail_lost_result(info, fmt::format("the result file of job '{}' is missing from the store", info.id()));
+  if (!info.result_sha256().empty()) {
+    const std::string digest = sha256_hex(*bytes);
+    if (digest != info.result_sha256())
+      fail_lost_result(info, fmt::format("the result file of job '{}' is corrupt: its sha256 is {}, "
+                                         "but {} was stored when it was written",
+                                         info.id(), digest, info.result_sha256()));
+  } else if (static_cast<int64_t>(bytes->size()) != info.result_bytes()) {
+    // A job finished before digests were stored: its size is all there is to check.
+    fail_lost_result(info, fmt::format("the result file of job '{}' is corrupt: {} bytes, but {} "
+                                       "were written", info.id(), bytes->size(), info.result_bytes()));
+  }
+  return std::move(*bytes);
+}
+
+bool JobManager::check_result_file(pb::Job* info) {
+  if (info->state() != pb::JOB_STATE_SUCCEEDED) return true;
+  const int64_t size = store_.result_size(info->id());
+  if (size == info->result_bytes()) return true;
+  try {
+    fail_lost_result(*info, size < 0 ? fmt::format("the result file of job '{}' is missing from the store", info->id())
+                                     : fmt::format("the result file of job '{}' is corrupt: {} bytes, but {} were written",
+                                                   info->id(), size, info->result_bytes()));
+  } catch (const Error&) {
+  }
+  if (auto stored = store_.load(info->id())) *info = stored->info;
+  return false;
+}
+
+void JobManager::fail_lost_result(const pb::Job& info, const std::string& message) {
+  // The job's own state says so from now on, for GetJob, WatchJob and ListJobs alike: a client
+  // must run it again rather than trust (or keep retrying) a result that is gone.
+  const pb::JobError error = make_error(ErrorCode::kFailedPrecondition, message + "; run the job again");
+  pb::Job failed = info;
+  failed.set_state(pb::JOB_STATE_FAILED);
+  *failed.mutable_error() = error;
+  failed.set_result_bytes(0);
+  failed.clear_result_sha256();
+  // The SUCCEEDED event is replaced rather than followed: a client stops at the first ending.
+  pb::JobEvent event;
+  event.set_job_id(info.id());
+  event.set_sequence(info.last_sequence());
+  event.set_unix_ms(now_unix_ms());
+  event.mutable_state()->set_state(pb::JOB_STATE_FAILED);
+  *event.mutable_state()->mutable_error() = error;
+  try {
+    store_.replace_ending(failed, event);
+    spdlog::error("job={} marked failed: {}", info.id(), message);
+  } catch (const Error& e) {
+    // The store cannot be written; the caller gets the error below all the same.
+    spdlog::warn("job={} {}; marking it failed did not succeed: {}", info.id(), message, e.what());
+  }
+  throw Error(ErrorCode::kFailedPrecondition, error.message());
 }
 
 void JobManager::drain(std::chrono::milliseconds grace) {
@@ -492,6 +696,8 @@ void JobManager::drain(std::chrono::milliseconds grace) {
     const pb::JobError error =
         make_error(ErrorCode::kUnavailable, "the server was draining before the job started");
     change_state(*job, pb::JOB_STATE_INTERRUPTED, &error);
+    std::lock_guard lock(mu_);
+    forget_locked(job);
   }
   std::unique_lock lock(mu_);
   if (!idle_.wait_for(lock, grace, [&] { return running_.empty(); })) {
@@ -538,6 +744,7 @@ void JobManager::update_gauges_locked() {
   for (const auto& job : running_) heavy += job->heavy();
   metrics_.set("a3d_jobs_running", {{"pool", "heavy"}}, heavy);
   metrics_.set("a3d_jobs_running", {{"pool", "light"}}, static_cast<double>(running_.size() - heavy));
+  metrics_.set("a3d_jobs_in_memory", {}, static_cast<double>(jobs_.size()));
 }
 
 int JobManager::expire_now() {
@@ -554,18 +761,41 @@ int JobManager::expire_now() {
   return removed;
 }
 
+// Expires old finished jobs every few minutes, and fails queued jobs as their deadlines pass, so
+// that a timeout bounds the wait in the queue as well as the run.
 void JobManager::janitor() {
+  using Clock = std::chrono::steady_clock;
+  constexpr auto kExpiryPeriod = std::chrono::minutes(5);
+  auto next_expiry = Clock::now() + kExpiryPeriod;
   std::unique_lock lock(mu_);
   while (!stopping_) {
-    janitor_wake_.wait_for(lock, std::chrono::minutes(5));
+    auto wake = next_expiry;
+    if (auto deadline = next_queued_deadline_locked()) wake = std::min(wake, *deadline);
+    janitor_wake_.wait_until(lock, wake);
     if (stopping_) break;
+    const auto now = Clock::now();
+    std::vector<std::shared_ptr<Job>> expired = take_expired_queued_locked(now);
+    const bool expire_store = now >= next_expiry;
+    if (expire_store) next_expiry = now + kExpiryPeriod;
     lock.unlock();
-    try {
-      expire_now();
-    } catch (const std::exception& e) {
-      spdlog::error("expiring old jobs failed: {}", e.what());
+    for (const auto& job : expired) {
+      job->token_.cancel();
+      const double waited = std::chrono::duration<double>(now - job->queued_at_).count();
+      const pb::JobError error = make_error(
+          ErrorCode::kDeadlineExceeded,
+          fmt::format("the job's deadline passed while it waited in the queue ({:.1f} s)", waited));
+      change_state(*job, pb::JOB_STATE_FAILED, &error);
+    }
+    if (expire_store) {
+      try {
+        expire_now();
+      } catch (const std::exception& e) {
+        spdlog::error("expiring old jobs failed: {}", e.what());
+      }
     }
     lock.lock();
+    for (const auto& job : expired) forget_locked(job);
+    if (!expired.empty()) update_gauges_locked();
   }
 }
 

@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <condition_variable>
+#include <functional>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -18,6 +19,7 @@
 
 #include "articulate3d/v1/articulate3d.pb.h"
 #include "core/progress.h"
+#include "server/auth.h"
 #include "server/config.h"
 #include "server/job_store.h"
 #include "server/metrics.h"
@@ -32,7 +34,7 @@ int64_t now_unix_ms();
 
 class Job {
  public:
-  Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy);
+  Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy, std::string owner);
 
   const std::string& id() const { return info_.id(); }
   pb::JobKind kind() const { return info_.kind(); }
@@ -40,6 +42,7 @@ class Job {
   bool heavy() const { return heavy_; }
   const pb::JobRequest& request() const { return request_; }
   const std::string& digest() const { return digest_; }
+  const std::string& owner() const { return owner_; }
   const CancellationToken& token() const { return token_; }
 
   pb::Job snapshot() const;
@@ -54,10 +57,13 @@ class Job {
   const pb::JobRequest request_;
   const std::string digest_;
   const bool heavy_;
+  const std::string owner_;
   CancellationToken token_;
   std::vector<pb::JobEvent> events_;
   bool interrupt_requested_ = false;  // drain: a cancel that ends as INTERRUPTED
+  bool unrecorded_ = false;           // its ending could not be stored (the volume was full)
   std::chrono::steady_clock::time_point queued_at_;
+  std::optional<std::chrono::steady_clock::time_point> deadline_;  // set before it is queued
   std::chrono::steady_clock::time_point started_at_;
   mutable std::mutex mu_;
   mutable std::condition_variable changed_;
@@ -83,21 +89,32 @@ class JobManager {
   // Queues `request` as a new job, or re-attaches when options.job_id names a job with the same
   // request. Throws a3d::Error: kResourceExhausted (queue full), kUnavailable (draining, or no
   // worker for heavy jobs), kFailedPrecondition (the id names a different request).
+  // The job belongs to `caller`; an id that names another principal's job is "taken".
   Submission submit(const pb::JobRequest& request, const pb::JobOptions& options,
-                    std::optional<std::chrono::steady_clock::time_point> deadline);
+                    std::optional<std::chrono::steady_clock::time_point> deadline,
+                    const Caller& caller = {});
 
-  std::shared_ptr<Job> find(const std::string& id);  // nullptr if unknown
-  pb::Job cancel(const std::string& id);             // throws kNotFound
+  // Look-ups answer as if the job did not exist when `caller` may not see it (Caller::sees).
+  std::shared_ptr<Job> find(const std::string& id, const Caller& caller);  // nullptr if unknown
+  std::optional<pb::Job> info(const std::string& id, const Caller& caller);  // no event log
+  pb::Job cancel(const std::string& id, const Caller& caller);              // throws kNotFound
   std::vector<pb::Job> list(const std::vector<pb::JobState>& states, int limit,
-                            int64_t created_before_ms);
-  std::optional<std::string> result(const std::string& id) const;  // serialized JobResult
+                            int64_t created_before_ms, const Caller& caller);
+  // The serialized JobResult of a succeeded job, checked against the digest stored when it was
+  // written. A missing or altered file marks the job FAILED and throws kFailedPrecondition.
+  std::string result(const pb::Job& info);
 
   // Stops accepting jobs, interrupts the queued ones, lets running ones finish for `grace`, then
   // interrupts those too and stops the workers.
   void drain(std::chrono::milliseconds grace);
   bool draining() const;
 
+  const JobStore& store() const { return store_; }
+  // Called for every new job (not a re-attach) before it is stored; it throws to refuse it.
+  // Set before start().
+  void set_admission_check(std::function<void()> check) { admission_check_ = std::move(check); }
   int queue_depth() const;
+  int jobs_in_memory() const;
   int running() const;
   double retry_after_s() const;  // a hint for clients refused with RESOURCE_EXHAUSTED
   int expire_now();
@@ -119,24 +136,37 @@ class JobManager {
   // Appends one event to the job's log: numbered, stored, then visible to watchers.
   // `durable_payload` false: the store gets the event without its images (they are in the result).
   void publish(Job& job, pb::JobEvent event, bool durable_payload = true);
-  void change_state(Job& job, pb::JobState state, const pb::JobError* error = nullptr,
-                    int64_t result_bytes = 0);
-  void remember_locked(const std::shared_ptr<Job>& job);
+  // Stores, then shows, a state change. A non-terminal change that cannot be stored throws; an
+  // ending is always shown (see the .cpp). False if the job had already ended.
+  bool change_state(Job& job, pb::JobState state, const pb::JobError* error = nullptr,
+                    int64_t result_bytes = 0, const std::string& result_sha256 = {});
+  // A succeeded job whose result file is missing or of the wrong size is marked FAILED; `info`
+  // is updated. Cheap (a stat): it runs on every read of a finished job's record.
+  bool check_result_file(pb::Job* info);
+  [[noreturn]] void fail_lost_result(const pb::Job& info, const std::string& message);
+  // Drops a finished job from memory (the store serves it from now on).
+  void forget_locked(const std::shared_ptr<Job>& job);
+  std::shared_ptr<Job> find_any(const std::string& id);
   std::shared_ptr<Job> load(const std::string& id);
   void update_gauges_locked();
+  std::optional<std::chrono::steady_clock::time_point> next_queued_deadline_locked() const;
+  std::vector<std::shared_ptr<Job>> take_expired_queued_locked(std::chrono::steady_clock::time_point now);
   void janitor();
 
   const ServerConfig& config_;
   JobStore& store_;
   const StageRegistry& stages_;
   Metrics& metrics_;
+  std::function<void()> admission_check_;
 
   mutable std::mutex mu_;
   std::condition_variable work_;
   std::condition_variable idle_;
   std::condition_variable janitor_wake_;
   Queue heavy_queue_, light_queue_;
-  std::map<std::string, std::shared_ptr<Job>> jobs_;  // active + recently used
+  // The queued and running jobs (at most max_queue + heavy_slots + light_workers), and endings
+  // the store could not record.
+  std::map<std::string, std::shared_ptr<Job>> jobs_;
   std::set<std::shared_ptr<Job>> running_;
   uint64_t next_order_ = 0;
   bool accepting_ = true;

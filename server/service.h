@@ -9,6 +9,7 @@
 #include "server/asset_store.h"
 #include "server/auth.h"
 #include "server/config.h"
+#include "server/data_quota.h"
 #include "server/job_manager.h"
 #include "server/metrics.h"
 #include "server/stage.h"
@@ -53,13 +54,15 @@ class Articulate3DService final : public pb::Articulate3D::Service {
                              pb::ServerInfo* response) override;
 
   void set_tls(bool tls) { tls_ = tls; }
+  void set_quota(DataQuota* quota) { quota_ = quota; }
   void set_intra_op_threads(int threads) { intra_op_threads_ = threads; }
 
  private:
   template <typename Body>
   grpc::Status guarded(grpc::ServerContext* context, const char* method, Scope scope, Body&& body);
   grpc::Status stage_call(grpc::ServerContext* context, pb::JobRequest request,
-                          const pb::JobOptions& options, grpc::ServerWriter<pb::JobEvent>* writer);
+                          const pb::JobOptions& options, const Caller& caller,
+                          grpc::ServerWriter<pb::JobEvent>* writer);
   grpc::Status stream_events(grpc::ServerContext* context, const std::shared_ptr<Job>& job,
                              int64_t after_sequence, bool cancel_on_disconnect,
                              grpc::ServerWriter<pb::JobEvent>* writer);
@@ -73,6 +76,7 @@ class Articulate3DService final : public pb::Articulate3D::Service {
   Metrics& metrics_;
   std::atomic<bool> tls_{false};
   std::atomic<int> intra_op_threads_{0};
+  DataQuota* quota_ = nullptr;
 };
 
 }  // namespace a3d::server

@@ -74,18 +74,31 @@ StageRegistry make_stage_registry(const StageEnvironment& environment) {
 }
 
 bool valid_job_id(const std::string& id) {
-  if (id.empty() || id.size() > 64) return false;
+  if (id.empty() || id.size() > static_cast<size_t>(kMaxJobIdChars)) return false;
   for (char c : id)
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-'))
       return false;
   return id != "." && id != "..";
 }
 
-void validate_job_options(const pb::JobOptions& options) {
+void validate_job_options(const pb::JobOptions& options, const ServerConfig& config) {
   if (!options.job_id().empty() && !valid_job_id(options.job_id()))
     invalid_argument("options.job_id '{}' must be 1..64 characters of [A-Za-z0-9._-]",
-                     options.job_id().substr(0, 80));
-  if (!(options.timeout_s() >= 0)) invalid_argument("options.timeout_s must be >= 0");
+                     printable_prefix(options.job_id()));
+  // NaN fails both comparisons; +Inf and 1e300 fail the upper one.
+  if (!(options.timeout_s() >= 0 && options.timeout_s() <= config.max_timeout_s))
+    invalid_argument("options.timeout_s {} is outside [0, {}] (max_timeout_s; 0 = no timeout)",
+                     options.timeout_s(), config.max_timeout_s);
+}
+
+std::string printable_prefix(const std::string& text, size_t max_chars) {
+  std::string out;
+  for (size_t i = 0; i < text.size() && out.size() < max_chars; ++i) {
+    const unsigned char c = static_cast<unsigned char>(text[i]);
+    out += c >= 0x20 && c < 0x7f ? static_cast<char>(c) : '?';
+  }
+  if (text.size() > max_chars) out += "...";
+  return out;
 }
 
 void validate_asset_input(const pb::AssetInput& asset, const ServerConfig& config) {
@@ -137,6 +150,23 @@ void validate_prompt(const std::string& prompt, const char* field, const ServerC
   if (static_cast<int>(prompt.size()) > config.max_prompt_chars)
     invalid_argument("{} is {} characters, over the limit of {}", field, prompt.size(),
                      config.max_prompt_chars);
+}
+
+void validate_prompt_list(const google::protobuf::RepeatedPtrField<std::string>& prompts,
+                          const char* field, const ServerConfig& config) {
+  // Each prompt is a pose solved in the same job: the count bounds the job's run time.
+  if (prompts.size() > config.max_more_prompts)
+    invalid_argument("{} has {} prompts, over the limit of {} (max_more_prompts)", field,
+                     prompts.size(), config.max_more_prompts);
+  for (int i = 0; i < prompts.size(); ++i) {
+    const std::string name = fmt::format("{}[{}]", field, i);
+    validate_prompt(prompts.Get(i), name.c_str(), config, true);
+  }
+}
+
+void validate_job_id(const std::string& id, const char* field) {
+  if (!valid_job_id(id))
+    invalid_argument("{} '{}' must be 1..64 characters of [A-Za-z0-9._-]", field, printable_prefix(id));
 }
 
 std::string asset_bytes(const pb::AssetInput& asset, const AssetStore& store) {

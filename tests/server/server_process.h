@@ -6,6 +6,7 @@
 #include <sys/types.h>
 
 #include <chrono>
+#include <cstdint>
 #include <memory>
 #include <thread>
 #include <string>
@@ -26,12 +27,17 @@ class ServerProcess {
   ServerProcess(std::string data_dir, std::vector<std::string> args);
   ~ServerProcess();
 
+  // Caps every file the server writes at `bytes` (RLIMIT_FSIZE, SIGXFSZ ignored): writes past it
+  // fail with EFBIG, as they would with ENOSPC on a full volume. 0 = no limit. Before start().
+  void limit_file_size(int64_t bytes) { file_size_limit_ = bytes; }
   // Starts the process and waits (bounded) until it serves. Returns false if it exited early.
   bool start(bool wait_for_health = true);
   void signal(int sig);
   // Waits for the process to exit; returns its exit status (or -1 on timeout, after SIGKILL).
   int wait_exit(std::chrono::milliseconds timeout = std::chrono::seconds(40));
   bool running() const { return pid_ > 0; }
+  int exit_code() const { return exit_code_; }
+  pid_t pid() const { return pid_; }  // of a start() that found the process exited
 
   int port() const { return port_; }
   std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
@@ -48,6 +54,8 @@ class ServerProcess {
   std::string port_file_, log_file_;
   pid_t pid_ = -1;
   int port_ = 0;
+  int64_t file_size_limit_ = 0;
+  int exit_code_ = -1;
 };
 
 std::string server_binary();

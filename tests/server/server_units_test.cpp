@@ -2,6 +2,7 @@
 // store, the error mapping.
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include <gtest/gtest.h>
 
@@ -12,9 +13,11 @@
 #include "server/error_map.h"
 #if A3D_SERVER_HAVE_RENDER
 #include "server/image_codec.h"
+#include "server/resident.h"
 #endif
 #include "server/job_store.h"
 #include "server/metrics.h"
+#include "server/stage.h"
 #include "support/test_support.h"
 
 namespace a3d::server {
@@ -170,6 +173,36 @@ TEST(AssetStore, PutIsContentAddressedAndSkipsStoredBytes) {
   EXPECT_EQ(files, 1);
 }
 
+TEST(Validation, MorePromptsAreCountedAndEachChecked) {
+  ServerConfig config;
+  config.max_more_prompts = 3;
+  google::protobuf::RepeatedPtrField<std::string> prompts;
+  for (int i = 0; i < 3; ++i) *prompts.Add() = "a dog sitting";
+  validate_prompt_list(prompts, "more_prompts", config);  // at the limit: accepted
+  *prompts.Add() = "a dog lying";
+  EXPECT_NE(error_of([&] { validate_prompt_list(prompts, "more_prompts", config); })
+                .find("more_prompts has 4 prompts, over the limit of 3 (max_more_prompts)"),
+            std::string::npos);
+  prompts.RemoveLast();
+  *prompts.Mutable(1) = " ";
+  EXPECT_NE(error_of([&] { validate_prompt_list(prompts, "more_prompts", config); }).find("more_prompts[1] is empty"),
+            std::string::npos);
+}
+
+TEST(Validation, JobOptionsTimeoutAndIds) {
+  ServerConfig config;
+  articulate3d::v1::JobOptions options;
+  options.set_timeout_s(std::numeric_limits<double>::infinity());
+  EXPECT_NE(error_of([&] { validate_job_options(options, config); }).find("timeout_s inf is outside [0, 86400]"),
+            std::string::npos);
+  options.set_timeout_s(86400);
+  validate_job_options(options, config);
+  options.set_job_id(std::string(5000, 'x'));
+  const std::string message = error_of([&] { validate_job_options(options, config); });
+  EXPECT_NE(message.find("must be 1..64 characters"), std::string::npos);
+  EXPECT_LT(message.size(), 200u);
+}
+
 #if A3D_SERVER_HAVE_RENDER
 TEST(ImageCodec, ClientImagesAreCheckedAgainstTheirHeaders) {
   articulate3d::v1::Image image;
@@ -189,9 +222,60 @@ TEST(ImageCodec, ClientImagesAreCheckedAgainstTheirHeaders) {
   image.set_format(articulate3d::v1::Image::FORMAT_PNG);
   EXPECT_NE(error_of([&] { decode_u8_image(image, "images[2]"); }).find("images[2] is not a readable PNG"),
             std::string::npos);
+  // A PNG's size is read from its header: one that declares 12000² is refused before decoding
+  // (the rest of it is not even image data, which a decoder would report instead).
+  std::string bomb("\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR", 16);
+  for (uint32_t side : {12000u, 12000u})
+    for (int shift : {24, 16, 8, 0}) bomb += static_cast<char>((side >> shift) & 0xff);
+  bomb += std::string(100, '\0');
+  image.set_data(bomb);
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[3]", 256, 256); })
+                .find("images[3] is 12000x12000 (PNG header), the views are 256x256"),
+            std::string::npos);
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[4]"); }).find("outside [1, 8192] per side"),
+            std::string::npos);
+  // A JPEG sent as FORMAT_PNG is not decoded either.
+  image.set_data(std::string("\xff\xd8\xff\xe0", 4) + std::string(100, '\0'));
+  EXPECT_NE(error_of([&] { decode_u8_image(image, "images[5]"); }).find("images[5] is not a readable PNG"),
+            std::string::npos);
   // And back to the raw wire form.
   const articulate3d::v1::Image raw = to_image(mat, articulate3d::v1::Image::FORMAT_U8);
   EXPECT_EQ(raw.data().size(), 24u);
+}
+
+// The parsed-asset cache is bounded by the memory its assets hold, not by their count.
+TEST(ParsedAssetCache, IsBoundedInBytes) {
+  const std::string dir = test::temp_dir("a3d-cache");
+  AssetStore store(dir);
+  auto input = [&](const char* file) {
+    const std::vector<unsigned char> bytes = test::read_file(test::shared_path(std::string("assets/khronos/") + file));
+    articulate3d::v1::AssetInput in;
+    in.set_sha256(store.put(std::string(bytes.begin(), bytes.end())));
+    in.set_filename(file);
+    return in;
+  };
+  const auto fox = input("Fox.glb"), cesium = input("CesiumMan.glb"), figure = input("RiggedFigure.glb");
+  ParsedAssetCache probe;
+  probe.get(cesium, store, 48 << 20);
+  const int64_t cesium_bytes = probe.bytes();
+  ASSERT_GT(cesium_bytes, 490956);  // at least its source; its texture decodes to more
+
+  ParsedAssetCache cache;
+  cache.configure(cesium_bytes + 1, 64 << 20);
+  const auto first = cache.get(fox, store, 48 << 20);
+  EXPECT_EQ(cache.get(fox, store, 48 << 20), first);  // a hit: the same parsed asset
+  cache.get(figure, store, 48 << 20);
+  EXPECT_EQ(cache.entries(), 2u);
+  cache.get(cesium, store, 48 << 20);  // alone it fits the budget: the others make room
+  EXPECT_EQ(cache.entries(), 1u);
+  EXPECT_EQ(cache.bytes(), cesium_bytes);
+  EXPECT_NE(cache.get(fox, store, 48 << 20), first);  // evicted, parsed again
+
+  ParsedAssetCache tiny;
+  tiny.configure(1000, 64 << 20);  // smaller than any asset: nothing is kept
+  tiny.get(fox, store, 48 << 20);
+  EXPECT_EQ(tiny.entries(), 0u);
+  EXPECT_EQ(tiny.bytes(), 0);
 }
 #endif
 
