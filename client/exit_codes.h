@@ -11,7 +11,7 @@ enum ExitCode : int {
   kUsage = 2,              // bad command line or INVALID_ARGUMENT from the server
   kNotFound = 3,           // job, asset or result not found
   kUnavailable = 4,        // server unreachable, draining, stage not serving, job interrupted
-  kRetryLater = 5,         // RESOURCE_EXHAUSTED: the queue is full (see the retry hint)
+  kRetryLater = 5,         // RESOURCE_EXHAUSTED: queue full (see the retry hint), disk full or over the data quota
   kDeadlineExceeded = 6,
   kCancelled = 7,
   kAuth = 8,               // UNAUTHENTICATED / PERMISSION_DENIED

@@ -596,7 +596,8 @@ void usage() {
                "jobs:       --job-id ID (re-attach) --priority N --job-timeout S --detach --out DIR|FILE.glb\n"
                "            --request FILE.json (the request as protobuf JSON) --resume-retries N\n"
                "exit codes: 0 ok, 1 failed, 2 invalid argument, 3 not found, 4 unavailable/interrupted,\n"
-               "            5 queue full (retry later), 6 deadline exceeded, 7 cancelled, 8 auth, 9 precondition\n");
+               "            5 out of capacity: queue full, disk full or data quota (retry later),\n"
+               "            6 deadline exceeded, 7 cancelled, 8 auth, 9 precondition\n");
 }
 
 }  // namespace
