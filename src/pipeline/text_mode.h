@@ -103,7 +103,8 @@ struct TextModeMetrics {
 struct TextArticulateResult {
   // timings: "render", "encode", "source keypoints" (methods features and superanimal) and
   // "inversion" on a miss (absent on a cache hit), then
-  // "articulation", "decode", "keypoints", "solve", "save". targets: the generated views (RGB8).
+  // "articulation", "decode", "keypoints", "solve", "refine", "save". targets: the generated views
+  // (RGB8).
   ArticulateResult job;
   TextModeMetrics text;
 };

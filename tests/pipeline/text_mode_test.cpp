@@ -146,14 +146,20 @@ TEST_F(TextModeTest, SourceKeypointsAreComputedOncePerAsset) {
   const MultiPromptResult result =
       articulate_prompts(*renderer_, *model_, *asset_, {"a quadruped sitting", "a quadruped lying down"}, options(),
                          text_options(), &cache, models);
-  // The renders once, then each prompt's targets once.
-  EXPECT_EQ(counting->calls, 3);
+  // The rest renders once; then per prompt its targets once, and one call per refinement round
+  // (that round's renders of the current pose against the targets).
+  const auto rounds_run = [](const ArticulateResult& job) { return static_cast<int>(job.rounds.size()) - 1; };
+  ASSERT_GE(rounds_run(result.prompts[0].job), 1);
+  EXPECT_EQ(counting->calls, 1 + (1 + rounds_run(result.prompts[0].job)) + (1 + rounds_run(result.prompts[1].job)));
   EXPECT_TRUE(has_stage(result.prompts[0].job, "source keypoints"));
   EXPECT_FALSE(has_stage(result.prompts[1].job, "source keypoints"));
   EXPECT_GT(result.prompts[1].job.correspondences.total_pairs(), 0u);
-  // A later job on the same asset reuses them from the cache too.
-  articulate_prompt(*renderer_, *model_, *asset_, "a quadruped jumping", options(), text_options(), &cache, models);
-  EXPECT_EQ(counting->calls, 4);
+  // A later job on the same asset reuses the rest renders' keypoints from the cache too.
+  const int before = counting->calls;
+  const TextArticulateResult later = articulate_prompt(*renderer_, *model_, *asset_, "a quadruped jumping", options(),
+                                                       text_options(), &cache, models);
+  EXPECT_FALSE(has_stage(later.job, "source keypoints"));
+  EXPECT_EQ(counting->calls, before + 1 + rounds_run(later.job));
 }
 
 TEST_F(TextModeTest, SeveralPromptsShareOneInversionAndOneClip) {
