@@ -130,25 +130,28 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
     r.round = round;
     const auto sources = keypoints::source_views(renders, result.cameras);
     const keypoints::SourceGeometry geometry = keypoints::source_geometry(asset, current->pose, result.framing);
+    // A round that cannot match or solve ends the refinement; the rounds before it stand.
+    const auto end_refinement = [&](std::string why) {
+      r.note = std::move(why);
+      r.seconds = timer.seconds();
+      spdlog::warn("articulate: refinement round {}: {}", round, r.note);
+      result.rounds.push_back(std::move(r));
+    };
+    const auto ends_the_job = [](const Error& e) {
+      return e.code() == ErrorCode::kCancelled || e.code() == ErrorCode::kDeadlineExceeded;
+    };
     keypoints::CorrespondenceResult found;
     try {
       found = keypoints::find_correspondences(sources, targets, geometry, options.keypoints, models);
     } catch (const Error& e) {
-      // A round that cannot match ends the refinement; the rounds before it stand.
-      if (e.code() == ErrorCode::kCancelled || e.code() == ErrorCode::kDeadlineExceeded) throw;
-      r.note = fmt::format("matching failed ({}); refinement ended", e.what());
-      r.seconds = timer.seconds();
-      spdlog::warn("articulate: refinement round {}: {}", round, r.note);
-      result.rounds.push_back(std::move(r));
+      if (ends_the_job(e)) throw;
+      end_refinement(fmt::format("matching failed ({}); refinement ended", e.what()));
       break;
     }
     r.correspondences = found.total_pairs();
     if (r.correspondences < kMinAnnealedPairs) {
-      r.note = fmt::format("found only {} correspondences against the current pose; refinement ended",
-                           r.correspondences);
-      r.seconds = timer.seconds();
-      spdlog::warn("articulate: refinement round {}: {}", round, r.note);
-      result.rounds.push_back(std::move(r));
+      end_refinement(fmt::format("found only {} correspondences against the current pose; refinement ended",
+                                 r.correspondences));
       break;
     }
     cancel.throw_if_cancelled("articulate");
@@ -166,11 +169,8 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
       solved = solve_annealed(input, o.loss_scales_px, options.solve, cancel, [](double, const ProgressEvent&) {},
                               &r.note);
     } catch (const Error& e) {
-      if (e.code() == ErrorCode::kCancelled || e.code() == ErrorCode::kDeadlineExceeded) throw;
-      r.note = fmt::format("solve failed ({}); refinement ended", e.what());
-      r.seconds = timer.seconds();
-      spdlog::warn("articulate: refinement round {}: {}", round, r.note);
-      result.rounds.push_back(std::move(r));
+      if (ends_the_job(e)) throw;
+      end_refinement(fmt::format("solve failed ({}); refinement ended", e.what()));
       break;
     }
     solved.after = solve::reprojection_stats(asset, result.framing, input.views, solved.pose);
