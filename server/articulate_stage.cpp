@@ -115,9 +115,9 @@ class ArticulateStage final : public Stage {
       metrics["rest_mpjpe_percent"] = rest.mpjpe_percent;
       // Against the part of the frame the solve's model can express (solve::representable_pose).
       const asset::Pose representable = solve::representable_pose(*loaded, truth);
-      metrics["representable_mpjpe_percent"] = pipeline::pose_error(*loaded, posed.pose, representable).mpjpe_percent;
-      metrics["representable_vertex_error_percent"] =
-          pipeline::pose_error(*loaded, posed.pose, representable).vertex_percent;
+      const pipeline::PoseError representable_error = pipeline::pose_error(*loaded, posed.pose, representable);
+      metrics["representable_mpjpe_percent"] = representable_error.mpjpe_percent;
+      metrics["representable_vertex_error_percent"] = representable_error.vertex_percent;
       metrics["rest_representable_mpjpe_percent"] =
           pipeline::pose_error(*loaded, asset::rest_pose(loaded->tree), representable).mpjpe_percent;
     }

@@ -91,10 +91,12 @@ Outcome run_job(render::Renderer& renderer, const asset::Asset& asset, const std
   const double t0 = wall_seconds();
   try {
     const auto result = pipeline::articulate_to_targets(renderer, asset, targets, options);
-    o.mpjpe = pipeline::pose_error(asset, result.pose, representable).mpjpe_percent;
-    o.vertex = pipeline::pose_error(asset, result.pose, representable).vertex_percent;
-    o.raw_mpjpe = pipeline::pose_error(asset, result.pose, raw).mpjpe_percent;
-    o.raw_vertex = pipeline::pose_error(asset, result.pose, raw).vertex_percent;
+    const pipeline::PoseError error = pipeline::pose_error(asset, result.pose, representable);
+    const pipeline::PoseError raw_error = pipeline::pose_error(asset, result.pose, raw);
+    o.mpjpe = error.mpjpe_percent;
+    o.vertex = error.vertex_percent;
+    o.raw_mpjpe = raw_error.mpjpe_percent;
+    o.raw_vertex = raw_error.vertex_percent;
     o.rounds = static_cast<int>(result.rounds.size());
     o.chosen_round = result.chosen_round;
     o.correspondences = result.correspondences.total_pairs();

@@ -156,14 +156,13 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
     }
     cancel.throw_if_cancelled("articulate");
     const asset::Pose start = current->pose;
-    const std::vector<keypoints::ViewCorrespondences> solved_over =
-        o.accumulate ? merged(found.views, evidence) : found.views;
+    evidence = merged(found.views, evidence);
+    const std::vector<keypoints::ViewCorrespondences> solved_over = o.accumulate ? evidence : found.views;
     solve::SolveInput input = solve_input(
         asset, result.framing, result.cameras,
         o.silhouette ? merged(solved_over, keypoints::silhouette_correspondences(sources, masks, o.silhouette_pairs))
                      : solved_over);
     input.initial = &start;
-    evidence = merged(found.views, evidence);
     solve::SolveResult solved;
     try {
       solved = solve_annealed(input, o.loss_scales_px, options.solve, cancel, [](double, const ProgressEvent&) {},
