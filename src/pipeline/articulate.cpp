@@ -140,7 +140,8 @@ void JobPlan::report(size_t index, double stage_fraction, std::string message, P
 }
 
 TailStages add_tail(JobPlan& plan, double weight) {
-  // Measured on the target-image mode: the solve dominates, the matcher next, saving is small.
+  // Rough shares, not fitted: the refinement rounds dominate, then the first matching (the demo's
+  // sit frame, target-image mode: keypoints 1.3 s, solve 0.2 s, refine 4.1 s, save 0.06 s).
   TailStages t;
   t.keypoints = plan.add("keypoints", 0.15 * weight);
   t.solve = plan.add("solve", 0.30 * weight);
