@@ -23,7 +23,6 @@
 #include "server/model_stages.h"
 #include "server/stage_convert.h"
 #include "server/stage_views.h"
-#include "solve/recovery.h"
 
 namespace a3d::server {
 namespace {
@@ -106,20 +105,22 @@ class ArticulateStage final : public Stage {
     auto& metrics = *out->mutable_metrics();
     metrics["inversion_reused"] = 0;  // target-image mode runs no inversion
     if (!r.target_clip().empty()) {
-      // The clip's pose is the known answer: how close the solve came, against how far rest was.
-      const asset::Pose truth = pipeline::clip_pose(*loaded, r.target_clip(), r.target_time());
-      const pipeline::PoseError error = pipeline::pose_error(*loaded, posed.pose, truth);
-      const pipeline::PoseError rest = pipeline::pose_error(*loaded, asset::rest_pose(loaded->tree), truth);
-      metrics["mpjpe_percent"] = error.mpjpe_percent;
-      metrics["vertex_error_percent"] = error.vertex_percent;
-      metrics["rest_mpjpe_percent"] = rest.mpjpe_percent;
-      // Against the part of the frame the solve's model can express (solve::representable_pose).
-      const asset::Pose representable = solve::representable_pose(*loaded, truth);
-      const pipeline::PoseError representable_error = pipeline::pose_error(*loaded, posed.pose, representable);
-      metrics["representable_mpjpe_percent"] = representable_error.mpjpe_percent;
-      metrics["representable_vertex_error_percent"] = representable_error.vertex_percent;
-      metrics["rest_representable_mpjpe_percent"] =
-          pipeline::pose_error(*loaded, asset::rest_pose(loaded->tree), representable).mpjpe_percent;
+      // The clip's pose is the known answer: how close the solve came, against how far rest was,
+      // against the raw frame, the frame without its bone translations and the representable pose
+      // nearest it (pipeline/evaluation.h).
+      const pipeline::ClipErrors e = pipeline::clip_errors(
+          *loaded, posed.pose,
+          pipeline::clip_references(*loaded, pipeline::clip_pose(*loaded, r.target_clip(), r.target_time())));
+      metrics["mpjpe_percent"] = e.raw.mpjpe_percent;
+      metrics["vertex_error_percent"] = e.raw.vertex_percent;
+      metrics["rest_mpjpe_percent"] = e.rest_raw.mpjpe_percent;
+      metrics["representable_mpjpe_percent"] = e.representable.mpjpe_percent;
+      metrics["representable_vertex_error_percent"] = e.representable.vertex_percent;
+      metrics["rest_representable_mpjpe_percent"] = e.rest_representable.mpjpe_percent;
+      metrics["nearest_mpjpe_percent"] = e.nearest.mpjpe_percent;
+      metrics["nearest_vertex_error_percent"] = e.nearest.vertex_percent;
+      metrics["rest_nearest_mpjpe_percent"] = e.rest_nearest.mpjpe_percent;
+      metrics["nearest_floor_mpjpe_percent"] = e.floor.mpjpe_percent;
     }
     spdlog::info("job={} articulated with {} pairs: {:.2f} px → {:.2f} px", context.job_id(),
                  posed.correspondences.total_pairs(), posed.solve.before.mean_px,

@@ -25,7 +25,6 @@
 #include "diffusion/torch_threads.h"
 #include "pipeline/articulate.h"
 #include "pipeline/text_mode.h"
-#include "solve/recovery.h"
 
 namespace a3d::tools {
 namespace {
@@ -225,22 +224,21 @@ int cmd_articulate(const std::vector<std::string>& argv) {
 
   nlohmann::json summary = write_job(out, asset, result, args.get_double("sheet-scale", 1.0));
   if (truth) {
-    // Against the raw clip frame, and against the part of it the solve's model can express
-    // (a rotation per joint and the root translations; clips that slide or scale bones go beyond).
-    const asset::Pose rest = asset::rest_pose(asset.tree);
-    const asset::Pose representable = solve::representable_pose(asset, *truth);
-    const auto rest_error = pipeline::pose_error(asset, rest, *truth);
-    const auto error = pipeline::pose_error(asset, result.pose, *truth);
-    const auto rest_representable = pipeline::pose_error(asset, rest, representable);
-    const auto representable_error = pipeline::pose_error(asset, result.pose, representable);
-    summary["ground_truth"] = {{"mpjpe_percent", error.mpjpe_percent},
-                               {"vertex_percent", error.vertex_percent},
-                               {"rest_mpjpe_percent", rest_error.mpjpe_percent},
-                               {"rest_vertex_percent", rest_error.vertex_percent},
-                               {"representable_mpjpe_percent", representable_error.mpjpe_percent},
-                               {"representable_vertex_percent", representable_error.vertex_percent},
-                               {"rest_representable_mpjpe_percent", rest_representable.mpjpe_percent},
-                               {"rest_representable_vertex_percent", rest_representable.vertex_percent}};
+    // Against the raw clip frame, the frame without its bone translations, and the representable
+    // pose nearest it (pipeline/evaluation.h says why all three).
+    const pipeline::ClipErrors e = pipeline::clip_errors(asset, result.pose, pipeline::clip_references(asset, *truth));
+    summary["ground_truth"] = {{"mpjpe_percent", e.raw.mpjpe_percent},
+                               {"vertex_percent", e.raw.vertex_percent},
+                               {"rest_mpjpe_percent", e.rest_raw.mpjpe_percent},
+                               {"rest_vertex_percent", e.rest_raw.vertex_percent},
+                               {"representable_mpjpe_percent", e.representable.mpjpe_percent},
+                               {"representable_vertex_percent", e.representable.vertex_percent},
+                               {"rest_representable_mpjpe_percent", e.rest_representable.mpjpe_percent},
+                               {"rest_representable_vertex_percent", e.rest_representable.vertex_percent},
+                               {"nearest_mpjpe_percent", e.nearest.mpjpe_percent},
+                               {"nearest_vertex_percent", e.nearest.vertex_percent},
+                               {"rest_nearest_mpjpe_percent", e.rest_nearest.mpjpe_percent},
+                               {"nearest_floor_mpjpe_percent", e.floor.mpjpe_percent}};
   }
   std::ofstream(out + "/summary.json") << summary.dump(2) << "\n";
   std::printf("articulate: %zu correspondences (%s), reprojection %.2f px → %.2f px in %.2f s\n",
@@ -248,11 +246,15 @@ int cmd_articulate(const std::vector<std::string>& argv) {
               result.solve.before.mean_px, result.solve.after.mean_px, result.total_seconds());
   if (truth)
     std::printf("articulate: vs the true pose: joint error %.2f %% of the bbox diagonal (rest pose: %.2f %%); "
-                "vs its representable part %.2f %% (rest pose: %.2f %%)\n",
+                "vs its representable part %.2f %% (rest pose: %.2f %%); vs the nearest representable pose %.2f %% "
+                "(rest pose: %.2f %%, that pose itself: %.2f %%)\n",
                 summary["ground_truth"]["mpjpe_percent"].get<double>(),
                 summary["ground_truth"]["rest_mpjpe_percent"].get<double>(),
                 summary["ground_truth"]["representable_mpjpe_percent"].get<double>(),
-                summary["ground_truth"]["rest_representable_mpjpe_percent"].get<double>());
+                summary["ground_truth"]["rest_representable_mpjpe_percent"].get<double>(),
+                summary["ground_truth"]["nearest_mpjpe_percent"].get<double>(),
+                summary["ground_truth"]["rest_nearest_mpjpe_percent"].get<double>(),
+                summary["ground_truth"]["nearest_floor_mpjpe_percent"].get<double>());
   std::printf("articulate: wrote %s/posed.glb, contact_sheet.png, summary.json\n", out.c_str());
   return 0;
 }

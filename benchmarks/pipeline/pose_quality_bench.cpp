@@ -5,17 +5,19 @@
 // one after the other, so their rows are side by side in one run.
 //
 // Errors are mean joint position errors as % of the rest-pose bounding-box diagonal, against the
-// representable part of the frame (solve::representable_pose: the rotations and root translations
-// the solve's model can express) and, beside it, against the raw frame. The clips are only the
-// targets: nothing of them is used as a start, a prior or a candidate.
+// frame three ways (pipeline/evaluation.h): the raw frame, the frame without its bone translations
+// (representable_pose) and the representable pose nearest the frame (nearest_representable_pose,
+// the closest any solve of a rotation per joint and root translations can come). The tables are
+// given against the last two. The clips are only the targets: nothing of them is used as a start,
+// a prior or a candidate.
 //
 //   bench_pose_quality [--shared DIR] [--assets a.glb,b.glb] [--fractions 0.25,0.5,0.75]
 //                      [--views 8] [--size 256] [--rounds N] [--limit N] [--out DIR]
 //                      [--stride K] [--single 0|1]
 //   variations of the refined job: [--translation 0|1] [--free-joints all|all_but_root|...]
-//                      [--accumulate 0|1] [--choice silhouette|evidence] [--silhouette 0|1]
+//                      [--accumulate 0|1] [--choice silhouette|evidence|image] [--silhouette 0|1]
 //                      [--silhouette-confidence C]
-//                      [--margin IOU]
+//                      [--margin IOU] [--loss-scales 8,3]
 //
 // --out DIR writes report.md (the tables), frames.json (every frame, both tails) and the contact
 // sheets of the three largest recovered articulations and of the three worst frames.
@@ -68,10 +70,12 @@ std::vector<std::string> split(const std::string& s) {
 }
 
 struct Outcome {
+  bool ran = false;  // --single 0 leaves the single pass unrun
   bool failed = false;
   std::string error;
-  double mpjpe = 0, vertex = 0;          // against the representable frame
-  double raw_mpjpe = 0, raw_vertex = 0;  // against the raw clip frame
+  double mpjpe = 0, vertex = 0;                  // against the frame without its bone translations
+  double nearest_mpjpe = 0, nearest_vertex = 0;  // against the nearest representable pose
+  double raw_mpjpe = 0, raw_vertex = 0;          // against the raw clip frame
   double wall_s = 0;
   int rounds = 0, chosen_round = 0;
   size_t correspondences = 0;
@@ -81,22 +85,25 @@ struct Outcome {
 struct Frame {
   std::string asset, clip;
   float time = 0;
-  double rest = 0, raw_rest = 0;  // the rest pose's error
+  double rest = 0, raw_rest = 0, nearest_rest = 0;  // the rest pose's error
+  double floor = 0;  // the nearest representable pose's own error against the raw frame
   Outcome single, refined;
 };
 
 Outcome run_job(render::Renderer& renderer, const asset::Asset& asset, const std::vector<keypoints::TargetView>& targets,
-                const pipeline::ArticulateOptions& options, const asset::Pose& representable, const asset::Pose& raw, bool keep_sheet) {
+                const pipeline::ArticulateOptions& options, const pipeline::ClipReferences& references, bool keep_sheet) {
   Outcome o;
+  o.ran = true;
   const double t0 = wall_seconds();
   try {
     const auto result = pipeline::articulate_to_targets(renderer, asset, targets, options);
-    const pipeline::PoseError error = pipeline::pose_error(asset, result.pose, representable);
-    const pipeline::PoseError raw_error = pipeline::pose_error(asset, result.pose, raw);
-    o.mpjpe = error.mpjpe_percent;
-    o.vertex = error.vertex_percent;
-    o.raw_mpjpe = raw_error.mpjpe_percent;
-    o.raw_vertex = raw_error.vertex_percent;
+    const pipeline::ClipErrors e = pipeline::clip_errors(asset, result.pose, references);
+    o.mpjpe = e.representable.mpjpe_percent;
+    o.vertex = e.representable.vertex_percent;
+    o.nearest_mpjpe = e.nearest.mpjpe_percent;
+    o.nearest_vertex = e.nearest.vertex_percent;
+    o.raw_mpjpe = e.raw.mpjpe_percent;
+    o.raw_vertex = e.raw.vertex_percent;
     o.rounds = static_cast<int>(result.rounds.size());
     o.chosen_round = result.chosen_round;
     o.correspondences = result.correspondences.total_pairs();
@@ -117,30 +124,38 @@ double percentile(std::vector<double> v, double p) {
   return i + 1 < v.size() ? v[i] + (pos - i) * (v[i + 1] - v[i]) : v.back();
 }
 
-std::string table(const std::vector<Frame>& frames, bool large_only) {
-  std::string out = "| tail | frames | ≤ 1 % | ≤ 2 % | median | p90 | worse than rest | failed | wall median / max s |\n"
+// Against the nearest representable pose (`nearest`) or the frame without its bone translations.
+// "Worse than rest" counts every frame whose error exceeds the rest pose's, and, in brackets,
+// those by more than 0.1 % of the diagonal.
+std::string table(const std::vector<Frame>& frames, bool large_only, bool nearest) {
+  std::string out = "| tail | frames | ≤ 1 % | ≤ 2 % | median | p90 | worse than rest (by > 0.1 %) | failed | wall median / max s |\n"
                     "|---|---|---|---|---|---|---|---|---|\n";
   for (int which = 0; which < 2; ++which) {
     std::vector<double> errors, walls;
-    int le1 = 0, le2 = 0, worse = 0, failed = 0, n = 0;
+    int le1 = 0, le2 = 0, worse = 0, clearly_worse = 0, failed = 0, n = 0;
     for (const auto& f : frames) {
-      if (large_only && f.rest <= 3.0) continue;
+      const double rest = nearest ? f.nearest_rest : f.rest;
+      if (large_only && rest <= 3.0) continue;
       const Outcome& o = which == 0 ? f.single : f.refined;
+      if (!o.ran) continue;
       ++n;
       walls.push_back(o.wall_s);
       if (o.failed) {
         ++failed;
         continue;
       }
-      errors.push_back(o.mpjpe);
-      le1 += o.mpjpe <= 1.0;
-      le2 += o.mpjpe <= 2.0;
-      worse += o.mpjpe > f.rest;
+      const double error = nearest ? o.nearest_mpjpe : o.mpjpe;
+      errors.push_back(error);
+      le1 += error <= 1.0;
+      le2 += error <= 2.0;
+      worse += error > rest;
+      clearly_worse += error > rest + 0.1;
     }
+    if (n == 0) continue;
     const auto pct = [&](int k) { return n ? fmt::format("{} ({:.0f} %)", k, 100.0 * k / n) : std::string("0"); };
-    out += fmt::format("| {} | {} | {} | {} | {:.2f} % | {:.2f} % | {} | {} | {:.2f} / {:.2f} |\n",
+    out += fmt::format("| {} | {} | {} | {} | {:.2f} % | {:.2f} % | {} ({}) | {} | {:.2f} / {:.2f} |\n",
                        which == 0 ? "single pass" : "refined", n, pct(le1), pct(le2), percentile(errors, 0.5),
-                       percentile(errors, 0.9), worse, failed, percentile(walls, 0.5),
+                       percentile(errors, 0.9), worse, clearly_worse, failed, percentile(walls, 0.5),
                        walls.empty() ? 0.0 : *std::max_element(walls.begin(), walls.end()));
   }
   return out;
@@ -190,6 +205,7 @@ int main(int argc, char** argv) {
     const std::string choice = arg(argc, argv, "--choice", "");
     if (!choice.empty())
       refined.refine.choice = choice == "silhouette" ? pipeline::RefineOptions::Choice::kSilhouette
+                              : choice == "image"    ? pipeline::RefineOptions::Choice::kImage
                                                      : pipeline::RefineOptions::Choice::kEvidence;
     const std::string silhouette = arg(argc, argv, "--silhouette", "");
     if (!silhouette.empty()) refined.refine.silhouette = silhouette == "1";
@@ -197,6 +213,11 @@ int main(int argc, char** argv) {
     if (!rounds_choice.empty()) refined.refine.silhouette_pairs.confidence = std::stof(rounds_choice);
     const std::string margin = arg(argc, argv, "--margin", "");
     if (!margin.empty()) refined.refine.silhouette_margin = std::stod(margin);
+    const std::string loss_scales = arg(argc, argv, "--loss-scales", "");
+    if (!loss_scales.empty()) {
+      refined.refine.loss_scales_px.clear();
+      for (const auto& v : split(loss_scales)) refined.refine.loss_scales_px.push_back(std::stod(v));
+    }
     const int stride = std::max(1, std::stoi(arg(argc, argv, "--stride", "1")));
     const bool skip_single = arg(argc, argv, "--single", "1") == "0";
     int candidate_frames = 0;
@@ -232,17 +253,20 @@ int main(int argc, char** argv) {
           f.asset = name;
           f.clip = clip.name;
           f.time = std::round(t * 1000.0f) / 1000.0f;
-          const asset::Pose raw = pipeline::clip_pose(asset, clip.name, f.time);
-          const asset::Pose representable = solve::representable_pose(asset, raw);
-          const asset::Pose rest = asset::rest_pose(asset.tree);
-          f.rest = pipeline::pose_error(asset, rest, representable).mpjpe_percent;
-          f.raw_rest = pipeline::pose_error(asset, rest, raw).mpjpe_percent;
+          const pipeline::ClipReferences references =
+              pipeline::clip_references(asset, pipeline::clip_pose(asset, clip.name, f.time));
+          const pipeline::ClipErrors at_rest = pipeline::clip_errors(asset, asset::rest_pose(asset.tree), references);
+          f.rest = at_rest.representable.mpjpe_percent;
+          f.raw_rest = at_rest.raw.mpjpe_percent;
+          f.nearest_rest = at_rest.nearest.mpjpe_percent;
+          f.floor = at_rest.floor.mpjpe_percent;
           const auto targets = pipeline::render_clip_targets(*renderer, asset, clip.name, f.time, options);
-          if (!skip_single) f.single = run_job(*renderer, asset, targets, single, representable, raw, false);
-          f.refined = run_job(*renderer, asset, targets, refined, representable, raw, !out_dir.empty());
-          std::printf("%-26s %-34s %7.3f  rest %6.2f %%  single %6.2f %% (%5.2f s)  refined %6.2f %% (%5.2f s, round %d of %d)%s\n",
-                      name.c_str(), clip.name.c_str(), f.time, f.rest, f.single.mpjpe, f.single.wall_s,
-                      f.refined.mpjpe, f.refined.wall_s, f.refined.chosen_round, f.refined.rounds - 1,
+          if (!skip_single) f.single = run_job(*renderer, asset, targets, single, references, false);
+          f.refined = run_job(*renderer, asset, targets, refined, references, !out_dir.empty());
+          std::printf("%-26s %-34s %7.3f  rest %6.2f|%6.2f %%  single %6.2f|%6.2f %% (%5.2f s)  refined %6.2f|%6.2f %% (%5.2f s, round %d of %d)%s\n",
+                      name.c_str(), clip.name.c_str(), f.time, f.rest, f.nearest_rest, f.single.mpjpe,
+                      f.single.nearest_mpjpe, f.single.wall_s, f.refined.mpjpe, f.refined.nearest_mpjpe,
+                      f.refined.wall_s, f.refined.chosen_round, f.refined.rounds - 1,
                       f.single.failed || f.refined.failed ? "  FAILED" : "");
           std::fflush(stdout);
           frames.push_back(std::move(f));
@@ -256,15 +280,18 @@ int main(int argc, char** argv) {
       if (f.asset == "sample (demo)") demo_frame = &f;
       else benchmark_frames.push_back(f);
     }
-    std::string report = fmt::format("{} frames of {} assets, {} views at {} px, refined tail: up to {} rounds; "
-                                     "{:.0f} s in all\n\nAll frames (error against the representable frame):\n\n{}\n"
-                                     "Frames more than 3 % from rest:\n\n{}\n",
-                                     benchmark_frames.size(), loaded.size() - 1, options.views, options.image_size,
-                                     refined.refine.max_rounds, wall_seconds() - t_start,
-                                     table(benchmark_frames, false), table(benchmark_frames, true));
+    std::string report = fmt::format(
+        "{} frames of {} assets, {} views at {} px, refined tail: up to {} rounds; {:.0f} s in all\n\n"
+        "All frames, against the nearest representable pose:\n\n{}\n"
+        "Frames more than 3 % from rest (nearest representable pose):\n\n{}\n"
+        "All frames, against the frame without its bone translations:\n\n{}\n"
+        "Frames more than 3 % from rest (frame without its bone translations):\n\n{}\n",
+        benchmark_frames.size(), loaded.size() - 1, options.views, options.image_size, refined.refine.max_rounds,
+        wall_seconds() - t_start, table(benchmark_frames, false, true), table(benchmark_frames, true, true),
+        table(benchmark_frames, false, false), table(benchmark_frames, true, false));
     if (demo_frame)
       report += fmt::format("The demo's sit frame (sample, sit@1.0): rest {:.2f} %, single pass {:.2f} %, refined {:.2f} %\n",
-                            demo_frame->rest, demo_frame->single.mpjpe, demo_frame->refined.mpjpe);
+                            demo_frame->nearest_rest, demo_frame->single.nearest_mpjpe, demo_frame->refined.nearest_mpjpe);
     std::printf("\n%s", report.c_str());
 
     if (!out_dir.empty()) {
@@ -274,12 +301,14 @@ int main(int argc, char** argv) {
       for (const auto& f : frames) {
         auto outcome = [](const Outcome& o) {
           return nlohmann::json{{"failed", o.failed}, {"error", o.error}, {"mpjpe_percent", o.mpjpe},
-                                {"vertex_percent", o.vertex}, {"raw_mpjpe_percent", o.raw_mpjpe},
+                                {"vertex_percent", o.vertex}, {"nearest_mpjpe_percent", o.nearest_mpjpe},
+                                {"nearest_vertex_percent", o.nearest_vertex}, {"raw_mpjpe_percent", o.raw_mpjpe},
                                 {"raw_vertex_percent", o.raw_vertex}, {"wall_s", o.wall_s}, {"rounds", o.rounds},
                                 {"chosen_round", o.chosen_round}, {"correspondences", o.correspondences}};
         };
         j.push_back({{"asset", f.asset}, {"clip", f.clip}, {"time", f.time}, {"rest_mpjpe_percent", f.rest},
-                     {"raw_rest_mpjpe_percent", f.raw_rest}, {"single", outcome(f.single)},
+                     {"raw_rest_mpjpe_percent", f.raw_rest}, {"nearest_rest_mpjpe_percent", f.nearest_rest},
+                     {"nearest_floor_mpjpe_percent", f.floor}, {"single", outcome(f.single)},
                      {"refined", outcome(f.refined)}});
       }
       std::ofstream(out_dir + "/frames.json") << j.dump(1) << "\n";
@@ -287,11 +316,12 @@ int main(int argc, char** argv) {
       // the three frames it left worst.
       std::vector<const Frame*> by_rest, by_error;
       for (const auto& f : benchmark_frames) {
-        if (!f.refined.failed && f.refined.mpjpe <= 2.0) by_rest.push_back(&f);
+        if (!f.refined.failed && f.refined.nearest_mpjpe <= 2.0) by_rest.push_back(&f);
         if (!f.refined.failed) by_error.push_back(&f);
       }
-      std::sort(by_rest.begin(), by_rest.end(), [](auto a, auto b) { return a->rest > b->rest; });
-      std::sort(by_error.begin(), by_error.end(), [](auto a, auto b) { return a->refined.mpjpe > b->refined.mpjpe; });
+      std::sort(by_rest.begin(), by_rest.end(), [](auto a, auto b) { return a->nearest_rest > b->nearest_rest; });
+      std::sort(by_error.begin(), by_error.end(),
+                [](auto a, auto b) { return a->refined.nearest_mpjpe > b->refined.nearest_mpjpe; });
       for (size_t i = 0; i < 3 && i < by_rest.size(); ++i)
         write_sheet(out_dir, fmt::format("recovered_{}_{}_{}", i, slug(by_rest[i]->asset), slug(by_rest[i]->clip)),
                     by_rest[i]->refined.sheet);

@@ -289,18 +289,6 @@ render::Framing job_framing(const asset::Asset& asset) {
       asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))));
 }
 
-asset::Pose clip_pose(const asset::Asset& asset, const std::string& clip_name, float time) {
-  const asset::AnimationClip* clip = asset::find_clip(asset, clip_name);
-  if (!clip) {
-    std::string names;
-    for (const auto& c : asset.clips) names += (names.empty() ? "" : ", ") + c.name;
-    invalid_argument("asset '{}' has no clip '{}' (clips: {})", asset.name, clip_name,
-                     names.empty() ? "none" : names);
-  }
-  if (!std::isfinite(time)) invalid_argument("clip time must be finite");
-  return asset::sample_clip(asset, *clip, time);
-}
-
 std::vector<keypoints::TargetView> render_clip_targets(render::Renderer& renderer,
                                                        const asset::Asset& asset,
                                                        const std::string& clip_name, float time,
@@ -430,21 +418,6 @@ std::vector<keypoints::ViewCorrespondences> rematch_views(const std::vector<keyp
     if (counts) counts->push_back(c);
   }
   return out;
-}
-
-PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth) {
-  const float diagonal = asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))).diagonal();
-  auto mean_distance = [](const std::vector<Eigen::Vector3f>& a, const std::vector<Eigen::Vector3f>& b) {
-    double sum = 0;
-    for (size_t i = 0; i < a.size(); ++i) sum += (a[i] - b[i]).norm();
-    return a.empty() ? 0.0 : sum / static_cast<double>(a.size());
-  };
-  PoseError e;
-  e.mpjpe_percent = 100.0 * mean_distance(asset::joint_positions(asset, solved),
-                                          asset::joint_positions(asset, truth)) / diagonal;
-  e.vertex_percent = 100.0 * mean_distance(asset::posed_vertices(asset, solved),
-                                           asset::posed_vertices(asset, truth)) / diagonal;
-  return e;
 }
 
 ArticulateResult articulate_to_targets(render::Renderer& renderer, const asset::Asset& asset,

@@ -21,6 +21,7 @@
 #include "core/progress.h"
 #include "keypoints/correspond.h"
 #include "keypoints/pose_guided.h"
+#include "pipeline/evaluation.h"
 #include "pipeline/refine.h"
 #include "render/camera.h"
 #include "render/renderer.h"
@@ -130,9 +131,6 @@ std::vector<keypoints::TargetView> render_clip_targets(render::Renderer& rendere
                                                        const std::string& clip_name, float time,
                                                        const ArticulateOptions& options);
 
-// The pose of clip `clip_name` at `time` (kInvalidArgument naming the clips present if unknown).
-asset::Pose clip_pose(const asset::Asset& asset, const std::string& clip_name, float time);
-
 // The pieces of the solve → predict → re-match → solve wiring, public so that the keypoints
 // benchmark measures exactly what the job runs.
 //
@@ -169,13 +167,5 @@ std::vector<keypoints::ViewCorrespondences> rematch_views(const std::vector<keyp
                                                           double radius_px, const RematchOptions& options,
                                                           const keypoints::ClassicalOptions& classical,
                                                           std::vector<keypoints::RematchCounts>* counts = nullptr);
-
-// How far a solved pose is from a known one: mean joint and vertex position errors as % of the
-// rest-pose bounding-box diagonal.
-struct PoseError {
-  double mpjpe_percent = 0;
-  double vertex_percent = 0;
-};
-PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth);
 
 }  // namespace a3d::pipeline

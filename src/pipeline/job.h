@@ -120,6 +120,12 @@ std::vector<cv::Mat> target_masks(const std::vector<keypoints::TargetView>& targ
 // Mean over views of |render ∩ target| / |render ∪ target| of the foreground masks.
 double silhouette_iou(const std::vector<render::ViewImages>& renders, const std::vector<cv::Mat>& masks);
 
+// Mean over views of the mean absolute luminance difference (0..1) between the render and the
+// target, both slightly blurred, over the union of their foreground masks: how unlike the targets
+// the pose looks, where the silhouette overlap sees only the outline.
+double image_distance(const std::vector<render::ViewImages>& renders, const std::vector<keypoints::TargetView>& targets,
+                      const std::vector<cv::Mat>& masks);
+
 // Job-level checks shared by both modes (views, image size, triangles).
 void validate_job(const asset::Asset& asset, const ArticulateOptions& options);
 

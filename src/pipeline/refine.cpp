@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 #include <spdlog/spdlog.h>
 
 #include "asset/pose.h"
@@ -91,6 +92,27 @@ double silhouette_iou(const std::vector<render::ViewImages>& renders, const std:
   return sum / static_cast<double>(renders.size());
 }
 
+double image_distance(const std::vector<render::ViewImages>& renders, const std::vector<keypoints::TargetView>& targets,
+                      const std::vector<cv::Mat>& masks) {
+  if (renders.size() != targets.size() || renders.size() != masks.size() || renders.empty())
+    invalid_argument("image distance: {} renders for {} targets and {} masks", renders.size(), targets.size(),
+                     masks.size());
+  double sum = 0;
+  for (size_t v = 0; v < renders.size(); ++v) {
+    cv::Mat a, b;
+    cv::GaussianBlur(keypoints::to_gray(renders[v].color), a, cv::Size(0, 0), 1.5);
+    cv::GaussianBlur(keypoints::to_gray(targets[v].image), b, cv::Size(0, 0), 1.5);
+    if (a.size() != b.size() || a.size() != masks[v].size())
+      invalid_argument("image distance: view {} render is {}x{}, its target {}x{}", v, a.cols, a.rows, b.cols, b.rows);
+    cv::Mat diff;
+    cv::absdiff(a, b, diff);
+    const cv::Mat region = (renders[v].mask != 0) | (masks[v] != 0);
+    const int n = cv::countNonZero(region);
+    sum += n > 0 ? cv::mean(diff, region)[0] / 255.0 : 0.0;
+  }
+  return sum / static_cast<double>(renders.size());
+}
+
 void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
                          const std::vector<keypoints::TargetView>& targets, const ArticulateOptions& options,
                          const keypoints::KeypointModels& models, const CancellationToken& cancel,
@@ -110,6 +132,7 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
   RefineRound first;
   first.correspondences = result.correspondences.total_pairs();
   first.silhouette_iou = silhouette_iou(renders, masks);
+  first.image_distance = image_distance(renders, targets, masks);
   first.max_joint_change_percent =
       max_joint_change_percent(asset, asset::rest_pose(asset.tree), result.solve.pose, diagonal);
   first.reprojection_px = result.solve.after.mean_px;
@@ -175,6 +198,7 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
     solved.after = solve::reprojection_stats(asset, result.framing, input.views, solved.pose);
     renders = renderer.render(asset, solved.pose, result.framing, result.cameras, options.render);
     r.silhouette_iou = silhouette_iou(renders, masks);
+    r.image_distance = image_distance(renders, targets, masks);
     r.max_joint_change_percent = max_joint_change_percent(asset, start, solved.pose, diagonal);
     r.reprojection_px = solved.after.mean_px;
     r.seconds = timer.seconds();
@@ -202,20 +226,24 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
     result.rounds[c].evidence_cost = evidence_cost(asset, result.framing, result.cameras, evidence,
                                                    candidates[c].solve.pose, o.evidence_scale_px);
   const double rest_iou = silhouette_iou(result.source_renders, masks);
+  const double rest_image = image_distance(result.source_renders, targets, masks);
   const double rest_cost = evidence_cost(asset, result.framing, result.cameras, evidence,
                                          asset::rest_pose(asset.tree), o.evidence_scale_px);
   double best_iou = o.rest_candidate ? rest_iou : 0.0;
   for (size_t c = 0; c < candidates.size(); ++c) best_iou = std::max(best_iou, result.rounds[c].silhouette_iou);
   int chosen = -2;  // −1 = rest
   double chosen_score = 0;
-  const auto consider = [&](int which, double iou, double cost) {
+  const auto consider = [&](int which, double iou, double cost, double image) {
     const bool eligible = o.choice == RefineOptions::Choice::kSilhouette || iou >= best_iou - o.silhouette_margin;
-    const double score = o.choice == RefineOptions::Choice::kSilhouette ? -iou : cost;
+    const double score = o.choice == RefineOptions::Choice::kSilhouette ? -iou
+                         : o.choice == RefineOptions::Choice::kImage    ? image
+                                                                        : cost;
     if (eligible && (chosen == -2 || score < chosen_score)) chosen = which, chosen_score = score;
   };
   for (size_t c = 0; c < candidates.size(); ++c)
-    consider(static_cast<int>(c), result.rounds[c].silhouette_iou, result.rounds[c].evidence_cost);
-  if (o.rest_candidate) consider(-1, rest_iou, rest_cost);
+    consider(static_cast<int>(c), result.rounds[c].silhouette_iou, result.rounds[c].evidence_cost,
+             result.rounds[c].image_distance);
+  if (o.rest_candidate) consider(-1, rest_iou, rest_cost, rest_image);
   result.chosen_round = chosen;
   if (chosen == -1) {
     // The correspondences reported are the last round's, over which the rest pose was judged.

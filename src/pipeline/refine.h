@@ -27,10 +27,11 @@ struct RefineOptions {
   // Each round solves over its own matches and those of every earlier round (a match is a fact
   // about the target — this surface point shows at that pixel — whichever render found it).
   bool accumulate = true;
-  // How the kept round is chosen: by the silhouette overlap of its render with the targets, or
-  // by the evidence of every round's matches together (truncated squared reprojection error over
-  // their union, at `evidence_scale_px`).
-  enum class Choice { kSilhouette, kEvidence };
+  // How the kept round is chosen: by the silhouette overlap of its render with the targets, by
+  // the evidence of every round's matches together (truncated squared reprojection error over
+  // their union, at `evidence_scale_px`), or by how like the targets its render looks
+  // (image_distance in job.h).
+  enum class Choice { kSilhouette, kEvidence, kImage };
   Choice choice = Choice::kEvidence;
   double evidence_scale_px = 3.0;
   // Under kEvidence only the poses whose silhouette overlap is within this of the best one
@@ -52,6 +53,7 @@ struct RefineRound {
   double max_joint_change_percent = 0; // the largest joint move of this round (% of the bbox diagonal)
   double reprojection_px = 0;          // mean over the round's own correspondences, after its solve
   double evidence_cost = 0;            // Choice::kEvidence's score of the round's pose (lower is better)
+  double image_distance = 0;           // Choice::kImage's score of the round's render (lower is better)
   double seconds = 0;
   std::string note;                    // why this round ended the refinement or its annealing, if it did
 };

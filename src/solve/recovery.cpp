@@ -5,6 +5,9 @@
 #include <limits>
 #include <random>
 
+#include <Eigen/Cholesky>
+#include <Eigen/Geometry>
+
 #include "asset/pose.h"
 #include "core/error.h"
 
@@ -132,6 +135,73 @@ asset::Pose representable_pose(const asset::Asset& asset, const asset::Pose& pos
     out.local[joint.node].scale = asset.tree.nodes[joint.node].rest.scale;
   }
   return out;
+}
+
+asset::Pose nearest_representable_pose(const asset::Asset& asset, const asset::Pose& pose) {
+  const asset::Pose start = representable_pose(asset, pose);
+  const std::vector<Eigen::Vector3f> goal = asset::joint_positions(asset, pose);
+  const auto& joints = asset.skeleton.joints;
+  // Parameters: a rotation increment per joint (axis-angle, applied after its start rotation) and a
+  // translation increment per root joint. Levenberg–Marquardt on the joint positions
+  // with a forward-difference Jacobian: a few hundred parameters and residuals at most, each
+  // evaluation one forward-kinematics pass.
+  std::vector<int> roots;
+  for (size_t j = 0; j < joints.size(); ++j)
+    if (joints[j].parent < 0) roots.push_back(static_cast<int>(j));
+  const int n_params = 3 * static_cast<int>(joints.size() + roots.size());
+  const auto apply = [&](const Eigen::VectorXd& x) {
+    asset::Pose p = start;
+    for (size_t j = 0; j < joints.size(); ++j) {
+      const Eigen::Vector3d w = x.segment<3>(3 * static_cast<Eigen::Index>(j));
+      if (w.norm() > 0)
+        p.local[joints[j].node].rotation =
+            (p.local[joints[j].node].rotation * Eigen::Quaternionf(Eigen::AngleAxisf(
+                 static_cast<float>(w.norm()), (w / w.norm()).cast<float>()))).normalized();
+    }
+    for (size_t r = 0; r < roots.size(); ++r)
+      p.local[joints[roots[r]].node].translation +=
+          x.segment<3>(3 * static_cast<Eigen::Index>(joints.size() + r)).cast<float>();
+    return p;
+  };
+  const auto residuals = [&](const Eigen::VectorXd& x) {
+    const std::vector<Eigen::Vector3f> at = asset::joint_positions(asset, apply(x));
+    std::vector<double> out;
+    for (size_t j = 0; j < at.size(); ++j)
+      for (int k = 0; k < 3; ++k) out.push_back(static_cast<double>(at[j][k]) - goal[j][k]);
+    return Eigen::Map<Eigen::VectorXd>(out.data(), static_cast<Eigen::Index>(out.size())).eval();
+  };
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(n_params);
+  Eigen::VectorXd r = residuals(x);
+  if (r.size() == 0) return start;
+  double cost = r.squaredNorm(), lambda = 1e-3;
+  const double step = 1e-4;
+  for (int iteration = 0; iteration < 100 && cost > 0; ++iteration) {
+    Eigen::MatrixXd jac(r.size(), n_params);
+    for (int i = 0; i < n_params; ++i) {
+      Eigen::VectorXd xi = x;
+      xi[i] += step;
+      jac.col(i) = (residuals(xi) - r) / step;
+    }
+    const Eigen::MatrixXd jtj = jac.transpose() * jac;
+    const Eigen::VectorXd jtr = jac.transpose() * r;
+    bool improved = false;
+    for (int attempt = 0; attempt < 10 && !improved; ++attempt) {
+      Eigen::MatrixXd damped = jtj;
+      damped.diagonal().array() += lambda * (1.0 + jtj.diagonal().array());
+      const Eigen::VectorXd dx = damped.ldlt().solve(-jtr);
+      const Eigen::VectorXd r_new = residuals(x + dx);
+      if (r_new.squaredNorm() < cost) {
+        improved = true;
+        const double gain = cost - r_new.squaredNorm();
+        x += dx, r = r_new, cost = r.squaredNorm(), lambda = std::max(1e-7, lambda / 3);
+        if (gain < 1e-12 * (1.0 + cost)) iteration = 100;  // converged
+      } else {
+        lambda *= 4;
+      }
+    }
+    if (!improved) break;
+  }
+  return apply(x);
 }
 
 PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth,

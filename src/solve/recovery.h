@@ -63,6 +63,13 @@ struct PoseError {
 // a target that rotation-only posing can actually reach. Other nodes keep `pose`'s transform.
 asset::Pose representable_pose(const asset::Asset& asset, const asset::Pose& pose);
 
+// The representable pose whose skin joints lie nearest `pose`'s (least squares over their
+// positions, from representable_pose(pose)). Where a clip moves bones by translation,
+// dropping the translations (representable_pose) leaves those limbs near rest although the images
+// show them moved; this is the closest a rotation-and-root-translation solve can come to the
+// frame, so an image-driven solve is measured against it (its distance to `pose` is the floor).
+asset::Pose nearest_representable_pose(const asset::Asset& asset, const asset::Pose& pose);
+
 // Joints counted: those that carry skinning weight on some vertex (IK targets, pole targets and
 // other helpers are left out: no image can show where they are).
 PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth,

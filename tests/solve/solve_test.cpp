@@ -224,6 +224,31 @@ TEST(SolveRecovery, RepresentablePoseKeepsRotationsAndRootTranslationOnly) {
   EXPECT_LT(rec.error.mpjpe_pct, 0.1);
 }
 
+// The Frog's clips move its bones by translation (17–48 % of the diagonal): dropping them leaves
+// the limbs near rest, while the nearest representable pose turns the joints to follow them.
+TEST(SolveRecovery, NearestRepresentablePoseFollowsTranslatedBonesWithRotations) {
+  const asset::Asset frog = asset::load_asset_file(test::shared_path("assets/quaternius/Frog.glb"));
+  for (const char* name : {"FrogArmature|Frog_Jump", "FrogArmature|Frog_Attack"}) {
+    SCOPED_TRACE(name);
+    const asset::Pose raw = clip_pose(frog, name, 0.5f);
+    const asset::Pose dropped = representable_pose(frog, raw), nearest = nearest_representable_pose(frog, raw);
+    // Representable: every non-root joint keeps its rest translation and scale.
+    for (const auto& joint : frog.skeleton.joints) {
+      if (joint.parent < 0) continue;
+      EXPECT_TRUE(nearest.local[joint.node].translation.isApprox(frog.tree.nodes[joint.node].rest.translation));
+      EXPECT_TRUE(nearest.local[joint.node].scale.isApprox(frog.tree.nodes[joint.node].rest.scale));
+    }
+    const double dropped_error = pose_error(frog, dropped, raw).mpjpe_pct;
+    const double nearest_error = pose_error(frog, nearest, raw).mpjpe_pct;
+    EXPECT_GT(dropped_error, 5.0);
+    EXPECT_LT(nearest_error, 0.5 * dropped_error);
+    std::printf("%s: representable_pose %.2f %%, nearest %.2f %% from the raw frame\n", name, dropped_error, nearest_error);
+  }
+  // A pose that is already representable is its own nearest one.
+  const asset::Pose already = representable_pose(frog, clip_pose(frog, "FrogArmature|Frog_Jump", 0.3f));
+  EXPECT_LT(pose_error(frog, nearest_representable_pose(frog, already), already).mpjpe_pct, 1e-3);
+}
+
 // Quaternius rigs hang each hoof off its own IK root: a root that 2–3 correspondences see, each
 // in one view, can slide along the viewing rays. The benchmark found this frame (Horse walk,
 // 20 % outliers) sending a hoof four diagonals away without the translation prior.
