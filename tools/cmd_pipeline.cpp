@@ -23,7 +23,8 @@
 #include "diffusion/model.h"
 #include "core/threads.h"
 #include "diffusion/torch_threads.h"
-#include "pipeline/articulate.h"
+#include "pipeline/target_mode.h"
+#include "pipeline/evaluation.h"
 #include "pipeline/text_mode.h"
 
 namespace a3d::tools {

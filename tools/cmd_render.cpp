@@ -14,7 +14,8 @@
 #include "asset/pose.h"
 #include "commands.h"
 #include "core/error.h"
-#include "pipeline/articulate.h"
+#include "pipeline/evaluation.h"
+#include "pipeline/tail.h"
 #include "render/renderer.h"
 #include "render/visualize.h"
 

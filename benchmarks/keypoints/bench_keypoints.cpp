@@ -23,7 +23,8 @@
 #include "keypoints/features_torch.h"
 #include "keypoints/superanimal.h"
 #include "keypoints/texture_twins.h"
-#include "pipeline/articulate.h"
+#include "pipeline/evaluation.h"
+#include "pipeline/tail.h"
 #include "pipeline/text_mode.h"
 #include "render_pairs.h"
 #include "support/test_support.h"
@@ -311,7 +312,7 @@ BENCHMARK(BM_GuidedTuning)
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1);
 
-// Pose-guided re-matching, wired as the pipeline wires it (pipeline/articulate.h): the default
+// Pose-guided re-matching, wired as the pipeline wires it (pipeline/tail.h): the default
 // matcher, the annealed robust solve, the solved pose's prediction of every source pixel, the
 // re-matching of every view against it, and the second solve. Label: per view
 // "matches:inlier ratio" before → after. Counters: views on target before and after, the radius,

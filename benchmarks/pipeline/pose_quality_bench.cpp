@@ -43,7 +43,8 @@
 #include "asset/sample.h"
 #include "core/clock.h"
 #include "core/error.h"
-#include "pipeline/articulate.h"
+#include "pipeline/target_mode.h"
+#include "pipeline/evaluation.h"
 #include "solve/recovery.h"
 
 using namespace a3d;

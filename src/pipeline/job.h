@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "core/error.h"
-#include "pipeline/articulate.h"
+#include "pipeline/tail.h"
 
 namespace a3d::pipeline::detail {
 
@@ -77,7 +77,7 @@ solve::SolveInput solve_input(const asset::Asset& asset, const render::Framing& 
                               const std::vector<render::Camera>& cameras,
                               const std::vector<keypoints::ViewCorrespondences>& views);
 
-// The annealed robust solve (articulate.cpp): one solve per scale, each from the previous pose,
+// The annealed robust solve (tail.cpp): one solve per scale, each from the previous pose,
 // dropping the pairs further off than three scales. `progress` gets the fraction of all rounds.
 // When a round would keep fewer than kMinAnnealedPairs pairs the annealing ends with the previous
 // round's pose and `annealing_note` (if given) says so; otherwise it is left empty.

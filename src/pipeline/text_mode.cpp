@@ -32,7 +32,6 @@ struct PreparedSource {
   diffusion::InversionResult inversion;
   diffusion::DepthChoice noise_rule;  // DepthMode::kNoiseDifference
   int64_t inversion_unet_calls = 0, inversion_unet_images = 0;
-  size_t bytes = 0;
 };
 
 namespace {
@@ -326,8 +325,7 @@ std::shared_ptr<const PreparedSource> prepare_source(render::Renderer& renderer,
     if (t.rsactrl.depth_mode == diffusion::DepthMode::kNoiseDifference)
       s->noise_rule = diffusion::choose_depth(s->inversion.noise_difference_rms, t.rsactrl.depth_rule);
   }
-  s->bytes = count_bytes(*s);
-  if (cache) cache->insert(key, s);
+  if (cache) cache->insert(key, s, count_bytes(*s));
   return s;
 }
 
@@ -466,59 +464,6 @@ std::string default_source_prompt(const asset::Asset& asset) {
   for (const auto& w : words) noun += (noun.empty() ? "" : " ") + w;
   const bool vowel = std::string("aeiou").find(noun[0]) != std::string::npos;
   return (vowel ? "an " : "a ") + noun;
-}
-
-ArticulationCache::ArticulationCache(ArticulationCacheLimits limits) : limits_(limits) {}
-
-std::shared_ptr<const PreparedSource> ArticulationCache::find(const std::string& key) {
-  std::lock_guard lock(mutex_);
-  auto it = index_.find(key);
-  if (it == index_.end()) {
-    ++stats_.misses;
-    return nullptr;
-  }
-  ++stats_.hits;
-  lru_.splice(lru_.begin(), lru_, it->second);
-  return it->second->second;
-}
-
-void ArticulationCache::insert(const std::string& key, std::shared_ptr<const PreparedSource> entry) {
-  if (!entry) return;
-  std::lock_guard lock(mutex_);
-  if (auto it = index_.find(key); it != index_.end()) {
-    stats_.bytes -= it->second->second->bytes;
-    lru_.erase(it->second);
-    index_.erase(it);
-  }
-  if (entry->bytes > limits_.max_bytes || limits_.max_entries == 0) return;
-  stats_.bytes += entry->bytes;
-  lru_.emplace_front(key, std::move(entry));
-  index_[key] = lru_.begin();
-  evict_locked();
-  stats_.entries = lru_.size();
-}
-
-void ArticulationCache::evict_locked() {
-  while (!lru_.empty() && (lru_.size() > limits_.max_entries || stats_.bytes > limits_.max_bytes)) {
-    stats_.bytes -= lru_.back().second->bytes;
-    index_.erase(lru_.back().first);
-    lru_.pop_back();
-    ++stats_.evictions;
-  }
-  stats_.entries = lru_.size();
-}
-
-void ArticulationCache::clear() {
-  std::lock_guard lock(mutex_);
-  lru_.clear();
-  index_.clear();
-  stats_.entries = 0;
-  stats_.bytes = 0;
-}
-
-ArticulationCacheStats ArticulationCache::stats() const {
-  std::lock_guard lock(mutex_);
-  return stats_;
 }
 
 TextArticulateResult articulate_prompt(render::Renderer& renderer, const diffusion::MvDreamModel& model,

@@ -6,20 +6,20 @@
 //
 // Everything before the articulation depends only on the asset, the views, the image size, the
 // source and negative prompts and the inversion options, so it is prepared once per asset and
-// kept in an ArticulationCache: N prompts on one asset cost one inversion plus N articulations.
+// kept in an ArticulationCache (articulation_cache.h): N prompts on one asset cost one inversion
+// plus N articulations.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
-#include <list>
 #include <map>
 #include <memory>
-#include <mutex>
 #include <string>
 #include <vector>
 
 #include "diffusion/rsactrl.h"
-#include "pipeline/articulate.h"
+#include "pipeline/articulation_cache.h"
+#include "pipeline/tail.h"
 
 namespace a3d::diffusion {
 class MvDreamModel;
@@ -48,45 +48,6 @@ std::string default_source_prompt(const asset::Asset& asset);
 // stride-1 decoder layers (small configs); input at the model's image size, a grid of a quarter
 // of it, the empty prompt as context. The model must outlive the extractor.
 std::shared_ptr<const keypoints::FeatureExtractor> resident_feature_extractor(const diffusion::MvDreamModel& model);
-
-struct ArticulationCacheLimits {
-  size_t max_entries = 4;
-  size_t max_bytes = size_t{2} << 30;  // tensors and images held, as counted by the entries
-};
-
-struct ArticulationCacheStats {
-  int64_t hits = 0, misses = 0, evictions = 0;
-  size_t entries = 0, bytes = 0;
-};
-
-// The source side of one asset under one set of options (renders, VAE latents, inversion
-// trajectory, source keypoint views); defined in text_mode.cpp.
-struct PreparedSource;
-
-// Bounded LRU of prepared sources, shared by jobs (thread-safe). Two jobs that miss the same key at
-// once both prepare it; the second insert replaces the first (same content), so the cost is time,
-// never a wrong result.
-class ArticulationCache {
- public:
-  explicit ArticulationCache(ArticulationCacheLimits limits = {});
-
-  // Counts a hit or a miss.
-  std::shared_ptr<const PreparedSource> find(const std::string& key);
-  // Evicts least recently used entries until both limits hold; an entry larger than max_bytes on
-  // its own is not kept.
-  void insert(const std::string& key, std::shared_ptr<const PreparedSource> entry);
-  void clear();
-  ArticulationCacheStats stats() const;
-
- private:
-  using Entry = std::pair<std::string, std::shared_ptr<const PreparedSource>>;
-  void evict_locked();
-  ArticulationCacheLimits limits_;
-  mutable std::mutex mutex_;
-  std::list<Entry> lru_;  // most recent first
-  std::map<std::string, std::list<Entry>::iterator> index_;
-  ArticulationCacheStats stats_;
-};
 
 // What the text mode adds to the job's metrics.
 struct TextModeMetrics {

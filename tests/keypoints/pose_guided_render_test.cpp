@@ -1,5 +1,5 @@
 // Pose-guided re-matching on a real render → animation-frame pair, wired as the pipeline wires it
-// (pipeline/articulate.h): match, solve robustly over all views, predict every source pixel with
+// (pipeline/tail.h): match, solve robustly over all views, predict every source pixel with
 // the solved pose, re-match each view against the prediction. No truth enters the stage; the
 // truth only scores the result.
 #include <gtest/gtest.h>
@@ -9,7 +9,7 @@
 
 #include "asset/gltf_io.h"
 #include "keypoints/classical.h"
-#include "pipeline/articulate.h"
+#include "pipeline/tail.h"
 #include "render_pairs.h"
 #include "support/test_support.h"
 

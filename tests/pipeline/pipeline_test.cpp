@@ -11,7 +11,8 @@
 #include "asset/sample.h"
 #include "core/error.h"
 #include "job_progress.h"
-#include "pipeline/articulate.h"
+#include "pipeline/target_mode.h"
+#include "pipeline/evaluation.h"
 #include "pipeline/job.h"
 #include "support/expect_error.h"
 

@@ -14,6 +14,7 @@
 #include "core/error.h"
 #include "diffusion/model.h"
 #include "job_progress.h"
+#include "pipeline/evaluation.h"
 #include "pipeline/text_mode.h"
 #include "support/test_support.h"
 #include "support/expect_error.h"

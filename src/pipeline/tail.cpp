@@ -1,4 +1,4 @@
-#include "pipeline/articulate.h"
+#include "pipeline/tail.h"
 
 #include <algorithm>
 #include <chrono>
@@ -101,43 +101,6 @@ render::Camera rotated_camera(render::Camera camera, const Eigen::Quaternionf& r
 }
 
 }  // namespace
-
-JobPlan::JobPlan(const ProgressFn& fn) : fn_(fn), start_(std::chrono::steady_clock::now()) {}
-
-size_t JobPlan::add(std::string stage, double weight) {
-  entries_.push_back({std::move(stage), std::max(0.0, weight)});
-  starts_.clear();
-  return entries_.size() - 1;
-}
-
-void JobPlan::rebuild() const {
-  if (starts_.size() == entries_.size()) return;
-  starts_.clear();
-  total_ = 0;
-  for (const auto& e : entries_) {
-    starts_.push_back(total_);
-    total_ += e.weight;
-  }
-}
-
-double JobPlan::fraction(size_t index, double stage_fraction) const {
-  rebuild();
-  if (total_ <= 0 || index >= entries_.size()) return 0;
-  const double f = (starts_[index] + entries_[index].weight * std::clamp(stage_fraction, 0.0, 1.0)) / total_;
-  return std::min(1.0, f);
-}
-
-void JobPlan::report(size_t index, double stage_fraction, std::string message, ProgressEvent event) const {
-  if (!fn_) return;
-  const double fraction = this->fraction(index, stage_fraction);
-  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-  event.stage = entries_.at(index).stage;
-  event.message = std::move(message);
-  event.metrics["job_fraction"] = fraction;
-  event.metrics["job_elapsed_s"] = elapsed;
-  event.metrics["job_eta_s"] = fraction > 0 ? elapsed * (1.0 - fraction) / fraction : -1.0;
-  fn_(event);
-}
 
 TailStages add_tail(JobPlan& plan, double weight) {
   // Rough shares, not fitted: the refinement rounds dominate, then the first matching (the demo's
@@ -289,17 +252,6 @@ render::Framing job_framing(const asset::Asset& asset) {
       asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))));
 }
 
-std::vector<keypoints::TargetView> render_clip_targets(render::Renderer& renderer,
-                                                       const asset::Asset& asset,
-                                                       const std::string& clip_name, float time,
-                                                       const ArticulateOptions& options) {
-  const asset::Pose pose = clip_pose(asset, clip_name, time);
-  const auto renders = renderer.render(asset, pose, job_framing(asset), job_cameras(options), options.render);
-  std::vector<keypoints::TargetView> targets;
-  for (const auto& r : renders) targets.push_back({r.color, r.mask});
-  return targets;
-}
-
 solve::SolveResult solve_correspondences(const asset::Asset& asset, const render::Framing& framing,
                                          const std::vector<render::Camera>& cameras,
                                          const std::vector<keypoints::ViewCorrespondences>& views,
@@ -418,39 +370,6 @@ std::vector<keypoints::ViewCorrespondences> rematch_views(const std::vector<keyp
     if (counts) counts->push_back(c);
   }
   return out;
-}
-
-ArticulateResult articulate_to_targets(render::Renderer& renderer, const asset::Asset& asset,
-                                       const std::vector<keypoints::TargetView>& targets,
-                                       const ArticulateOptions& options,
-                                       const keypoints::KeypointModels& models,
-                                       const CancellationToken& cancel, const ProgressFn& progress) {
-  validate_job(asset, options);
-  if (targets.size() != static_cast<size_t>(options.views))
-    invalid_argument("{} target images given for {} views", targets.size(), options.views);
-  // Shares of the target-image job, measured on the sample (render is cheap, the solve dominates).
-  JobPlan plan(progress);
-  const size_t render_stage = plan.add("render", 0.05);
-  const TailStages tail = add_tail(plan, 0.95);
-  ArticulateResult result;
-  result.cameras = job_cameras(options);
-  result.framing = job_framing(asset);
-  const asset::Pose rest = asset::rest_pose(asset.tree);
-
-  try {
-    plan.report(render_stage, 0, fmt::format("rendering {} views of '{}'", options.views, asset.name));
-    result.source_renders = run_stage("render", result.timings, [&] {
-      return renderer.render(asset, rest, result.framing, result.cameras, options.render);
-    });
-    cancel.throw_if_cancelled("articulate");
-    const auto sources = keypoints::source_views(result.source_renders, result.cameras);
-    pose_to_targets(renderer, asset, sources, keypoints::source_geometry(asset, rest, result.framing), targets, options,
-                    models, cancel, plan, tail, result);
-  } catch (const Error& e) {
-    spdlog::warn("articulate: job failed: {}", e.what());
-    throw JobFailure(e, std::make_shared<ArticulateResult>(std::move(result)));
-  }
-  return result;
 }
 
 }  // namespace a3d::pipeline
