@@ -30,3 +30,21 @@ if(A3D_GRPC_PYTHON_PLUGIN)
     COMMENT "protoc: Python stubs")
   add_custom_target(a3d_python_stubs ALL DEPENDS ${A3D_PYTHON_STUBS})
 endif()
+
+# The Blender add-on as an installable zip (scripts/package-blender-addon), with the Python client
+# and the stubs above inside it.
+if(A3D_GRPC_PYTHON_PLUGIN)
+  set(A3D_BLENDER_ADDON_ZIP ${CMAKE_BINARY_DIR}/articulate3d_blender.zip CACHE INTERNAL "")
+  file(GLOB A3D_BLENDER_ADDON_SOURCES CONFIGURE_DEPENDS
+    ${CMAKE_CURRENT_SOURCE_DIR}/blender/articulate3d_blender/*.py
+    ${CMAKE_CURRENT_SOURCE_DIR}/python/articulate3d_client/*.py)
+  add_custom_command(
+    OUTPUT ${A3D_BLENDER_ADDON_ZIP}
+    COMMAND ${CMAKE_COMMAND} -E env A3D_BUILD_DIR=${CMAKE_BINARY_DIR}
+            ${PROJECT_SOURCE_DIR}/scripts/package-blender-addon ${A3D_BLENDER_ADDON_ZIP}
+    DEPENDS ${A3D_PYTHON_STUBS} ${A3D_BLENDER_ADDON_SOURCES}
+            ${CMAKE_CURRENT_SOURCE_DIR}/blender/README.md
+            ${PROJECT_SOURCE_DIR}/scripts/package-blender-addon
+    COMMENT "Blender add-on zip")
+  add_custom_target(a3d_blender_addon ALL DEPENDS ${A3D_BLENDER_ADDON_ZIP})
+endif()

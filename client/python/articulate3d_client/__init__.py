@@ -9,6 +9,6 @@ The generated stubs (articulate3d/v1/*_pb2*.py) are built by CMake into <build>/
 directory and client/python on PYTHONPATH.
 """
 
-from .client import (Client, JobFailed, JobHandle, Progress, ServerError, JobState)
+from .client import (Client, JobFailed, JobHandle, Progress, ServerError, JobState, progress_of)
 
-__all__ = ["Client", "JobFailed", "JobHandle", "Progress", "ServerError", "JobState"]
+__all__ = ["Client", "JobFailed", "JobHandle", "Progress", "ServerError", "JobState", "progress_of"]

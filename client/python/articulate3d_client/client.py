@@ -64,7 +64,8 @@ class Progress:
 ProgressCallback = Callable[[Progress], None]
 
 
-def _progress(event: pb.JobEvent) -> Progress:
+def progress_of(event: pb.JobEvent) -> Progress:
+    """The Progress of a JobEvent that has one (event.HasField("progress"))."""
     p = event.progress
     return Progress(event.job_id, p.stage, p.phase, p.step, p.total, p.elapsed_s, p.eta_s,
                     p.message, dict(p.metrics))
@@ -117,7 +118,12 @@ class JobHandle:
     def wait(self, on_progress: Optional[ProgressCallback] = None) -> pb.JobResult:
         for event in self.events():
             if on_progress and event.HasField("progress"):
-                on_progress(_progress(event))
+                on_progress(progress_of(event))
+        return self.result()
+
+    def result(self) -> pb.JobResult:
+        """The result of a job whose events() ended SUCCEEDED: the one inlined in its last event,
+        or fetched with GetResult when it was too large to inline."""
         if self.state != pb.JOB_STATE_SUCCEEDED:
             raise RuntimeError(f"job {self.job_id} ended in state {pb.JobState.Name(self.state)}")
         if self._result is None:
@@ -138,10 +144,12 @@ class Client:
     def __init__(self, address: str = "127.0.0.1:50051", token: Optional[str] = None,
                  root_certificates: Optional[bytes] = None,
                  certificate_chain: Optional[bytes] = None, private_key: Optional[bytes] = None,
-                 target_name_override: Optional[str] = None):
+                 target_name_override: Optional[str] = None, tls: bool = False):
+        """TLS is used when `tls` is set or certificates are given; without root_certificates the
+        system's roots verify the server."""
         options = [("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
                    ("grpc.max_send_message_length", MAX_MESSAGE_BYTES)]
-        if root_certificates is not None or certificate_chain is not None:
+        if tls or root_certificates is not None or certificate_chain is not None:
             if target_name_override:
                 options.append(("grpc.ssl_target_name_override", target_name_override))
             credentials = grpc.ssl_channel_credentials(root_certificates, private_key, certificate_chain)
@@ -167,8 +175,13 @@ class Client:
             raise ServerError(error) from None
 
     # -- server --------------------------------------------------------------------------------
-    def server_info(self) -> pb.ServerInfo:
-        return self._call(self._stub.GetServerInfo, pb.GetServerInfoRequest())
+    def server_info(self, timeout_s: Optional[float] = None) -> pb.ServerInfo:
+        """The server's version, stages and limits; `timeout_s` bounds the wait (UI checks)."""
+        try:
+            return self._stub.GetServerInfo(pb.GetServerInfoRequest(), metadata=self._metadata,
+                                            timeout=timeout_s)
+        except grpc.RpcError as error:
+            raise ServerError(error) from None
 
     # -- assets --------------------------------------------------------------------------------
     def upload(self, asset: Union[str, bytes, os.PathLike]) -> str:
