@@ -273,6 +273,7 @@ class AddonTestCase(unittest.TestCase):
         status = bpy.context.window_manager.articulate3d_status
         self.assertEqual(status.error, "")
         self.assertIn("keyed 1 pose", status.message)
+        self.assertGreater(status.uploaded_bytes, 0)
         # Progress reached the script in the server's order, each stage's steps in order.
         self.assertEqual(recorder.stages(), ["render", "keypoints", "solve", "refine", "save"])
         job_id = recorder.seen[0].job_id
@@ -354,6 +355,68 @@ class ClipMode(AddonTestCase):
         self.assert_keys_match(armature, [posed], 1, settings.frame_step)
 
 
+def write_png(path, view):
+    """A RenderedView's RGBA8 colour (row 0 on top) as a PNG, through Blender's image writer."""
+    color = view.color
+    rgba = numpy.frombuffer(color.data, dtype=numpy.uint8).reshape(color.height, color.width, 4)
+    image = bpy.data.images.new(os.path.basename(path), color.width, color.height, alpha=True)
+    image.pixels = (rgba[::-1].astype(numpy.float32) / 255.0).ravel()
+    image.filepath_raw = path
+    image.file_format = 'PNG'
+    image.save()
+    bpy.data.images.remove(image)
+
+
+class ImageMode(AddonTestCase):
+    def test_target_views_from_a_folder(self):
+        """The targets are the server's own renders of the rig at rest, saved as PNG files: the
+        mechanics of the mode (files → request → keys), not a pose worth looking at."""
+        folder = tempfile.mkdtemp(prefix="a3d-targets-")
+        try:
+            request = pb.RenderRequest(views=pb.ViewSet(views=4, size=128))
+            with open(shared(FOX), "rb") as f:
+                request.asset.data = f.read()
+            with Client(self.server.address) as client:
+                views = client.submit(request).wait().render.views
+            for view in views:
+                write_png(os.path.join(folder, f"view_{view.index}.png"), view)
+            armature = load_rig(FOX)
+            settings = bpy.context.scene.articulate3d
+            settings.mode = 'IMAGES'
+            settings.images_dir = folder
+            settings.views = settings.size = 0  # taken from the files
+            settings.keypoint_method = 'classical'
+            status = bpy.context.window_manager.articulate3d_status
+            with Recorder() as recorder:
+                self.assertEqual(bpy.ops.articulate3d.articulate(), {'FINISHED'})
+            self.assertGreater(status.uploaded_bytes, 0)
+            self.assertEqual(recorder.stages(), ["render", "keypoints", "solve", "refine", "save"])
+            result = self.result_of(recorder.seen[0].job_id)
+            self.assertEqual(len(result.target_views), 4)
+            self.assert_keys_match(armature, [result.posed_glb], bpy.context.scene.frame_current,
+                                   settings.frame_step)
+            # With "also import", the server's GLB comes in beside the rig, on its +X side.
+            settings.import_result = True
+            before = set(bpy.data.objects)
+            self.assertEqual(bpy.ops.articulate3d.articulate(), {'FINISHED'})
+            # The same rig again: the server has its GLB, so nothing is uploaded a second time.
+            self.assertEqual(status.uploaded_bytes, 0)
+            added = [o for o in bpy.data.objects if o not in before]
+            imported = [o for o in added if o.type == 'ARMATURE']
+            self.assertEqual(len(imported), 1)
+            self.assertGreater(imported[0].matrix_world.translation.x,
+                               armature.matrix_world.translation.x + 0.5 * armature.dimensions.x)
+            settings.import_result = False
+            # A folder without PNG files is the UI's error.
+            for name in os.listdir(folder):
+                os.unlink(os.path.join(folder, name))
+            with self.assertRaises(RuntimeError) as caught:
+                bpy.ops.articulate3d.articulate()
+            self.assertIn("has no PNG file", str(caught.exception))
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
 class Preview(unittest.TestCase):
     """A Progress.preview (RGB8, row 0 on top) becomes the panel's icon, rows flipped to
     Blender's bottom-up order. (Generate sends previews; Articulate does not yet.)"""
@@ -406,7 +469,8 @@ class Errors(AddonTestCase):
     def test_asset_too_large(self):
         load_rig(FOX)
         self.clip_settings()
-        self.assert_ui_error(bpy.ops.articulate3d.articulate, "over the limit of 4096 bytes")
+        self.assert_ui_error(bpy.ops.articulate3d.articulate, "the server refused the rig's GLB")
+        self.assertIn("over the limit of 4096 bytes", bpy.context.window_manager.articulate3d_status.error)
 
     def test_no_armature_selected(self):
         armature = load_rig(FOX)
@@ -444,8 +508,9 @@ class TextMode(AddonTestCase):
     def test_two_prompts_give_two_keyframes(self):
         self.assertEqual(bpy.ops.articulate3d.check_server(), {'FINISHED'})
         server = bpy.context.window_manager.articulate3d_status.server
-        self.assertIn("articulate: serving", server)
-        self.assertIn(": f32", server)
+        serving = next(line for line in server.splitlines() if line.startswith("serving: "))
+        self.assertIn("articulate", serving.split(": ")[1].split(", "))
+        self.assertIn("model mvdream: f32", server)
 
         armature = load_rig(FOX)
         settings = bpy.context.scene.articulate3d

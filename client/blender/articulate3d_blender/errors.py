@@ -35,6 +35,9 @@ def describe(error: BaseException, address: str = "") -> str:
     if code == codes.CANCELLED:
         return f"the job was cancelled ({details})"
     words = code.name.replace("_", " ").lower()
+    upload = getattr(error, "during_upload", None)
+    if upload is not None:
+        return f"the server refused the rig's GLB ({upload / 1024:.0f} KiB, {words}): {details}"
     return f"the server refused the job ({words}): {details}"
 
 

@@ -131,7 +131,7 @@ def _label(settings) -> str:
 def _reset_status(status) -> None:
     status.running = True
     status.stage = status.phase = status.message = status.error = ""
-    status.step = status.total = 0
+    status.step = status.total = status.uploaded_bytes = 0
     status.eta_s = -1.0
     status.fraction = 0.0
     status.preview = ""
@@ -233,6 +233,7 @@ def pump(context, timeout_s: float = 0.0) -> bool:
             status.message = f"uploading the rig ({update.value / 1024:.0f} KiB)"
         elif update.kind == "uploaded":
             status.message = "uploaded"
+            status.uploaded_bytes = update.value
         elif update.kind == "event":
             event = update.value
             if settings.job_id == event.job_id:

@@ -151,14 +151,16 @@ class ARTICULATE3D_OT_check_server(bpy.types.Operator):
         except Exception as error:
             return _fail(self, context, error)
         lines = [f"articulate3d-server {info.version} ({info.api_version})"]
+        serving = [stage.name for stage in info.stages if stage.serving]
+        lines.append("serving: " + (", ".join(serving) or "nothing"))
         for stage in info.stages:
-            lines.append(f"{stage.name}: {'serving' if stage.serving else 'not serving'}"
-                         + (f" - {stage.detail}" if stage.detail else ""))
+            if not stage.serving and stage.name != "diagnostic":  # diagnostics are for operators
+                lines.append(f"{stage.name} not serving: {stage.detail}")
         for model in info.models:
             lines.append(f"model {model.name}: {model.precision or '-'}"
                          + ("" if model.loaded else f" (not loaded: {model.detail})"))
         if not info.models:
-            lines.append("no model configured (text mode off)")
+            lines.append("no model: text mode is off")
         status.server = "\n".join(lines)
         self.report({'INFO'}, lines[0])
         return {'FINISHED'}

@@ -20,7 +20,7 @@ def _lines(layout, text: str, alert: bool = False) -> None:
     column = layout.column(align=True)
     column.alert = alert
     for line in text.splitlines():
-        for part in textwrap.wrap(line, 56) or [""]:
+        for part in textwrap.wrap(line, 38) or [""]:
             column.label(text=part)
 
 
@@ -37,6 +37,40 @@ class ARTICULATE3D_PT_panel(bpy.types.Panel):
         settings = context.scene.articulate3d
         status = context.window_manager.articulate3d_status
         job = jobs.active()
+
+        if job is not None:
+            box = layout.box()
+            box.label(text=f"Job {job.session.job_id}", icon='TIME')
+            if job.label:
+                _lines(box, job.label)
+            stage = status.stage or "waiting"
+            if status.phase and status.phase != status.stage:
+                stage += f" · {status.phase}"
+            if status.total:
+                stage += f"  {status.step}/{status.total}"
+            box.label(text=stage, icon='SORTTIME')
+            box.prop(status, "fraction", text="Progress", slider=True)
+            if status.eta_s >= 0:
+                box.label(text=f"about {status.eta_s:.0f} s left")
+            if status.message:
+                _lines(box, status.message)
+            icon = jobs.preview_icon()
+            if icon:
+                box.template_icon(icon_value=icon, scale=6.0)
+            box.operator("articulate3d.cancel", icon='CANCEL')
+        elif settings.job_id:
+            box = layout.box()
+            box.label(text=f"Job {settings.job_id} did not finish here", icon='ERROR')
+            if settings.job_label:
+                box.label(text=settings.job_label)
+            row = box.row()
+            row.operator("articulate3d.reattach", icon='LINKED')
+            row.operator("articulate3d.forget")
+        elif status.message:
+            _lines(layout.box(), status.message)
+
+        if status.error:
+            _lines(layout.box(), status.error, alert=True)
 
         box = layout.box()
         box.label(text="Server", icon='WORLD')
@@ -84,36 +118,6 @@ class ARTICULATE3D_PT_panel(bpy.types.Panel):
         row.scale_y = 1.4
         row.enabled = job is None
         row.operator("articulate3d.articulate", icon='PLAY')
-
-        if job is not None:
-            box = layout.box()
-            box.label(text=f"Job {job.session.job_id}", icon='TIME')
-            stage = status.stage or "waiting"
-            if status.total:
-                stage += f" {status.phase} {status.step}/{status.total}".rstrip()
-            box.label(text=stage)
-            box.prop(status, "fraction", text="Progress", slider=True)
-            if status.eta_s >= 0:
-                box.label(text=f"about {status.eta_s:.0f} s left")
-            if status.message:
-                box.label(text=status.message)
-            icon = jobs.preview_icon()
-            if icon:
-                box.template_icon(icon_value=icon, scale=6.0)
-            box.operator("articulate3d.cancel", icon='CANCEL')
-        elif settings.job_id:
-            box = layout.box()
-            box.label(text=f"Job {settings.job_id} did not finish here", icon='ERROR')
-            if settings.job_label:
-                box.label(text=settings.job_label)
-            row = box.row()
-            row.operator("articulate3d.reattach", icon='LINKED')
-            row.operator("articulate3d.forget")
-        elif status.message:
-            layout.label(text=status.message, icon='INFO')
-
-        if status.error:
-            _lines(layout.box(), status.error, alert=True)
 
         armature = context.active_object
         if armature is not None and armature.type == 'ARMATURE' and armature.animation_data:

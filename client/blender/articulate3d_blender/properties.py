@@ -95,6 +95,7 @@ class Status(bpy.types.PropertyGroup):
     fraction: FloatProperty(default=0.0, min=0.0, max=1.0, subtype='FACTOR')
     message: StringProperty(default="")
     error: StringProperty(default="")
+    uploaded_bytes: IntProperty(default=0)  # what the job had to upload (0: the server had the rig)
     server: StringProperty(default="")  # what the last server check found, one line per item
     preview: StringProperty(default="")  # key of the preview icon in the add-on's collection
 

@@ -85,7 +85,11 @@ class JobSession:
                 if not _is_unknown_asset(error):
                     raise
             self._updates.put(Update("uploading", len(glb)))
-            client.upload(glb)
+            try:
+                client.upload(glb)
+            except client_module.ServerError as error:
+                error.during_upload = len(glb)  # errors.describe says it was the rig's upload
+                raise
             self._updates.put(Update("uploaded", len(glb)))
             self._follow(client.submit(request))
 
