@@ -110,8 +110,12 @@ def node_matrix(node):
     return m
 
 
-def joint_positions_blender(data):
-    """Joint name → world position (Blender axes) of every skin joint of a GLB."""
+GLTF_TO_BLENDER = numpy.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def joint_worlds_blender(data):
+    """Joint name → world matrix of every skin joint of a GLB, mapped to Blender's axes (the node's
+    own axes are left as they are: only positions and changes of orientation are comparable)."""
     doc = glb_json(data)
     nodes = doc["nodes"]
     parent = {c: i for i, n in enumerate(nodes) for c in n.get("children", [])}
@@ -120,12 +124,19 @@ def joint_positions_blender(data):
         m = node_matrix(nodes[i])
         return world(parent[i]) @ m if i in parent else m
 
-    positions = {}
-    for skin in doc["skins"]:
-        for j in skin["joints"]:
-            x, y, z = world(j)[:3, 3]
-            positions[nodes[j]["name"]] = numpy.array((x, -z, y))
-    return positions
+    return {nodes[j]["name"]: GLTF_TO_BLENDER @ world(j) for skin in doc["skins"] for j in skin["joints"]}
+
+
+def joint_positions_blender(data):
+    """Joint name → world position (Blender axes) of every skin joint of a GLB."""
+    return {name: m[:3, 3] for name, m in joint_worlds_blender(data).items()}
+
+
+def rest_glb(armature):
+    """The rig as the add-on sends it (joints at rest, the same for every mode)."""
+    meshes = [o for o in bpy.data.objects if o.type == 'MESH'
+              and any(m.type == 'ARMATURE' and m.object == armature for m in o.modifiers)]
+    return addon.rig.export_glb(bpy.context, armature, meshes, with_animations=False)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -176,6 +187,19 @@ def evaluated_heads(armature, frame):
     bpy.context.scene.frame_set(frame)
     evaluated = armature.evaluated_get(bpy.context.evaluated_depsgraph_get())
     return {b.name: numpy.array(evaluated.matrix_world @ b.head) for b in evaluated.pose.bones}
+
+
+def evaluated_turns(armature, frame):
+    """Bone name → how the evaluated pose turns the bone from its rest, in world space (3×3)."""
+    bpy.context.scene.frame_set(frame)
+    evaluated = armature.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    world = numpy.array(evaluated.matrix_world)
+    turns = {}
+    for b in evaluated.pose.bones:
+        posed = world @ numpy.array(b.matrix)
+        rest = world @ numpy.array(b.bone.matrix_local)
+        turns[b.name] = (posed @ numpy.linalg.inv(rest))[:3, :3]
+    return turns
 
 
 def configure(address, token=""):
@@ -242,19 +266,29 @@ class AddonTestCase(unittest.TestCase):
         with Client(self.server.address) as client:
             return client.get_result(job_id).articulate
 
-    def assert_keys_match(self, armature, posed_glbs, first_frame, step):
-        """The action Blender evaluates puts every joint where the server's pose puts it."""
+    def assert_keys_match(self, armature, rest, posed_glbs, first_frame, step):
+        """The action Blender evaluates puts every joint where the server's pose puts it, and
+        turns it as the server's pose turns it from `rest` (the GLB that was sent), so a bone
+        whose position is right but whose axes are wrong (a leaf, or one keyed on location to
+        compensate) fails too."""
         diagonal = world_diagonal(armature)
         tolerance = 1e-4 * diagonal
+        rest_worlds = joint_worlds_blender(rest)
         for index, data in enumerate(posed_glbs):
             reference = joint_positions_blender(data)
+            posed_worlds = joint_worlds_blender(data)
+            turns = evaluated_turns(armature, first_frame + index * step)
+            worst_turn = max(numpy.abs(turns[n] - (posed_worlds[n] @ numpy.linalg.inv(rest_worlds[n]))[:3, :3]).max()
+                             for n in reference)
+            self.assertLess(worst_turn, 1e-4, f"pose {index}: a bone's rotation is off by {worst_turn:.2e}")
             heads = evaluated_heads(armature, first_frame + index * step)
             self.assertEqual(sorted(n for n in reference if n not in heads), [], "joints without a bone")
             errors = [numpy.linalg.norm(heads[n] - reference[n]) for n in reference]
             worst = max(errors)
             self.assertLess(worst, tolerance, f"pose {index}: worst joint off by {worst / diagonal:.2e} "
                                               f"of the diagonal ({diagonal:.3f})")
-            print(f"pose {index}: {len(errors)} joints, worst {worst / diagonal:.2e} of the diagonal")
+            print(f"pose {index}: {len(errors)} joints, worst {worst / diagonal:.2e} of the diagonal, "
+                  f"worst rotation entry {worst_turn:.2e}")
 
     def run_clip(self, asset, clip, time_s):
         armature = load_rig(asset)
@@ -268,6 +302,7 @@ class AddonTestCase(unittest.TestCase):
         bpy.context.scene.frame_set(1)
         previous = armature.animation_data.action if armature.animation_data else None
         rest_heads = evaluated_heads(armature, 1)
+        sent = rest_glb(armature)
         with Recorder() as recorder:
             self.assertEqual(bpy.ops.articulate3d.articulate(), {'FINISHED'})
         status = bpy.context.window_manager.articulate3d_status
@@ -288,7 +323,7 @@ class AddonTestCase(unittest.TestCase):
         self.assertGreater(len(rotation_curves), 0)
         self.assertTrue(all(len(c.keyframe_points) == 1 for c in rotation_curves))
         posed = self.result_of(job_id).posed_glb
-        self.assert_keys_match(armature, [posed], 1, settings.frame_step)
+        self.assert_keys_match(armature, sent, [posed], 1, settings.frame_step)
         # The pose is not the rest pose: the comparison above could fail.
         reference = joint_positions_blender(posed)
         moved = max(numpy.linalg.norm(reference[n] - rest_heads[n]) for n in reference if n in rest_heads)
@@ -352,7 +387,7 @@ class ClipMode(AddonTestCase):
         self.assertEqual(progress_keys(first.seen + second.seen), self.logged_progress(job.session.job_id))
         self.assertGreater(len(second.seen), 0)
         posed = self.result_of(job.session.job_id).posed_glb
-        self.assert_keys_match(armature, [posed], 1, settings.frame_step)
+        self.assert_keys_match(armature, rest_glb(armature), [posed], 1, settings.frame_step)
 
 
 def write_png(path, view):
@@ -393,8 +428,8 @@ class ImageMode(AddonTestCase):
             self.assertEqual(recorder.stages(), ["render", "keypoints", "solve", "refine", "save"])
             result = self.result_of(recorder.seen[0].job_id)
             self.assertEqual(len(result.target_views), 4)
-            self.assert_keys_match(armature, [result.posed_glb], bpy.context.scene.frame_current,
-                                   settings.frame_step)
+            self.assert_keys_match(armature, rest_glb(armature), [result.posed_glb],
+                                   bpy.context.scene.frame_current, settings.frame_step)
             # With "also import", the server's GLB comes in beside the rig, on its +X side.
             settings.import_result = True
             before = set(bpy.data.objects)
@@ -538,7 +573,7 @@ class TextMode(AddonTestCase):
                 self.assertEqual([k.co[0] for k in curve.keyframe_points], [5.0, 12.0])
         result = self.result_of(recorder.seen[0].job_id)
         self.assertEqual(len(result.more), 1)
-        self.assert_keys_match(armature, [result.posed_glb, result.more[0].posed_glb], 5, 7)
+        self.assert_keys_match(armature, rest_glb(armature), [result.posed_glb, result.more[0].posed_glb], 5, 7)
 
 
 if __name__ == "__main__":

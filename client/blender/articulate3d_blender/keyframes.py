@@ -95,10 +95,13 @@ def key_poses(armature, frames: BoneFrames, posed_glbs: Sequence[bytes], first_f
     current = {pb.name: pb.matrix_basis.copy() for pb in armature.pose.bones}
     animation.action = action
     # Locations are keyed only on bones some pose moves (skeleton roots); the others keep theirs.
+    # mathutils computes in float32: a bone "moved" when it moved by more than float32 noise
+    # on the rig's own scale.
+    extent = max((b.head_local.length + b.length for b in armature.data.bones), default=1.0)
+    tolerance = 1e-5 * max(extent, 1e-9)
     moved = set()
     for pose in poses:
         for bone_name, basis in pose.items():
-            tolerance = 1e-6 * max(armature.data.bones[bone_name].length, 1e-9)
             location = basis.to_translation()
             if location.length > tolerance or (location - current[bone_name].to_translation()).length > tolerance:
                 moved.add(bone_name)
