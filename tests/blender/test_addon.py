@@ -290,8 +290,10 @@ class AddonTestCase(unittest.TestCase):
             print(f"pose {index}: {len(errors)} joints, worst {worst / diagonal:.2e} of the diagonal, "
                   f"worst rotation entry {worst_turn:.2e}")
 
-    def run_clip(self, asset, clip, time_s):
+    def run_clip(self, asset, clip, time_s, setup=None):
         armature = load_rig(asset)
+        if setup:
+            setup(armature)
         settings = bpy.context.scene.articulate3d
         settings.mode = 'CLIP'
         settings.clip = clip
@@ -342,7 +344,12 @@ class ClipMode(AddonTestCase):
         self.run_clip(FOX, "Walk", 0.4)
 
     def test_quaternius_sheep(self):
-        self.run_clip(SHEEP, SHEEP_WALK, 0.5)
+        def inherit_less(armature):
+            # Bones that do not inherit their parent's rotation or scale: the conversion to local
+            # transforms must honour that (Blender's Bone.convert_local_to_pose does).
+            armature.data.bones["Head"].use_inherit_rotation = False
+            armature.data.bones["Tail"].inherit_scale = 'NONE'
+        self.run_clip(SHEEP, SHEEP_WALK, 0.5, inherit_less)
 
     def test_cancel_ends_the_job_cancelled(self):
         armature = load_rig(FOX)
