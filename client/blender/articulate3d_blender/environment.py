@@ -12,12 +12,13 @@ Two things are not a given inside Blender:
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import shutil
 import subprocess
 import sys
-from typing import List, Optional
+from typing import List
 
 _HERE = os.path.dirname(os.path.abspath(__file__))
 # The generated stubs and the articulate3d_client package travel inside the add-on zip.
@@ -69,7 +70,7 @@ def prepare(site_packages: str = "") -> None:
         sys.path.insert(0, VENDOR_DIR)
     tried: List[str] = []
     try:
-        import grpc  # noqa: F401
+        importlib.import_module("grpc")
         return
     except ImportError:
         pass
@@ -81,7 +82,7 @@ def prepare(site_packages: str = "") -> None:
         tried.append(folder)
         _add(folder)
     try:
-        import grpc  # noqa: F401,F811
+        importlib.import_module("grpc")
     except ImportError as error:
         where = ", ".join(tried) if tried else "no folder (no system python" \
             f"{sys.version_info.major}.{sys.version_info.minor} found)"
@@ -106,7 +107,3 @@ def pb_module():
 def grpc_module():
     import grpc
     return grpc
-
-
-def vendored() -> Optional[str]:
-    return VENDOR_DIR if os.path.isdir(VENDOR_DIR) else None

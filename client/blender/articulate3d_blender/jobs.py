@@ -299,6 +299,7 @@ def finish(context) -> bool:
     result = job.result
     posed = [result.posed_glb] + [more.posed_glb for more in result.more]
     step = context.scene.articulate3d.frame_step
+    forget(context)  # the job is over whether or not its keys can be made
     action = keyframes.key_poses(armature, job.frames, posed, job.first_frame, step,
                                  name=f"A3D {job.label}"[:63])
     if context.scene.articulate3d.import_result:
@@ -306,7 +307,6 @@ def finish(context) -> bool:
                       else result.posed_glb)
     status.message = (f"keyed {len(posed)} pose{'s' if len(posed) > 1 else ''} on action "
                       f"'{action.name}' from frame {job.first_frame}")
-    forget(context)
     return True
 
 

@@ -3,8 +3,6 @@ they live in Blender's user preferences and never in a .blend that may be shared
 asks for and the record of the running job (to re-attach after a restart) are per scene and are
 saved with the file; the live status is on the window manager (never saved)."""
 
-from __future__ import annotations
-
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
                        PointerProperty, StringProperty)
