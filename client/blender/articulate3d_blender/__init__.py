@@ -14,8 +14,23 @@ bl_info = {
 
 import bpy
 import bpy.utils.previews
+from bpy.app.handlers import persistent
 
 from . import environment, jobs, operators, panel, properties
+
+
+def _let_go_of_the_job():
+    job = jobs.active()
+    if job is not None:
+        job.session.close()  # the job keeps running on the server; its scene can re-attach
+        jobs._active = None
+
+
+@persistent
+def _before_file_load(*_):
+    # Another file is coming: its armatures are not the job's, so the job is no longer followed
+    # here (its record stays in the file that started it).
+    _let_go_of_the_job()
 
 
 def register():
@@ -24,13 +39,13 @@ def register():
     operators.register()
     panel.register()
     jobs._previews = bpy.utils.previews.new()
+    bpy.app.handlers.load_pre.append(_before_file_load)
 
 
 def unregister():
-    job = jobs.active()
-    if job is not None:
-        job.session.close()  # the job keeps running on the server; the scene can re-attach
-        jobs._active = None
+    if _before_file_load in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(_before_file_load)
+    _let_go_of_the_job()
     if jobs._previews is not None:
         bpy.utils.previews.remove(jobs._previews)
         jobs._previews = None

@@ -246,8 +246,11 @@ def pump(context, timeout_s: float = 0.0) -> bool:
                 status.eta_s = p.eta_s
                 if p.message:
                     status.message = p.message
+                # The job's share done when the server knows its ETA, else the stage's.
                 if p.eta_s >= 0 and p.elapsed_s + p.eta_s > 0:
                     status.fraction = p.elapsed_s / (p.elapsed_s + p.eta_s)
+                elif p.total > 0:
+                    status.fraction = min(1.0, p.step / p.total)
                 if p.HasField("preview"):
                     _show_preview(status, p.preview)
                 progress = client.progress_of(event)

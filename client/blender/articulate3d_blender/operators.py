@@ -61,6 +61,10 @@ class _FollowJob:
     def modal(self, context, event):
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
+        if jobs.active() is None:  # let go of (another file was opened): nothing to apply here
+            context.window_manager.event_timer_remove(self._timer)
+            context.window_manager.progress_end()
+            return {'CANCELLED'}
         try:
             done = jobs.pump(context)
         except Exception as error:
