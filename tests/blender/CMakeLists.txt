@@ -29,7 +29,7 @@ a3d_blender_test(clip_fox ClipMode.test_numpy_alias_is_restored_for_the_importer
                  Preview)
 a3d_blender_test(clip_quaternius_sheep ClipMode.test_quaternius_sheep)
 a3d_blender_test(cancel_and_reattach ClipMode.test_cancel_ends_the_job_cancelled
-                 ClipMode.test_reattach_follows_the_job_from_its_last_event)
+                 ClipMode.test_reattach_follows_the_job_from_its_last_event ConnectionLoss)
 a3d_blender_test(image_mode ImageMode)
-a3d_blender_test(errors Errors)
+a3d_blender_test(errors Errors Environment)
 a3d_blender_test(text_mode_tiny TextMode)

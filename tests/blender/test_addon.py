@@ -481,6 +481,43 @@ class Preview(unittest.TestCase):
         self.assertEqual(tuple(preview.image_size), (3, 2))
 
 
+class Environment(unittest.TestCase):
+    def test_default_packages_folder_is_where_the_system_grpc_lives(self):
+        """With the preference empty, the add-on would add the folders of the system interpreter
+        of Blender's Python version; grpc (python3-grpcio) must be in one of them."""
+        import grpc
+        folders = addon.environment._interpreter_site_packages()
+        self.assertIn(os.path.dirname(os.path.dirname(os.path.abspath(grpc.__file__))), folders)
+
+
+class ConnectionLoss(unittest.TestCase):
+    def test_a_dropped_server_leaves_the_job_to_re_attach(self):
+        server = Server()
+        try:
+            configure(server.address)
+            load_rig(FOX)
+            settings = bpy.context.scene.articulate3d
+            settings.mode = 'CLIP'
+            settings.clip = "Run"
+            settings.clip_time = 0.3
+            settings.views = 8
+            settings.size = 256
+            settings.keypoint_method = 'classical'
+            with Recorder(on_first=lambda p: server.process.kill()):
+                with self.assertRaises(RuntimeError) as caught:
+                    bpy.ops.articulate3d.articulate()
+            self.assertIn(f"cannot reach the server at {server.address}", str(caught.exception))
+            self.assertNotIn("Traceback", str(caught.exception))
+            self.assertTrue(settings.job_id.startswith("blender-"))  # the panel offers Re-attach
+            self.assertGreater(settings.job_sequence, 0)
+            self.assertTrue(bpy.ops.articulate3d.reattach.poll())
+            bpy.ops.articulate3d.forget()
+            self.assertEqual(settings.job_id, "")
+        finally:
+            server.process.wait()
+            server.stop()
+
+
 class Errors(AddonTestCase):
     server_args = ("--auth-tokens", "blender-right-token=run", "--max-asset-bytes", "4096")
 

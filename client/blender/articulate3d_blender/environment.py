@@ -38,12 +38,16 @@ def restore_numpy_bool_alias() -> None:
 
 
 def _interpreter_site_packages() -> List[str]:
-    """The site-packages folders of a system interpreter of Blender's own Python version."""
+    """The site-packages folders of a system interpreter of Blender's own Python version: the
+    distribution's (/usr/bin) first, then the one on PATH; of those, the first whose folders hold
+    grpc (a pyenv or venv interpreter of the same version often does not)."""
     version = f"{sys.version_info.major}.{sys.version_info.minor}"
-    candidates = [shutil.which(f"python{version}"), f"/usr/bin/python{version}"]
+    candidates = []
+    for interpreter in (f"/usr/bin/python{version}", shutil.which(f"python{version}")):
+        if interpreter and os.path.exists(interpreter) and interpreter not in candidates:
+            candidates.append(interpreter)
+    found: List[List[str]] = []
     for interpreter in candidates:
-        if not interpreter or not os.path.exists(interpreter):
-            continue
         script = ("import json, site, sys; "
                   "print(json.dumps([list(sys.version_info[:2]), site.getsitepackages()]))")
         try:
@@ -53,8 +57,11 @@ def _interpreter_site_packages() -> List[str]:
         except (OSError, ValueError, subprocess.SubprocessError):
             continue
         if tuple(found_version) == sys.version_info[:2]:
-            return [f for f in folders if os.path.isdir(f)]
-    return []
+            found.append([f for f in folders if os.path.isdir(f)])
+    for folders in found:
+        if any(os.path.isdir(os.path.join(f, "grpc")) for f in folders):
+            return folders
+    return found[0] if found else []
 
 
 def _add(folder: str) -> None:
