@@ -32,7 +32,10 @@ class EnvironmentProblem(Exception):
 def restore_numpy_bool_alias() -> None:
     """Puts back numpy.bool (= bool) where numpy removed it, so Blender 3.4's glTF importer runs.
     The alias is what numpy itself defined before 1.24, so nothing else changes meaning."""
-    import numpy
+    try:
+        import numpy
+    except ImportError:  # no numpy, no importer that needs it
+        return
     if "bool" not in numpy.__dict__:
         numpy.bool = bool
 
