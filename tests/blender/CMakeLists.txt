@@ -33,6 +33,6 @@ a3d_blender_test(cancel_and_reattach test_addon.py ClipMode.test_cancel_ends_the
                  ClipMode.test_reattach_follows_the_job_from_its_last_event
                  ConnectionLoss)
 a3d_blender_test(image_mode test_addon.py ImageMode)
-a3d_blender_test(errors test_addon.py Errors Environment)
+a3d_blender_test(errors test_addon.py Errors Environment Tls)
 a3d_blender_test(text_mode_tiny test_addon.py TextMode)
 a3d_blender_test(python_packages test_environment.py)

@@ -518,6 +518,45 @@ class ConnectionLoss(unittest.TestCase):
             server.stop()
 
 
+class Tls(unittest.TestCase):
+    """TLS with the CA file named in the preferences (a throwaway CA, as the server's own TLS
+    test makes one; the server's certificate names 127.0.0.1)."""
+
+    def test_check_server_over_tls(self):
+        d = tempfile.mkdtemp(prefix="a3d-blender-tls-")
+        try:
+            with open(os.path.join(d, "san.cnf"), "w") as f:
+                f.write("subjectAltName=IP:127.0.0.1\n")
+            for command in (
+                    f"openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=a3d-test-ca -keyout {d}/ca.key -out {d}/ca.pem",
+                    f"openssl req -newkey rsa:2048 -nodes -subj /CN=127.0.0.1 -keyout {d}/server.key -out {d}/server.csr",
+                    f"openssl x509 -req -in {d}/server.csr -CA {d}/ca.pem -CAkey {d}/ca.key -CAcreateserial -days 1 "
+                    f"-extfile {d}/san.cnf -out {d}/server.pem"):
+                subprocess.run(command.split(), check=True, capture_output=True)
+            server = Server("--tls-cert-file", f"{d}/server.pem", "--tls-key-file", f"{d}/server.key")
+            try:
+                configure(server.address)
+                prefs = bpy.context.preferences.addons[ADDON].preferences
+                prefs.use_tls = True
+                prefs.ca_file = f"{d}/ca.pem"
+                self.assertEqual(bpy.ops.articulate3d.check_server(), {'FINISHED'})
+                self.assertIn("articulate3d-server", bpy.context.window_manager.articulate3d_status.server)
+                prefs.ca_file = f"{d}/no-such-ca.pem"
+                with self.assertRaises(RuntimeError) as caught:
+                    bpy.ops.articulate3d.check_server()
+                self.assertIn("cannot read the CA file", str(caught.exception))
+                prefs.use_tls = False  # plaintext to a TLS server: refused, with the reason
+                with self.assertRaises(RuntimeError) as caught:
+                    bpy.ops.articulate3d.check_server()
+                self.assertNotIn("Traceback", str(caught.exception))
+                self.assertIn(server.address, str(caught.exception))
+            finally:
+                server.stop()
+                configure("127.0.0.1:1")
+        finally:
+            shutil.rmtree(d, ignore_errors=True)
+
+
 class Errors(AddonTestCase):
     server_args = ("--auth-tokens", "blender-right-token=run", "--max-asset-bytes", "4096")
 
