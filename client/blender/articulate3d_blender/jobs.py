@@ -11,6 +11,7 @@ import hashlib
 import os
 import struct
 import tempfile
+import traceback
 import uuid
 from typing import Callable, List, Optional
 
@@ -39,7 +40,6 @@ class ActiveJob:
         self.label = label
         self.result = None
         self.error: Optional[BaseException] = None
-        self.cancel_requested = False
 
 
 def active() -> Optional[ActiveJob]:
@@ -145,11 +145,13 @@ def start(context) -> ActiveJob:
     settings = context.scene.articulate3d
     link = connection(context)
     armature, meshes = rig.selected_rig(context)
+    job_id = "blender-" + uuid.uuid4().hex[:16]
+    # The request first: a missing prompt or target folder is reported before the export runs.
+    request = build_request(settings, "", job_id, bpy.path.clean_name(armature.name) + ".glb")
     exported = rig.export_glb(context, armature, meshes, with_animations=settings.mode == 'CLIP')
     frames = rig.measure_bone_frames(armature, exported)
     sha256 = hashlib.sha256(exported).hexdigest()
-    job_id = "blender-" + uuid.uuid4().hex[:16]
-    request = build_request(settings, sha256, job_id, bpy.path.clean_name(armature.name) + ".glb")
+    request.asset.sha256 = sha256
     settings.job_id = job_id
     settings.job_sequence = 0
     settings.job_armature = armature.name
@@ -184,7 +186,6 @@ def attach(context) -> ActiveJob:
 def cancel() -> bool:
     if _active is None or _active.session.finished:
         return False
-    _active.cancel_requested = True
     _active.session.cancel()
     return True
 
@@ -255,7 +256,10 @@ def pump(context, timeout_s: float = 0.0) -> bool:
                     _show_preview(status, p.preview)
                 progress = client.progress_of(event)
                 for listener in list(progress_listeners):
-                    listener(progress)
+                    try:
+                        listener(progress)
+                    except Exception:  # a script's bug must not stop the job being followed
+                        traceback.print_exc()
         elif update.kind == "result":
             job.result = update.value
         elif update.kind == "error":
