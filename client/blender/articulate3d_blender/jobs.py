@@ -1,6 +1,6 @@
-"""The bridge between a JobSession (worker thread) and Blender: builds the request from the
-scene's settings, turns the job's events into the panel's status, the progress indicator and the
-preview, and keys the result onto the armature when the job succeeds.
+"""The bridge between a JobSession (worker thread) and Blender: starts the job on the exported
+rig (request.py builds the request), turns the job's events into the panel's status, the progress
+indicator and the preview, and keys the result onto the armature when the job succeeds.
 
 The running job is held here, one per Blender process: a worker thread cannot live in Blender
 data, and the panel, the Cancel button and the modal operator all need the same one."""
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import struct
 import tempfile
 import traceback
 import uuid
@@ -18,6 +17,7 @@ from typing import Callable, List, Optional
 import bpy
 
 from . import environment, errors, keyframes, rig
+from .request import build_request, label
 from .properties import preferences
 from .session import Connection, JobSession
 
@@ -60,74 +60,6 @@ def connection(context) -> Connection:
     return Connection(prefs.address.strip(), prefs.token.strip(), prefs.use_tls, roots)
 
 
-def _png_size(data: bytes):
-    if len(data) < 24 or data[:8] != b"\x89PNG\r\n\x1a\n":
-        return None
-    return struct.unpack(">II", data[16:24])
-
-
-def _target_images(folder: str):
-    pb = environment.pb_module()
-    path = bpy.path.abspath(folder)
-    if not os.path.isdir(path):
-        raise rig.RigError(f"the target views folder '{path}' does not exist")
-    names = sorted(n for n in os.listdir(path) if n.lower().endswith(".png"))
-    if not names:
-        raise rig.RigError(f"the target views folder '{path}' has no PNG file")
-    images = []
-    for name in names:
-        with open(os.path.join(path, name), "rb") as f:
-            data = f.read()
-        size = _png_size(data)
-        if size is None:
-            raise rig.RigError(f"'{name}' in '{path}' is not a PNG file")
-        images.append(pb.Image(width=size[0], height=size[1], format=pb.Image.FORMAT_PNG, data=data))
-    if len({(i.width, i.height) for i in images}) != 1 or images[0].width != images[0].height:
-        raise rig.RigError(f"the target views in '{path}' must all be square and of one size")
-    return images
-
-
-def build_request(settings, sha256: str, job_id: str, filename: str):
-    pb = environment.pb_module()
-    request = pb.ArticulateRequest(steps=settings.steps, seed=settings.seed,
-                                   preview_every=settings.preview_every,
-                                   source_prompt=settings.source_prompt.strip())
-    if settings.keypoint_method != 'AUTO':
-        request.keypoint_method = settings.keypoint_method
-    request.views.views = settings.views
-    request.views.size = settings.size
-    if settings.mode == 'TEXT':
-        prompts = [p.text.strip() for p in settings.prompts if p.text.strip()]
-        if not prompts:
-            raise rig.RigError("no prompt: type the wanted pose, e.g. 'a fox sitting'")
-        request.prompt = prompts[0]
-        request.more_prompts.extend(prompts[1:])
-    elif settings.mode == 'IMAGES':
-        images = _target_images(settings.images_dir)
-        request.target_images.extend(images)
-        request.views.views = len(images)
-        request.views.size = images[0].width
-    else:
-        if not settings.clip:
-            raise rig.RigError("no clip: name one of the rig's animations")
-        request.target_clip = settings.clip
-        request.target_time = settings.clip_time
-    request.options.job_id = job_id
-    # The job must outlive Blender (closing it, a dropped connection): it is re-attached by id.
-    request.options.keep_running_on_disconnect = True
-    request.asset.sha256 = sha256
-    request.asset.filename = filename
-    return request
-
-
-def _label(settings) -> str:
-    if settings.mode == 'TEXT':
-        return "; ".join(p.text.strip() for p in settings.prompts if p.text.strip())
-    if settings.mode == 'IMAGES':
-        return f"targets {os.path.basename(os.path.normpath(bpy.path.abspath(settings.images_dir)))}"
-    return f"{settings.clip} @ {settings.clip_time:g} s"
-
-
 def _reset_status(status) -> None:
     status.running = True
     status.stage = status.phase = status.message = status.error = ""
@@ -157,7 +89,7 @@ def start(context) -> ActiveJob:
     settings.job_armature = armature.name
     settings.job_frames = frames.to_json()
     settings.job_first_frame = context.scene.frame_current
-    settings.job_label = _label(settings)
+    settings.job_label = label(settings)
     session = JobSession(link, job_id)
     _active = ActiveJob(session, armature.name, frames, settings.job_first_frame, settings.job_label)
     _reset_status(context.window_manager.articulate3d_status)
