@@ -4,6 +4,8 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(A3D_GRPCPP REQUIRED IMPORTED_TARGET GLOBAL grpc++)
 pkg_check_modules(A3D_PROTOBUF REQUIRED IMPORTED_TARGET GLOBAL protobuf)
 pkg_check_modules(A3D_SQLITE REQUIRED IMPORTED_TARGET GLOBAL sqlite3)
+# libpq (Debian libpq-dev): the client of the PostgreSQL job store that replicas share.
+pkg_check_modules(A3D_LIBPQ REQUIRED IMPORTED_TARGET GLOBAL libpq)
 pkg_check_modules(A3D_LIBCRYPTO REQUIRED IMPORTED_TARGET GLOBAL libcrypto)
 find_library(A3D_GRPCPP_REFLECTION grpc++_reflection REQUIRED)
 
@@ -46,6 +48,9 @@ add_library(a3d_server STATIC
   logging.cpp
   asset_store.cpp
   job_store.cpp
+  job_store_sqlite.cpp
+  job_store_postgres.cpp
+  pg.cpp
   job_manager.cpp
   data_quota.cpp
   stages.cpp
@@ -59,7 +64,7 @@ add_library(a3d_server STATIC
 target_include_directories(a3d_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/..)
 target_link_libraries(a3d_server
   PUBLIC a3d_proto a3d_core nlohmann_json::nlohmann_json
-  PRIVATE PkgConfig::A3D_SQLITE PkgConfig::A3D_LIBCRYPTO PkgConfig::A3D_HTTPLIB ${A3D_GRPCPP_REFLECTION})
+  PRIVATE PkgConfig::A3D_SQLITE PkgConfig::A3D_LIBPQ PkgConfig::A3D_LIBCRYPTO PkgConfig::A3D_HTTPLIB ${A3D_GRPCPP_REFLECTION})
 target_compile_definitions(a3d_server PRIVATE A3D_VERSION="${PROJECT_VERSION}")
 
 # Stages plug in as their rooms land: a stage is compiled in only once its library has the

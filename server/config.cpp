@@ -32,6 +32,12 @@ const Setting kSettings[] = {
      "plaintext gRPC health-only address (probes when TLS is on), empty = off"},
     {"port_file", &ServerConfig::port_file, "write the bound gRPC port to this file"},
     {"data_dir", &ServerConfig::data_dir, "job store, results and uploaded assets"},
+    {"job_store", &ServerConfig::job_store,
+     "\"sqlite\" (in data_dir) or a PostgreSQL URI postgresql://host/db without password"},
+    {"job_store_password_file", &ServerConfig::job_store_password_file,
+     "file holding the PostgreSQL password (else PGPASSWORD / PGPASSFILE)"},
+    {"job_store_connections", &ServerConfig::job_store_connections,
+     "PostgreSQL connections per replica"},
     {"model_dir", &ServerConfig::model_dir, "model directory (model.json + weights)"},
     {"model_precision", &ServerConfig::model_precision, "diffusion weights/compute: f32 | bf16 | auto"},
     {"heavy_slots", &ServerConfig::heavy_slots, "concurrent heavy (diffusion) jobs"},
@@ -243,6 +249,10 @@ void validate(const ServerConfig& c) {
   A3D_REQUIRE(c.health_listen.empty() || valid_host_port(c.health_listen),
           "health_listen: '{}' is not host:port", c.health_listen);
   A3D_REQUIRE(!c.data_dir.empty(), "data_dir must not be empty");
+  A3D_REQUIRE(c.job_store_connections >= 1 && c.job_store_connections <= 64,
+          "job_store_connections: {} is outside [1, 64]", c.job_store_connections);
+  A3D_REQUIRE(c.job_store_password_file.empty() || !c.job_store.empty(),
+          "job_store_password_file is set but job_store names no PostgreSQL database");
   A3D_REQUIRE(c.heavy_slots >= 0 && c.heavy_slots <= 64, "heavy_slots: {} is outside [0, 64]",
           c.heavy_slots);
   A3D_REQUIRE(c.light_workers >= 1 && c.light_workers <= 256, "light_workers: {} is outside [1, 256]",
@@ -302,7 +312,7 @@ void validate(const ServerConfig& c) {
   for (const char* l : kLevels) level_ok |= c.log_level == l;
   A3D_REQUIRE(level_ok, "log_level: '{}' is not one of trace, debug, info, warn, error", c.log_level);
   for (const std::string* file : {&c.tls_cert_file, &c.tls_key_file, &c.tls_client_ca_file,
-                                  &c.auth_tokens_file}) {
+                                  &c.auth_tokens_file, &c.job_store_password_file}) {
     if (file->empty()) continue;
     std::ifstream in(*file);
     A3D_REQUIRE(static_cast<bool>(in), "file '{}' cannot be read", *file);

@@ -18,6 +18,11 @@ struct ServerConfig {
   std::string port_file;                 // if set, the bound gRPC port is written here
   // Storage
   std::string data_dir = "a3d-data";     // job store (SQLite), results, uploaded assets
+  // Where job records, events and results live: "" or "sqlite" = SQLite in data_dir (one
+  // process); a PostgreSQL connection string (postgresql://host/db) = shared by replicas.
+  std::string job_store;
+  std::string job_store_password_file;  // PostgreSQL password; "" = PGPASSWORD / PGPASSFILE
+  int job_store_connections = 4;        // PostgreSQL connections this replica keeps open
   std::string model_dir;                 // model directory (design §3); "" = no diffusion model
   std::string model_precision = "auto";  // f32 | bf16 | auto (resolved at load, see GetServerInfo)
   // Scheduler

@@ -162,7 +162,7 @@ void ServerApp::start() {
   threads = resolve(threads);
   apply_render_threads(threads);
 
-  p.store = std::make_unique<JobStore>(config_.data_dir);
+  p.store = open_job_store(config_);
   p.assets = std::make_unique<AssetStore>(config_.data_dir + "/assets");
   StageEnvironment environment{&config_, threads, p.assets.get(), load_resident(config_, threads)};
   p.stages = make_stage_registry(environment);

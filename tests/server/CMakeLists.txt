@@ -2,6 +2,10 @@
 # articulate3d-server process on 127.0.0.1.
 a3d_add_test(test_server_units SOURCES server_units_test.cpp LIBS a3d_server)
 
+# The job store contract against SQLite and a real PostgreSQL server (a throw-away cluster that
+# each test process starts from Debian's postgresql packages; see pg_cluster.h).
+a3d_add_test(test_job_store SOURCES pg_cluster.cpp job_store_contract_test.cpp LIBS a3d_server)
+
 a3d_add_test(test_server_integration
   SOURCES server_process.cpp server_integration_test.cpp server_longevity_test.cpp cli_test.cpp
           model_stages_test.cpp

@@ -15,7 +15,7 @@
 #include "server/image_codec.h"
 #include "server/resident.h"
 #endif
-#include "server/job_store.h"
+#include "server/job_store_sqlite.h"
 #include "server/metrics.h"
 #include "server/stage.h"
 #include "support/test_support.h"
@@ -102,7 +102,7 @@ TEST(Metrics, PrometheusText) {
 TEST(JobStore, PersistsJobsEventsAndResultsAndExpires) {
   const std::string dir = test::temp_dir("a3d-store");
   {
-    JobStore store(dir);
+    SqliteJobStore store(dir);
     for (int i = 0; i < 3; ++i) {
       StoredJob job;
       job.info.set_id("job" + std::to_string(i));
@@ -125,7 +125,7 @@ TEST(JobStore, PersistsJobsEventsAndResultsAndExpires) {
     store.write_result("job1", "result-bytes");
     store.update(info);
   }
-  JobStore store(dir);  // reopened: everything survived
+  SqliteJobStore store(dir);  // reopened: everything survived
   EXPECT_EQ(store.load("job1")->info.state(), articulate3d::v1::JOB_STATE_SUCCEEDED);
   EXPECT_EQ(store.load("job2")->request.diagnostic().steps(), 3);
   EXPECT_EQ(store.events("job0", 1).size(), 2u);

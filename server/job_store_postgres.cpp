@@ -1,0 +1,330 @@
+#include "server/job_store_postgres.h"
+
+#include <fstream>
+
+#include <spdlog/spdlog.h>
+
+#include "server/asset_store.h"
+
+namespace a3d::server {
+namespace {
+
+// pg_advisory_xact_lock key of schema migrations ("A3JS", as the SQLite application_id).
+constexpr int64_t kMigrationLock = 0x41334a53;
+
+// Step N brings the schema from version N-1 to N. Steps are append-only: a released step never
+// changes, so every replica that knows version N agrees on what it means.
+const char* const kMigrations[] = {
+    // 1: records, the event log and results. Events and results go with their job (cascade).
+    "CREATE TABLE a3d_jobs (id text PRIMARY KEY, state integer NOT NULL,"
+    " created_ms bigint NOT NULL, finished_ms bigint NOT NULL DEFAULT 0, digest text NOT NULL,"
+    " request bytea NOT NULL, info bytea NOT NULL, owner text NOT NULL DEFAULT '');"
+    "CREATE INDEX a3d_jobs_created ON a3d_jobs (created_ms);"
+    "CREATE INDEX a3d_jobs_unfinished ON a3d_jobs (created_ms) WHERE state IN (1, 2);"
+    "CREATE INDEX a3d_jobs_finished ON a3d_jobs (finished_ms) WHERE finished_ms > 0;"
+    "CREATE TABLE a3d_events (job_id text NOT NULL REFERENCES a3d_jobs (id) ON DELETE CASCADE,"
+    " seq bigint NOT NULL, event bytea NOT NULL, PRIMARY KEY (job_id, seq));"
+    "CREATE TABLE a3d_results (job_id text PRIMARY KEY REFERENCES a3d_jobs (id) ON DELETE CASCADE,"
+    " bytes bytea NOT NULL);"
+    // Results are mostly compressed images already: compressing them again costs CPU for nothing.
+    "ALTER TABLE a3d_results ALTER COLUMN bytes SET STORAGE EXTERNAL;",
+};
+static_assert(std::size(kMigrations) == PostgresJobStore::kSchemaVersion);
+
+template <typename Message>
+Message parse(const std::string& bytes, const char* what) {
+  Message m;
+  if (!m.ParseFromString(bytes)) internal_error("job store: corrupt {} record", what);
+  return m;
+}
+
+constexpr const char* kTerminalStates = "(3, 4, 5, 6)";
+
+StoredJob stored_of(const pg::Result& r, int row) {
+  StoredJob job;
+  job.info = parse<pb::Job>(r.bytes(row, 0), "job");
+  job.request = parse<pb::JobRequest>(r.bytes(row, 1), "request");
+  job.request_digest = r.bytes(row, 2);
+  job.owner = r.bytes(row, 3);
+  return job;
+}
+
+void insert_row(pg::Connection& c, const StoredJob& job) {
+  c.exec("INSERT INTO a3d_jobs (id, state, created_ms, digest, request, info, owner)"
+         " VALUES ($1, $2, $3, $4, $5, $6, $7)",
+         pg::Params()
+             .text(job.info.id())
+             .int8(job.info.state())
+             .int8(job.info.created_unix_ms())
+             .text(job.request_digest)
+             .bytes(job.request.SerializeAsString())
+             .bytes(job.info.SerializeAsString())
+             .text(job.owner),
+         "inserting a job");
+}
+
+void update_row(pg::Connection& c, const pb::Job& info) {
+  c.exec("UPDATE a3d_jobs SET state = $1, finished_ms = $2, info = $3 WHERE id = $4",
+         pg::Params()
+             .int8(info.state())
+             .int8(info.finished_unix_ms())
+             .bytes(info.SerializeAsString())
+             .text(info.id()),
+         "updating a job");
+}
+
+void insert_event(pg::Connection& c, const pb::JobEvent& event) {
+  c.exec("INSERT INTO a3d_events (job_id, seq, event) VALUES ($1, $2, $3)",
+         pg::Params().text(event.job_id()).int8(event.sequence()).bytes(event.SerializeAsString()),
+         "appending an event");
+}
+
+}  // namespace
+
+std::string read_password_file(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) invalid_argument("job_store_password_file: '{}' cannot be read", path);
+  std::string line;
+  std::getline(in, line);
+  if (!line.empty() && line.back() == '\r') line.pop_back();
+  if (line.empty()) invalid_argument("job_store_password_file: '{}' is empty", path);
+  return line;
+}
+
+PostgresJobStore::PostgresJobStore(const PostgresOptions& options) {
+  pg::check_conninfo(options.conninfo);
+  pg::ConnectOptions connect{options.conninfo, {}};
+  if (!options.password_file.empty()) connect.password = read_password_file(options.password_file);
+  try {
+    pool_ = std::make_unique<pg::Pool>(connect, std::max(1, options.connections));
+  } catch (const Error& e) {
+    // Unreachable at start-up is a configuration problem to report, not a state to wait in.
+    fail(ErrorCode::kFailedPrecondition, "{} (job_store)", e.what());
+  }
+  migrate();
+  spdlog::info("job store {} ready (schema version {})", describe(), kSchemaVersion);
+}
+
+PostgresJobStore::~PostgresJobStore() = default;
+
+std::string PostgresJobStore::describe() const { return "PostgreSQL " + pool_->where(); }
+
+// Replicas that start together all get here: the advisory lock makes them take turns, and each
+// applies only the steps the database does not have yet. DDL is transactional in PostgreSQL, so
+// a replica killed mid-migration leaves the previous version intact.
+void PostgresJobStore::migrate() {
+  pool_->transaction([&](pg::Connection& c) {
+    c.exec("SELECT pg_advisory_xact_lock($1)", pg::Params().int8(kMigrationLock),
+           "taking the migration lock");
+    c.exec("CREATE TABLE IF NOT EXISTS a3d_schema_migrations (version integer PRIMARY KEY,"
+           " applied_ms bigint NOT NULL)", {}, "creating a3d_schema_migrations");
+    const pg::Result r = c.exec("SELECT coalesce(max(version), 0) FROM a3d_schema_migrations", {},
+                                "reading the schema version");
+    const int64_t at = r.int8(0, 0);
+    if (at > kSchemaVersion)
+      fail(ErrorCode::kFailedPrecondition,
+           "job_store: the database {} is at schema version {}, newer than this server's {}; "
+           "run a server at least as new as the one that migrated it", describe(), at, kSchemaVersion);
+    for (int64_t v = at + 1; v <= kSchemaVersion; ++v) {
+      c.exec_script(kMigrations[v - 1], fmt::format("schema migration step {}", v).c_str());
+      c.exec("INSERT INTO a3d_schema_migrations (version, applied_ms)"
+             " VALUES ($1, (extract(epoch FROM now()) * 1000)::bigint)",
+             pg::Params().int8(v), "recording the schema version");
+      spdlog::info("job store {}: schema migrated to version {}", describe(), v);
+    }
+  });
+}
+
+int PostgresJobStore::schema_version() const {
+  int version = 0;
+  pool_->with([&](pg::Connection& c) {
+    version = static_cast<int>(
+        c.exec("SELECT coalesce(max(version), 0) FROM a3d_schema_migrations").int8(0, 0));
+  });
+  return version;
+}
+
+void PostgresJobStore::insert(const StoredJob& job) {
+  write([&] { pool_->with([&](pg::Connection& c) { insert_row(c, job); }); });
+}
+
+void PostgresJobStore::insert_with_event(const StoredJob& job, const pb::JobEvent& event) {
+  write([&] {
+    pool_->transaction([&](pg::Connection& c) {
+      insert_row(c, job);
+      insert_event(c, event);
+    });
+  });
+}
+
+void PostgresJobStore::update(const pb::Job& info) {
+  write([&] { pool_->with([&](pg::Connection& c) { update_row(c, info); }); });
+}
+
+void PostgresJobStore::append_event(const pb::JobEvent& event) {
+  write([&] { pool_->with([&](pg::Connection& c) { insert_event(c, event); }); });
+}
+
+void PostgresJobStore::update_with_event(const pb::Job& info, const pb::JobEvent& event) {
+  write([&] {
+    pool_->transaction([&](pg::Connection& c) {
+      update_row(c, info);
+      insert_event(c, event);
+    });
+  });
+}
+
+void PostgresJobStore::replace_ending(const pb::Job& info, const pb::JobEvent& event) {
+  write([&] {
+    pool_->transaction([&](pg::Connection& c) {
+      update_row(c, info);
+      c.exec("UPDATE a3d_events SET event = $1 WHERE job_id = $2 AND seq = $3",
+             pg::Params().bytes(event.SerializeAsString()).text(event.job_id()).int8(event.sequence()),
+             "replacing a job's final event");
+    });
+  });
+}
+
+std::optional<StoredJob> PostgresJobStore::load(const std::string& id) const {
+  std::optional<StoredJob> out;
+  pool_->with([&](pg::Connection& c) {
+    const pg::Result r = c.exec("SELECT info, request, digest, owner FROM a3d_jobs WHERE id = $1",
+                                pg::Params().text(id), "loading a job");
+    if (r.rows() > 0) out = stored_of(r, 0);
+  });
+  return out;
+}
+
+std::vector<pb::JobEvent> PostgresJobStore::events(const std::string& id, int64_t after_sequence) const {
+  std::vector<pb::JobEvent> out;
+  pool_->with([&](pg::Connection& c) {
+    const pg::Result r = c.exec("SELECT event FROM a3d_events WHERE job_id = $1 AND seq > $2 ORDER BY seq",
+                                pg::Params().text(id).int8(after_sequence), "reading events");
+    for (int i = 0; i < r.rows(); ++i) out.push_back(parse<pb::JobEvent>(r.bytes(i, 0), "event"));
+  });
+  return out;
+}
+
+std::vector<pb::Job> PostgresJobStore::list(const std::vector<pb::JobState>& states, int limit,
+                                            int64_t created_before_ms,
+                                            const std::optional<std::string>& owner) const {
+  // The states are enum values, written into the statement as integers (nothing from a client's
+  // text reaches it).
+  std::string state_filter;
+  for (pb::JobState s : states)
+    state_filter += (state_filter.empty() ? "" : ", ") + std::to_string(static_cast<int>(s));
+  const std::string sql = fmt::format(
+      "SELECT info FROM a3d_jobs WHERE created_ms < $1 AND ($2 = 1 OR owner = '' OR owner = $3){}"
+      " ORDER BY created_ms DESC, id LIMIT $4",
+      state_filter.empty() ? "" : " AND state IN (" + state_filter + ")");
+  std::vector<pb::Job> out;
+  pool_->with([&](pg::Connection& c) {
+    const pg::Result r = c.exec(sql.c_str(),
+                                pg::Params()
+                                    .int8(created_before_ms > 0 ? created_before_ms : INT64_MAX)
+                                    .int8(owner.has_value() ? 0 : 1)
+                                    .text(owner.value_or(""))
+                                    .int8(std::max(limit, 0)),
+                                "listing jobs");
+    for (int i = 0; i < r.rows(); ++i) out.push_back(parse<pb::Job>(r.bytes(i, 0), "job"));
+  });
+  return out;
+}
+
+std::vector<StoredJob> PostgresJobStore::unfinished() const {
+  std::vector<StoredJob> out;
+  pool_->with([&](pg::Connection& c) {
+    const pg::Result r = c.exec("SELECT info, request, digest, owner FROM a3d_jobs"
+                                " WHERE state IN (1, 2) ORDER BY created_ms, id", {},
+                                "listing unfinished jobs");
+    for (int i = 0; i < r.rows(); ++i) out.push_back(stored_of(r, i));
+  });
+  return out;
+}
+
+std::string PostgresJobStore::write_result(const std::string& id, const std::string& bytes) {
+  const std::string digest = sha256_hex(bytes);
+  write([&] {
+    pool_->with([&](pg::Connection& c) {
+      c.exec("INSERT INTO a3d_results (job_id, bytes) VALUES ($1, $2)"
+             " ON CONFLICT (job_id) DO UPDATE SET bytes = excluded.bytes",
+             pg::Params().text(id).bytes(bytes), "writing a result");
+    });
+  });
+  return digest;
+}
+
+int64_t PostgresJobStore::result_size(const std::string& id) const {
+  int64_t size = -1;
+  pool_->with([&](pg::Connection& c) {
+    const pg::Result r = c.exec("SELECT octet_length(bytes)::bigint FROM a3d_results WHERE job_id = $1",
+                                pg::Params().text(id), "reading a result's size");
+    if (r.rows() > 0) size = r.int8(0, 0);
+  });
+  return size;
+}
+
+std::optional<std::string> PostgresJobStore::read_result(const std::string& id) const {
+  std::optional<std::string> out;
+  pool_->with([&](pg::Connection& c) {
+    const pg::Result r = c.exec("SELECT bytes FROM a3d_results WHERE job_id = $1",
+                                pg::Params().text(id), "reading a result");
+    if (r.rows() > 0) out = r.bytes(0, 0);
+  });
+  return out;
+}
+
+int64_t PostgresJobStore::data_bytes() const {
+  int64_t bytes = 0;
+  pool_->with([&](pg::Connection& c) {
+    bytes = c.exec("SELECT (pg_total_relation_size('a3d_jobs') + pg_total_relation_size('a3d_events')"
+                   " + pg_total_relation_size('a3d_results'))::bigint", {}, "measuring the store")
+                .int8(0, 0);
+  });
+  return bytes;
+}
+
+std::vector<std::string> PostgresJobStore::referenced_assets() const {
+  std::vector<std::string> out;
+  pool_->with([&](pg::Connection& c) {
+    const pg::Result r = c.exec("SELECT request FROM a3d_jobs", {}, "reading requests");
+    for (int i = 0; i < r.rows(); ++i) {
+      std::string digest = referenced_asset(parse<pb::JobRequest>(r.bytes(i, 0), "request"));
+      if (!digest.empty()) out.push_back(std::move(digest));
+    }
+  });
+  return out;
+}
+
+int PostgresJobStore::expire(int64_t finished_before_ms, int max_kept) {
+  int removed = 0;
+  write([&] {
+    pool_->with([&](pg::Connection& c) {
+      // Newest finished first: everything past `max_kept`, or finished too long ago, goes (its
+      // events and result with it, by cascade).
+      const std::string sql = fmt::format(
+          "WITH ranked AS (SELECT id, finished_ms, row_number() OVER (ORDER BY finished_ms DESC, id)"
+          " AS rank FROM a3d_jobs WHERE finished_ms > 0 AND state IN {})"
+          " DELETE FROM a3d_jobs j USING ranked r WHERE j.id = r.id"
+          " AND (r.finished_ms < $1 OR r.rank > $2)", kTerminalStates);
+      removed = c.exec(sql.c_str(), pg::Params().int8(finished_before_ms).int8(max_kept),
+                       "expiring finished jobs")
+                    .affected();
+    });
+  });
+  return removed;
+}
+
+bool PostgresJobStore::remove_if(const std::string& id, pb::JobState state) {
+  bool removed = false;
+  write([&] {
+    pool_->with([&](pg::Connection& c) {
+      removed = c.exec("DELETE FROM a3d_jobs WHERE id = $1 AND state = $2",
+                       pg::Params().text(id).int8(state), "removing a job")
+                    .affected() > 0;
+    });
+  });
+  return removed;
+}
+
+}  // namespace a3d::server
