@@ -50,8 +50,10 @@ add_library(a3d_server STATIC
   job_store.cpp
   job_store_sqlite.cpp
   job_store_postgres.cpp
+  job_store_postgres_queue.cpp
   pg.cpp
   job_manager.cpp
+  job_manager_shared.cpp
   data_quota.cpp
   stages.cpp
   diagnostic_stage.cpp

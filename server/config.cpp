@@ -38,6 +38,8 @@ const Setting kSettings[] = {
      "file holding the PostgreSQL password (else PGPASSWORD / PGPASSFILE)"},
     {"job_store_connections", &ServerConfig::job_store_connections,
      "PostgreSQL connections per replica"},
+    {"lease_s", &ServerConfig::lease_s,
+     "shared store: lease of a running job; its replica renews it every lease_s / 3"},
     {"model_dir", &ServerConfig::model_dir, "model directory (model.json + weights)"},
     {"model_precision", &ServerConfig::model_precision, "diffusion weights/compute: f32 | bf16 | auto"},
     {"heavy_slots", &ServerConfig::heavy_slots, "concurrent heavy (diffusion) jobs"},
@@ -251,6 +253,7 @@ void validate(const ServerConfig& c) {
   A3D_REQUIRE(!c.data_dir.empty(), "data_dir must not be empty");
   A3D_REQUIRE(c.job_store_connections >= 1 && c.job_store_connections <= 64,
           "job_store_connections: {} is outside [1, 64]", c.job_store_connections);
+  A3D_REQUIRE(c.lease_s >= 1 && c.lease_s <= 3600, "lease_s: {} is outside [1, 3600]", c.lease_s);
   A3D_REQUIRE(c.job_store_password_file.empty() || !c.job_store.empty(),
           "job_store_password_file is set but job_store names no PostgreSQL database");
   A3D_REQUIRE(c.heavy_slots >= 0 && c.heavy_slots <= 64, "heavy_slots: {} is outside [0, 64]",

@@ -23,6 +23,9 @@ struct ServerConfig {
   std::string job_store;
   std::string job_store_password_file;  // PostgreSQL password; "" = PGPASSWORD / PGPASSFILE
   int job_store_connections = 4;        // PostgreSQL connections this replica keeps open
+  // Shared store: a running job's lease, renewed every lease_s / 3; a replica silent for longer
+  // loses its jobs to the others (requeued or INTERRUPTED by interrupted_policy).
+  double lease_s = 10;
   std::string model_dir;                 // model directory (design §3); "" = no diffusion model
   std::string model_precision = "auto";  // f32 | bf16 | auto (resolved at load, see GetServerInfo)
   // Scheduler

@@ -103,9 +103,11 @@ class JobManager::Context final : public JobContext {
 
 JobManager::JobManager(const ServerConfig& config, JobStore& store, const StageRegistry& stages,
                        Metrics& metrics)
-    : config_(config), store_(store), stages_(stages), metrics_(metrics) {
+    : config_(config), store_(store), shared_(store.shared()), stages_(stages), metrics_(metrics) {
   using T = Metrics::Type;
-  metrics_.describe("a3d_queue_depth", T::kGauge, "Jobs waiting for a worker, by pool");
+  metrics_.describe("a3d_queue_depth", T::kGauge,
+                    shared_ ? "Jobs waiting for a worker in the whole deployment (shared store), by pool"
+                            : "Jobs waiting for a worker, by pool");
   metrics_.describe("a3d_jobs_running", T::kGauge, "Jobs running, by pool");
   metrics_.describe("a3d_jobs_submitted_total", T::kCounter, "Jobs accepted, by kind");
   metrics_.describe("a3d_jobs_finished_total", T::kCounter, "Jobs finished, by kind and state");
@@ -129,14 +131,19 @@ JobManager::~JobManager() {
   }
   work_.notify_all();
   janitor_wake_.notify_all();
+  lease_wake_.notify_all();
   for (std::thread& t : workers_) t.join();
   if (janitor_.joinable()) janitor_.join();
+  if (listener_.joinable()) listener_.join();
+  if (lease_keeper_.joinable()) lease_keeper_.join();
 }
 
 void JobManager::start() {
   const int64_t now = now_unix_ms();
   const bool requeue = config_.interrupted_policy == "requeue";
-  for (StoredJob& stored : store_.unfinished()) {
+  // A shared store's unfinished jobs belong to the deployment (other replicas may be running
+  // them): a dead replica's jobs are recovered by their expired leases (lease_loop), not here.
+  for (StoredJob& stored : shared_ ? std::vector<StoredJob>{} : store_.unfinished()) {
     std::vector<pb::JobEvent> events = store_.events(stored.info.id(), 0);
     stored.info.set_last_sequence(events.empty() ? 0 : events.back().sequence());
     const Stage* stage = stages_.find(stored.info.kind());
@@ -180,6 +187,10 @@ void JobManager::start() {
   }
   for (int i = 0; i < config_.heavy_slots; ++i) workers_.emplace_back([this] { worker(true); });
   for (int i = 0; i < config_.light_workers; ++i) workers_.emplace_back([this] { worker(false); });
+  if (shared_) {
+    listener_ = std::thread([this] { listen_loop(); });
+    lease_keeper_ = std::thread([this] { lease_loop(); });
+  }
   janitor_ = std::thread([this] { janitor(); });
 }
 
@@ -252,6 +263,7 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     job->deadline_ = deadline;
   }
 
+  if (shared_) return submit_shared(job, rerun_interrupted, caller);
   {
     std::lock_guard lock(mu_);
     if (!accepting_) {
@@ -354,6 +366,7 @@ std::vector<std::shared_ptr<Job>> JobManager::take_expired_queued_locked(
 }
 
 void JobManager::worker(bool heavy) {
+  if (shared_) return shared_worker(heavy);
   Queue& queue = heavy ? heavy_queue_ : light_queue_;
   for (;;) {
     std::shared_ptr<Job> job;
@@ -397,8 +410,13 @@ void JobManager::run(const std::shared_ptr<Job>& job) {
     Context context(*this, *job);
     const pb::JobResult result = stage->run(job->request(), context);
     const std::string bytes = result.SerializeAsString();
-    const std::string digest = store_.write_result(job->id(), bytes);
-    change_state(*job, pb::JOB_STATE_SUCCEEDED, nullptr, static_cast<int64_t>(bytes.size()), digest);
+    if (shared_) {
+      change_state(*job, pb::JOB_STATE_SUCCEEDED, nullptr, static_cast<int64_t>(bytes.size()),
+                   sha256_hex(bytes), &bytes);
+    } else {
+      const std::string digest = store_.write_result(job->id(), bytes);
+      change_state(*job, pb::JOB_STATE_SUCCEEDED, nullptr, static_cast<int64_t>(bytes.size()), digest);
+    }
   } catch (const Error& e) {
     bool interrupted;
     {
@@ -455,12 +473,14 @@ void JobManager::publish(Job& job, pb::JobEvent event, bool durable_payload) {
 }
 
 bool JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* error,
-                              int64_t result_bytes, const std::string& result_sha256) {
+                              int64_t result_bytes, const std::string& result_sha256,
+                              const std::string* result) {
   pb::JobState recorded_state = state;
   std::optional<pb::JobError> storage_error;
   {
     std::lock_guard lock(job.mu_);
     if (is_terminal(job.info_.state())) return false;  // the first ending wins (cancel vs. finish)
+    if (job.remote_) return false;  // another replica runs it (it took the job's lease over)
     const int64_t now = now_unix_ms();
     pb::Job info = job.info_;
     info.set_state(state);
@@ -478,7 +498,17 @@ bool JobManager::change_state(Job& job, pb::JobState state, const pb::JobError* 
     event.set_result_bytes(result_bytes);
     info.set_last_sequence(event.sequence());
     try {
-      store_.update_with_event(info, event);
+      if (result && shared_) shared_->finish_with_result(info, event, *result);
+      else store_.update_with_event(info, event);
+    } catch (const LeaseLost& e) {
+      // Another replica recovered the job (this one stalled past its lease): the job's state is
+      // that replica's to record. Nothing of this run is stored; from now on the job is followed.
+      spdlog::warn("job={} lost its lease; its {} here is dropped: {}", job.id(),
+                   pb::job_state_word(state), e.what());
+      shared_->release(job.id());
+      job.remote_ = true;
+      job.changed_.notify_all();
+      return false;
     } catch (const Error& e) {
       // A state that cannot be stored is not reached, except an ending: a watcher must learn
       // that the job is over even when the volume is full. Its ending is then a failure that
@@ -546,6 +576,12 @@ std::shared_ptr<Job> JobManager::load(const std::string& id) {
   auto job = std::make_shared<Job>(stored->info, stored->request, stored->request_digest,
                                    stage && stage->heavy(stored->request), stored->owner);
   job->events_ = store_.events(id, 0);
+  // The record was read before the events, so the log holds at least what the record counts.
+  if (!job->events_.empty()) job->info_.set_last_sequence(job->events_.back().sequence());
+  if (shared_ && !is_terminal(stored->info.state())) {
+    std::lock_guard lock(mu_);
+    return follow_locked(job);
+  }
   return job;
 }
 
@@ -582,6 +618,7 @@ int JobManager::jobs_in_memory() const {
 pb::Job JobManager::cancel(const std::string& id, const Caller& caller) {
   std::shared_ptr<Job> job = find(id, caller);
   if (!job) not_found("job '{}' does not exist", id);
+  if (shared_) return cancel_shared(job);
   bool was_queued = false;
   {
     std::lock_guard lock(mu_);
@@ -613,7 +650,7 @@ std::vector<pb::Job> JobManager::list(const std::vector<pb::JobState>& states, i
                                           caller.admin ? std::nullopt : std::optional(caller.principal));
   std::lock_guard lock(mu_);
   for (pb::Job& j : jobs)
-    if (auto it = jobs_.find(j.id()); it != jobs_.end()) j = it->second->snapshot();
+    if (auto it = jobs_.find(j.id()); it != jobs_.end() && !it->second->remote_) j = it->second->snapshot();
   return jobs;
 }
 
@@ -681,6 +718,7 @@ void JobManager::drain(std::chrono::milliseconds grace) {
     std::lock_guard lock(mu_);
     if (!accepting_ && stopping_) return;
     accepting_ = false;
+    // (A shared store's queued jobs are the deployment's: they wait for the other replicas.)
     for (Queue* q : {&heavy_queue_, &light_queue_}) {
       for (auto& [key, job] : *q) queued.push_back(job);
       q->clear();
@@ -722,6 +760,7 @@ bool JobManager::draining() const {
 }
 
 int JobManager::queue_depth() const {
+  if (shared_) return deployment_depth_.load();
   std::lock_guard lock(mu_);
   return static_cast<int>(heavy_queue_.size() + light_queue_.size());
 }
@@ -733,13 +772,17 @@ int JobManager::running() const {
 
 double JobManager::retry_after_s() const {
   std::lock_guard lock(mu_);
-  const double depth = static_cast<double>(heavy_queue_.size() + light_queue_.size());
+  const double depth = shared_ ? deployment_depth_.load()
+                               : static_cast<double>(heavy_queue_.size() + light_queue_.size());
   return std::max(1.0, mean_job_s_ * depth / std::max(1, config_.light_workers + config_.heavy_slots));
 }
 
 void JobManager::update_gauges_locked() {
-  metrics_.set("a3d_queue_depth", {{"pool", "heavy"}}, static_cast<double>(heavy_queue_.size()));
-  metrics_.set("a3d_queue_depth", {{"pool", "light"}}, static_cast<double>(light_queue_.size()));
+  // A shared queue's depth is the deployment's, counted by lease_loop.
+  if (!shared_) {
+    metrics_.set("a3d_queue_depth", {{"pool", "heavy"}}, static_cast<double>(heavy_queue_.size()));
+    metrics_.set("a3d_queue_depth", {{"pool", "light"}}, static_cast<double>(light_queue_.size()));
+  }
   int heavy = 0;
   for (const auto& job : running_) heavy += job->heavy();
   metrics_.set("a3d_jobs_running", {{"pool", "heavy"}}, heavy);

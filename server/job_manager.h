@@ -5,6 +5,7 @@
 #pragma once
 
 #include <chrono>
+#include <atomic>
 #include <condition_variable>
 #include <functional>
 #include <cstdint>
@@ -23,6 +24,7 @@
 #include "server/config.h"
 #include "server/job_store.h"
 #include "server/metrics.h"
+#include "server/shared_queue.h"
 #include "server/stage.h"
 
 namespace a3d::server {
@@ -62,6 +64,9 @@ class Job {
   std::vector<pb::JobEvent> events_;
   bool interrupt_requested_ = false;  // drain: a cancel that ends as INTERRUPTED
   bool unrecorded_ = false;           // its ending could not be stored (the volume was full)
+  // Shared store: the job runs on another replica or waits in the deployment's queue; its log
+  // and record are read from the store as notices say they changed (JobManager::refresh).
+  bool remote_ = false;
   std::chrono::steady_clock::time_point queued_at_;
   std::optional<std::chrono::steady_clock::time_point> deadline_;  // set before it is queued
   std::chrono::steady_clock::time_point started_at_;
@@ -110,6 +115,8 @@ class JobManager {
   bool draining() const;
 
   const JobStore& store() const { return store_; }
+  // True when replicas share the store's queue (PostgreSQL).
+  bool shared() const { return shared_ != nullptr; }
   // Called for every new job (not a re-attach) before it is stored; it throws to refuse it.
   // Set before start().
   void set_admission_check(std::function<void()> check) { admission_check_ = std::move(check); }
@@ -131,6 +138,19 @@ class JobManager {
   using Queue = std::map<QueueKey, std::shared_ptr<Job>>;
 
   void worker(bool heavy);
+  // Shared store: claims the pool's next job of the deployment, waiting for queue notices.
+  void shared_worker(bool heavy);
+  // The local object of a claimed job (the one this replica follows, or a new one).
+  std::shared_ptr<Job> adopt(ClaimedJob claimed, bool heavy);
+  Submission submit_shared(const std::shared_ptr<Job>& job, bool rerun_interrupted,
+                           const Caller& caller);
+  pb::Job cancel_shared(const std::shared_ptr<Job>& job);
+  // Reads a followed job's new events and record from the store; forgets it once it ended.
+  void refresh(const std::shared_ptr<Job>& job);
+  // Registers an unfinished job read from the shared store, so that notices keep it current.
+  std::shared_ptr<Job> follow_locked(std::shared_ptr<Job> job);
+  void listen_loop();  // notices: queue wake-ups, events of followed jobs, cancels
+  void lease_loop();   // renews this replica's leases, recovers expired ones, queue gauges
   void run(const std::shared_ptr<Job>& job);
   void enqueue_locked(const std::shared_ptr<Job>& job);
   // Appends one event to the job's log: numbered, stored, then visible to watchers.
@@ -138,8 +158,10 @@ class JobManager {
   void publish(Job& job, pb::JobEvent event, bool durable_payload = true);
   // Stores, then shows, a state change. A non-terminal change that cannot be stored throws; an
   // ending is always shown (see the .cpp). False if the job had already ended.
+  // `result`: a shared store stores it with the SUCCEEDED state in one lease-checked transaction.
   bool change_state(Job& job, pb::JobState state, const pb::JobError* error = nullptr,
-                    int64_t result_bytes = 0, const std::string& result_sha256 = {});
+                    int64_t result_bytes = 0, const std::string& result_sha256 = {},
+                    const std::string* result = nullptr);
   // A succeeded job whose result file is missing or of the wrong size is marked FAILED; `info`
   // is updated. Cheap (a stat): it runs on every read of a finished job's record.
   bool check_result_file(pb::Job* info);
@@ -155,6 +177,7 @@ class JobManager {
 
   const ServerConfig& config_;
   JobStore& store_;
+  SharedQueue* const shared_;  // nullptr: the queue is this process's own
   const StageRegistry& stages_;
   Metrics& metrics_;
   std::function<void()> admission_check_;
@@ -174,6 +197,11 @@ class JobManager {
   double mean_job_s_ = 1.0;  // moving average, for the retry hint
   std::vector<std::thread> workers_;
   std::thread janitor_;
+  // Shared store only.
+  uint64_t queue_generation_ = 0;         // counts queue notices; guarded by mu_
+  std::condition_variable lease_wake_;
+  std::atomic<int> deployment_depth_{0};  // both pools, as the lease loop last counted
+  std::thread listener_, lease_keeper_;
 };
 
 }  // namespace a3d::server

@@ -32,6 +32,13 @@ namespace pb = articulate3d::v1;
 struct ServerConfig;
 class SharedQueue;
 
+// A write for a job whose lease this replica no longer holds (a shared store, shared_queue.h):
+// another replica recovered the job, and nothing of this replica's run of it may be recorded.
+class LeaseLost : public Error {
+ public:
+  explicit LeaseLost(const std::string& message) : Error(ErrorCode::kUnavailable, message) {}
+};
+
 struct StoredJob {
   pb::Job info;
   pb::JobRequest request;
@@ -102,11 +109,14 @@ class JobStore {
  protected:
   JobStore() = default;
   // Runs one write, recording whether the store is writable. A refused duplicate
-  // (kFailedPrecondition) is the caller's mistake, not a fault of the store.
+  // (kFailedPrecondition) is the caller's mistake and a lost lease the job's fate, neither a
+  // fault of the store.
   template <typename Body>
   void write(Body&& body) {
     try {
       body();
+    } catch (const LeaseLost&) {
+      throw;
     } catch (const Error& e) {
       if (e.code() != ErrorCode::kFailedPrecondition) note_write(false, e.what());
       throw;

@@ -28,6 +28,29 @@ const char* const kMigrations[] = {
     " bytes bytea NOT NULL);"
     // Results are mostly compressed images already: compressing them again costs CPU for nothing.
     "ALTER TABLE a3d_results ALTER COLUMN bytes SET STORAGE EXTERNAL;",
+
+    // 2: the deployment's queue (pool, priority, arrival order), leases on running jobs,
+    // cancel requests, and the notifications that wake replicas: a queued job (a3d_queue, payload
+    // the pool), a new or replaced event (a3d_events, payload the job id), a cancel request
+    // (a3d_cancel). Triggers send them, so every writer notifies, in the writing transaction.
+    "ALTER TABLE a3d_jobs ADD COLUMN heavy boolean NOT NULL DEFAULT false,"
+    " ADD COLUMN priority integer NOT NULL DEFAULT 0, ADD COLUMN queue_order bigserial,"
+    " ADD COLUMN lease_token text, ADD COLUMN lease_replica text, ADD COLUMN lease_until timestamptz,"
+    " ADD COLUMN cancel_requested boolean NOT NULL DEFAULT false;"
+    "CREATE INDEX a3d_jobs_queue ON a3d_jobs (heavy, priority DESC, queue_order) WHERE state = 1;"
+    "CREATE INDEX a3d_jobs_leases ON a3d_jobs (lease_replica) WHERE state = 2;"
+    "CREATE FUNCTION a3d_notify_event() RETURNS trigger LANGUAGE plpgsql AS $$ BEGIN"
+    " PERFORM pg_notify('a3d_events', NEW.job_id); RETURN NULL; END $$;"
+    "CREATE TRIGGER a3d_events_notify AFTER INSERT OR UPDATE ON a3d_events"
+    " FOR EACH ROW EXECUTE FUNCTION a3d_notify_event();"
+    "CREATE FUNCTION a3d_notify_job() RETURNS trigger LANGUAGE plpgsql AS $$ BEGIN"
+    " IF NEW.state = 1 AND (TG_OP = 'INSERT' OR OLD.state <> 1) THEN"
+    " PERFORM pg_notify('a3d_queue', CASE WHEN NEW.heavy THEN 'heavy' ELSE 'light' END); END IF;"
+    " IF TG_OP = 'UPDATE' AND NEW.cancel_requested AND NOT OLD.cancel_requested THEN"
+    " PERFORM pg_notify('a3d_cancel', NEW.id); END IF;"
+    " RETURN NULL; END $$;"
+    "CREATE TRIGGER a3d_jobs_notify AFTER INSERT OR UPDATE ON a3d_jobs"
+    " FOR EACH ROW EXECUTE FUNCTION a3d_notify_job();",
 };
 static_assert(std::size(kMigrations) == PostgresJobStore::kSchemaVersion);
 
@@ -63,23 +86,66 @@ void insert_row(pg::Connection& c, const StoredJob& job) {
          "inserting a job");
 }
 
-void update_row(pg::Connection& c, const pb::Job& info) {
-  c.exec("UPDATE a3d_jobs SET state = $1, finished_ms = $2, info = $3 WHERE id = $4",
-         pg::Params()
-             .int8(info.state())
-             .int8(info.finished_unix_ms())
-             .bytes(info.SerializeAsString())
-             .text(info.id()),
-         "updating a job");
-}
-
-void insert_event(pg::Connection& c, const pb::JobEvent& event) {
-  c.exec("INSERT INTO a3d_events (job_id, seq, event) VALUES ($1, $2, $3)",
-         pg::Params().text(event.job_id()).int8(event.sequence()).bytes(event.SerializeAsString()),
-         "appending an event");
+bool terminal(pb::JobState s) {
+  return s == pb::JOB_STATE_SUCCEEDED || s == pb::JOB_STATE_FAILED || s == pb::JOB_STATE_CANCELLED ||
+         s == pb::JOB_STATE_INTERRUPTED;
 }
 
 }  // namespace
+
+void PostgresJobStore::update_leased(pg::Connection& c, const pb::Job& info) {
+  const std::optional<std::string> lease = lease_of(info.id());
+  if (!lease) {
+    c.exec("UPDATE a3d_jobs SET state = $1, finished_ms = $2, info = $3 WHERE id = $4",
+           pg::Params()
+               .int8(info.state())
+               .int8(info.finished_unix_ms())
+               .bytes(info.SerializeAsString())
+               .text(info.id()),
+           "updating a job");
+    return;
+  }
+  // The lease is checked in the statement that writes: a replica that lost it writes nothing.
+  const pg::Result r = c.exec(
+      "UPDATE a3d_jobs SET state = $1, finished_ms = $2, info = $3,"
+      " lease_token = CASE WHEN $5 = 1 THEN NULL ELSE lease_token END,"
+      " lease_replica = CASE WHEN $5 = 1 THEN NULL ELSE lease_replica END,"
+      " lease_until = CASE WHEN $5 = 1 THEN NULL ELSE lease_until END"
+      " WHERE id = $4 AND lease_token = $6",
+      pg::Params()
+          .int8(info.state())
+          .int8(info.finished_unix_ms())
+          .bytes(info.SerializeAsString())
+          .text(info.id())
+          .int8(terminal(info.state()) ? 1 : 0)
+          .text(*lease),
+      "updating a leased job");
+  if (r.affected() == 0)
+    throw LeaseLost(fmt::format("job store {}: job '{}' is no longer leased to this replica ({})",
+                                describe(), info.id(), replica_));
+}
+
+void PostgresJobStore::insert_event_leased(pg::Connection& c, const pb::JobEvent& event, bool checked) {
+  const std::optional<std::string> lease = checked ? std::nullopt : lease_of(event.job_id());
+  if (!lease) {
+    c.exec("INSERT INTO a3d_events (job_id, seq, event) VALUES ($1, $2, $3)",
+           pg::Params().text(event.job_id()).int8(event.sequence()).bytes(event.SerializeAsString()),
+           "appending an event");
+    return;
+  }
+  const pg::Result r = c.exec(
+      "INSERT INTO a3d_events (job_id, seq, event) SELECT $1, $2, $3"
+      " WHERE EXISTS (SELECT 1 FROM a3d_jobs WHERE id = $1 AND lease_token = $4)",
+      pg::Params().text(event.job_id()).int8(event.sequence()).bytes(event.SerializeAsString()).text(*lease),
+      "appending a leased job's event");
+  if (r.affected() == 0)
+    throw LeaseLost(fmt::format("job store {}: job '{}' is no longer leased to this replica ({})",
+                                describe(), event.job_id(), replica_));
+}
+
+void PostgresJobStore::after_write(const pb::Job& info) {
+  if (terminal(info.state())) drop_lease(info.id());
+}
 
 std::string read_password_file(const std::string& path) {
   std::ifstream in(path);
@@ -93,10 +159,10 @@ std::string read_password_file(const std::string& path) {
 
 PostgresJobStore::PostgresJobStore(const PostgresOptions& options) {
   pg::check_conninfo(options.conninfo);
-  pg::ConnectOptions connect{options.conninfo, {}};
-  if (!options.password_file.empty()) connect.password = read_password_file(options.password_file);
+  connect_ = pg::ConnectOptions{options.conninfo, {}};
+  if (!options.password_file.empty()) connect_.password = read_password_file(options.password_file);
   try {
-    pool_ = std::make_unique<pg::Pool>(connect, std::max(1, options.connections));
+    pool_ = std::make_unique<pg::Pool>(connect_, std::max(1, options.connections));
   } catch (const Error& e) {
     // Unreachable at start-up is a configuration problem to report, not a state to wait in.
     fail(ErrorCode::kFailedPrecondition, "{} (job_store)", e.what());
@@ -152,32 +218,34 @@ void PostgresJobStore::insert_with_event(const StoredJob& job, const pb::JobEven
   write([&] {
     pool_->transaction([&](pg::Connection& c) {
       insert_row(c, job);
-      insert_event(c, event);
+      insert_event_leased(c, event);
     });
   });
 }
 
 void PostgresJobStore::update(const pb::Job& info) {
-  write([&] { pool_->with([&](pg::Connection& c) { update_row(c, info); }); });
+  write([&] { pool_->with([&](pg::Connection& c) { update_leased(c, info); }); });
+  after_write(info);
 }
 
 void PostgresJobStore::append_event(const pb::JobEvent& event) {
-  write([&] { pool_->with([&](pg::Connection& c) { insert_event(c, event); }); });
+  write([&] { pool_->with([&](pg::Connection& c) { insert_event_leased(c, event); }); });
 }
 
 void PostgresJobStore::update_with_event(const pb::Job& info, const pb::JobEvent& event) {
   write([&] {
     pool_->transaction([&](pg::Connection& c) {
-      update_row(c, info);
-      insert_event(c, event);
+      update_leased(c, info);
+      insert_event_leased(c, event, /*checked=*/lease_of(info.id()).has_value());
     });
   });
+  after_write(info);
 }
 
 void PostgresJobStore::replace_ending(const pb::Job& info, const pb::JobEvent& event) {
   write([&] {
     pool_->transaction([&](pg::Connection& c) {
-      update_row(c, info);
+      update_leased(c, info);
       c.exec("UPDATE a3d_events SET event = $1 WHERE job_id = $2 AND seq = $3",
              pg::Params().bytes(event.SerializeAsString()).text(event.job_id()).int8(event.sequence()),
              "replacing a job's final event");

@@ -5,11 +5,16 @@
 // apply each step exactly once.
 #pragma once
 
+#include <atomic>
+#include <map>
 #include <memory>
+#include <mutex>
+#include <set>
 #include <string>
 
 #include "server/job_store.h"
 #include "server/pg.h"
+#include "server/shared_queue.h"
 
 namespace a3d::server {
 
@@ -19,10 +24,10 @@ struct PostgresOptions {
   int connections = 4;        // the pool's size
 };
 
-class PostgresJobStore final : public JobStore {
+class PostgresJobStore final : public JobStore, public SharedQueue {
  public:
   // The schema version this server writes; a database at a later version is refused.
-  static constexpr int kSchemaVersion = 1;
+  static constexpr int kSchemaVersion = 2;
 
   // Connects, then creates or migrates the schema. Throws kInvalidArgument for a bad connection
   // string or password file and kFailedPrecondition (naming job_store) when the database cannot
@@ -55,10 +60,42 @@ class PostgresJobStore final : public JobStore {
   // The schema version the database is at (for tests and GetServerInfo).
   int schema_version() const;
 
+  // SharedQueue (shared_queue.h, job_store_postgres_queue.cpp).
+  SharedQueue* shared() override { return this; }
+  const std::string& replica() const override { return replica_; }
+  int enqueue(const StoredJob& job, const pb::JobEvent& event, bool heavy, int max_queue,
+              bool* accepted) override;
+  int queue_depth(bool heavy) const override;
+  std::optional<ClaimedJob> claim(bool heavy, std::chrono::milliseconds lease) override;
+  std::vector<std::string> renew(std::chrono::milliseconds lease) override;
+  void release(const std::string& id) override;
+  std::vector<Recovered> recover_expired(bool requeue, const pb::JobError& error) override;
+  std::optional<pb::Job> cancel_queued(const std::string& id, const pb::JobError& error) override;
+  void request_cancel(const std::string& id) override;
+  std::vector<Notice> wait_notices(std::chrono::milliseconds timeout) override;
+  void finish_with_result(const pb::Job& info, const pb::JobEvent& event,
+                          const std::string& bytes) override;
+
  private:
   void migrate();
+  static std::string make_replica_name();
+  std::optional<std::string> lease_of(const std::string& id) const;
+  void drop_lease(const std::string& id);
+  // The record's update and an event's insert, checking the lease when this replica holds one
+  // (LeaseLost when it is gone). An ending clears the lease.
+  void update_leased(pg::Connection& c, const pb::Job& info);
+  void insert_event_leased(pg::Connection& c, const pb::JobEvent& event, bool checked = false);
+  // Drops the lease of a job whose ending was just committed.
+  void after_write(const pb::Job& info);
 
+  pg::ConnectOptions connect_;
   std::unique_ptr<pg::Pool> pool_;
+  const std::string replica_ = make_replica_name();
+  std::atomic<uint64_t> claims_{0};
+  mutable std::mutex leases_mu_;
+  std::map<std::string, std::string> leases_;  // job id -> lease token; guarded by leases_mu_
+  std::set<std::string> reported_lost_;         // leases renew() found gone; guarded by leases_mu_
+  std::unique_ptr<pg::Connection> listener_;   // LISTENs; used by wait_notices' caller only
 };
 
 // Reads a password file: its first line, without the line end. Throws kInvalidArgument naming

@@ -6,6 +6,13 @@ a3d_add_test(test_server_units SOURCES server_units_test.cpp LIBS a3d_server)
 # each test process starts from Debian's postgresql packages; see pg_cluster.h).
 a3d_add_test(test_job_store SOURCES pg_cluster.cpp job_store_contract_test.cpp LIBS a3d_server)
 
+# Several real server processes sharing one PostgreSQL job store (the deployment mode).
+a3d_add_test(test_server_replicas SOURCES server_process.cpp pg_cluster.cpp replicas_test.cpp
+  LIBS a3d_server)
+add_dependencies(test_server_replicas articulate3d-server)
+target_compile_definitions(test_server_replicas PRIVATE
+  A3D_SERVER_BINARY="$<TARGET_FILE:articulate3d-server>")
+
 a3d_add_test(test_server_integration
   SOURCES server_process.cpp server_integration_test.cpp server_longevity_test.cpp cli_test.cpp
           model_stages_test.cpp

@@ -5,6 +5,7 @@
 #include <atomic>
 #include <fstream>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <set>
 #include <thread>
@@ -17,6 +18,7 @@
 #include "server/config.h"
 #include "server/job_store_postgres.h"
 #include "server/job_store_sqlite.h"
+#include "server/shared_queue.h"
 #include "support/test_support.h"
 
 namespace a3d::server {
@@ -439,6 +441,227 @@ TEST(PostgresJobStore, ALostDatabaseIsUnavailableUntilItComesBack) {
   EXPECT_TRUE(store.writable());
   EXPECT_FALSE(store.load("during"));
   EXPECT_EQ(changes, (std::vector<bool>{false, true}));
+}
+
+// ---------------------------------------------------------------------------------------------
+// The PostgreSQL store's shared queue (shared_queue.h): two stores over one database are two
+// replicas.
+
+using std::chrono::milliseconds;
+
+StoredJob queued_job(const std::string& id, int priority) {
+  StoredJob job = make_job(id, 100, pb::JOB_STATE_QUEUED);
+  job.info.set_priority(priority);
+  job.info.set_last_sequence(1);
+  return job;
+}
+
+pb::JobEvent queued_event(const std::string& id) {
+  pb::JobEvent e = make_event(id, 1);
+  e.clear_progress();
+  e.mutable_state()->set_state(pb::JOB_STATE_QUEUED);
+  return e;
+}
+
+void enqueue(SharedQueue& q, const std::string& id, int priority = 0, bool heavy = false) {
+  bool accepted = false;
+  q.enqueue(queued_job(id, priority), queued_event(id), heavy, 1000, &accepted);
+  ASSERT_TRUE(accepted) << id;
+}
+
+struct TwoReplicas {
+  std::string uri = cluster().create_database();
+  PostgresJobStore a{options_for(uri)};
+  PostgresJobStore b{options_for(uri)};
+};
+
+TEST(PostgresSharedQueue, ClaimsGoByPriorityThenFirstComeAndPoolsAreSeparate) {
+  TwoReplicas r;
+  for (const auto& [id, priority] : std::vector<std::pair<std::string, int>>{
+           {"low-1", 0}, {"high-1", 5}, {"low-2", 0}, {"high-2", 5}, {"urgent", 10}})
+    enqueue(r.a, id, priority);
+  enqueue(r.b, "heavy-1", 10, /*heavy=*/true);
+  EXPECT_EQ(r.b.queue_depth(false), 5);
+  EXPECT_EQ(r.b.queue_depth(true), 1);
+  std::string order;
+  for (int i = 0; i < 5; ++i) {
+    auto claimed = (i % 2 ? r.a : r.b).claim(false, milliseconds(10000));
+    ASSERT_TRUE(claimed);
+    order += claimed->job.info.id() + " ";
+    ASSERT_EQ(claimed->events.size(), 1u);
+    EXPECT_EQ(claimed->events[0].state().state(), pb::JOB_STATE_QUEUED);
+  }
+  EXPECT_EQ(order, "urgent high-1 high-2 low-1 low-2 ");
+  EXPECT_FALSE(r.a.claim(false, milliseconds(10000)));
+  auto heavy = r.a.claim(true, milliseconds(10000));
+  ASSERT_TRUE(heavy);
+  EXPECT_EQ(heavy->job.info.id(), "heavy-1");
+  EXPECT_EQ(r.a.queue_depth(false) + r.a.queue_depth(true), 0);
+}
+
+// Eight claimers over two replicas race for 64 jobs: each job is claimed exactly once.
+TEST(PostgresSharedQueue, ConcurrentClaimersNeverGetTheSameJob) {
+  TwoReplicas r;
+  constexpr int kJobs = 64;
+  for (int i = 0; i < kJobs; ++i) enqueue(i % 2 ? r.a : r.b, "j" + std::to_string(i));
+  std::mutex mu;
+  std::multiset<std::string> claimed;
+  std::vector<std::thread> threads;
+  std::atomic<int> errors{0};
+  for (int t = 0; t < 8; ++t)
+    threads.emplace_back([&, t] {
+      try {
+        while (auto c = (t % 2 ? r.a : r.b).claim(false, milliseconds(10000))) {
+          std::lock_guard lock(mu);
+          claimed.insert(c->job.info.id());
+        }
+      } catch (const std::exception& e) {
+        ADD_FAILURE() << e.what();
+        ++errors;
+      }
+    });
+  for (auto& t : threads) t.join();
+  EXPECT_EQ(errors.load(), 0);
+  EXPECT_EQ(claimed.size(), static_cast<size_t>(kJobs));
+  for (const std::string& id : claimed) EXPECT_EQ(claimed.count(id), 1u) << id;
+}
+
+TEST(PostgresSharedQueue, TheQueueLimitCountsEveryReplicasJobs) {
+  TwoReplicas r;
+  bool accepted = false;
+  EXPECT_EQ(r.a.enqueue(queued_job("1", 0), queued_event("1"), false, 3, &accepted), 0);
+  EXPECT_TRUE(accepted);
+  r.b.enqueue(queued_job("2", 0), queued_event("2"), true, 3, &accepted);  // the heavy pool counts too
+  EXPECT_TRUE(accepted);
+  r.a.enqueue(queued_job("3", 0), queued_event("3"), false, 3, &accepted);
+  EXPECT_TRUE(accepted);
+  EXPECT_EQ(r.b.enqueue(queued_job("4", 0), queued_event("4"), false, 3, &accepted), 3);
+  EXPECT_FALSE(accepted);
+  EXPECT_FALSE(r.b.load("4"));
+  ASSERT_TRUE(r.a.claim(false, milliseconds(10000)));  // a claimed job leaves the queue
+  r.b.enqueue(queued_job("4", 0), queued_event("4"), false, 3, &accepted);
+  EXPECT_TRUE(accepted);
+}
+
+pb::Job running_info(const ClaimedJob& claimed) {
+  pb::Job info = claimed.job.info;
+  info.set_state(pb::JOB_STATE_RUNNING);
+  info.set_last_sequence(2);
+  return info;
+}
+
+pb::JobEvent state_event(const std::string& id, int64_t seq, pb::JobState state) {
+  pb::JobEvent e;
+  e.set_job_id(id);
+  e.set_sequence(seq);
+  e.mutable_state()->set_state(state);
+  return e;
+}
+
+// A replica that stalls past its lease loses the job to another, and from then on every write
+// it tries for that job is refused: its events, its ending, its result. The job's log stays
+// gap-free and its result is written once, by the replica that holds the lease.
+TEST(PostgresSharedQueue, AnExpiredLeaseMovesTheJobAndFencesTheOldOwner) {
+  TwoReplicas r;
+  enqueue(r.a, "job");
+  auto first = r.a.claim(false, milliseconds(800));
+  ASSERT_TRUE(first);
+  r.a.update_with_event(running_info(*first), state_event("job", 2, pb::JOB_STATE_RUNNING));
+  r.a.append_event(make_event("job", 3));
+  pb::JobError error;
+  error.set_message("lease expired");
+  EXPECT_TRUE(r.b.recover_expired(true, error).empty()) << "the lease has not expired yet";
+  std::this_thread::sleep_for(milliseconds(1000));  // A stalls: no renewal
+  const auto recovered = r.b.recover_expired(/*requeue=*/true, error);
+  ASSERT_EQ(recovered.size(), 1u);
+  EXPECT_EQ(recovered[0].job_id, "job");
+  EXPECT_EQ(recovered[0].state, pb::JOB_STATE_QUEUED);
+  EXPECT_EQ(r.b.load("job")->info.state(), pb::JOB_STATE_QUEUED);
+
+  EXPECT_THROW(r.a.append_event(make_event("job", 5)), LeaseLost);
+  pb::Job done = running_info(*first);
+  done.set_state(pb::JOB_STATE_SUCCEEDED);
+  EXPECT_THROW(r.a.finish_with_result(done, state_event("job", 5, pb::JOB_STATE_SUCCEEDED), "A's result"),
+               LeaseLost);
+  EXPECT_FALSE(r.a.read_result("job")) << "a fenced replica wrote its result";
+  EXPECT_TRUE(r.a.writable()) << "a lost lease is not a fault of the store";
+  EXPECT_EQ(r.a.renew(milliseconds(10000)), std::vector<std::string>{"job"});
+  EXPECT_TRUE(r.a.renew(milliseconds(10000)).empty()) << "a lost lease is reported once";
+
+  auto second = r.b.claim(false, milliseconds(10000));
+  ASSERT_TRUE(second);
+  ASSERT_EQ(second->events.size(), 4u);  // queued, running, progress, requeued
+  EXPECT_EQ(second->events[3].state().state(), pb::JOB_STATE_QUEUED);
+  pb::Job running = second->job.info;
+  running.set_state(pb::JOB_STATE_RUNNING);
+  running.set_last_sequence(5);
+  r.b.update_with_event(running, state_event("job", 5, pb::JOB_STATE_RUNNING));
+  EXPECT_THROW(r.a.append_event(make_event("job", 6)), LeaseLost);
+  pb::Job succeeded = running;
+  succeeded.set_state(pb::JOB_STATE_SUCCEEDED);
+  succeeded.set_last_sequence(6);
+  r.b.finish_with_result(succeeded, state_event("job", 6, pb::JOB_STATE_SUCCEEDED), "B's result");
+  EXPECT_EQ(*r.a.read_result("job"), "B's result");
+  const auto events = r.a.events("job", 0);
+  ASSERT_EQ(events.size(), 6u);
+  for (size_t i = 0; i < events.size(); ++i) EXPECT_EQ(events[i].sequence(), static_cast<int64_t>(i + 1));
+  EXPECT_TRUE(r.b.renew(milliseconds(10000)).empty()) << "an ended job holds no lease";
+}
+
+TEST(PostgresSharedQueue, RenewedLeasesHoldAndTheReportPolicyInterrupts) {
+  TwoReplicas r;
+  enqueue(r.a, "kept");
+  enqueue(r.a, "dropped");
+  ASSERT_TRUE(r.a.claim(false, milliseconds(600)));  // "kept"
+  auto dropped = r.b.claim(false, milliseconds(600));
+  ASSERT_TRUE(dropped);
+  for (int i = 0; i < 6; ++i) {
+    std::this_thread::sleep_for(milliseconds(200));
+    EXPECT_TRUE(r.a.renew(milliseconds(600)).empty());
+  }
+  pb::JobError error;
+  error.set_message("the replica died");
+  const auto recovered = r.a.recover_expired(/*requeue=*/false, error);
+  ASSERT_EQ(recovered.size(), 1u);
+  EXPECT_EQ(recovered[0].job_id, "dropped");
+  EXPECT_EQ(recovered[0].state, pb::JOB_STATE_INTERRUPTED);
+  const auto info = r.a.load("dropped")->info;
+  EXPECT_EQ(info.state(), pb::JOB_STATE_INTERRUPTED);
+  EXPECT_EQ(info.error().message(), "the replica died");
+  EXPECT_GT(info.finished_unix_ms(), 0);
+  EXPECT_EQ(r.a.events("dropped", 0).back().state().state(), pb::JOB_STATE_INTERRUPTED);
+}
+
+// Notices: a queued job wakes every replica's workers, an event wakes its followers, a cancel
+// request reaches the replica running the job.
+TEST(PostgresSharedQueue, NoticesCrossReplicas) {
+  TwoReplicas r;
+  auto wait_for = [&](Notice::Kind kind, const std::string& id) {
+    for (int i = 0; i < 20; ++i)
+      for (const Notice& n : r.b.wait_notices(milliseconds(250)))
+        if (n.kind == kind && n.job_id == id) return true;
+    return false;
+  };
+  EXPECT_TRUE(wait_for(Notice::Kind::kResync, "")) << "the first call connects and says so";
+  enqueue(r.a, "n1");
+  EXPECT_TRUE(wait_for(Notice::Kind::kQueue, "light"));
+  enqueue(r.a, "n2", 0, /*heavy=*/true);
+  EXPECT_TRUE(wait_for(Notice::Kind::kQueue, "heavy"));
+  auto claimed = r.a.claim(false, milliseconds(10000));
+  ASSERT_TRUE(claimed);
+  r.a.update_with_event(running_info(*claimed), state_event("n1", 2, pb::JOB_STATE_RUNNING));
+  EXPECT_TRUE(wait_for(Notice::Kind::kEvent, "n1"));
+  pb::JobError error;
+  error.set_message("cancelled while queued");
+  EXPECT_FALSE(r.b.cancel_queued("n1", error)) << "n1 is running: not cancelled as queued";
+  r.b.request_cancel("n1");
+  EXPECT_TRUE(wait_for(Notice::Kind::kCancel, "n1"));
+  const auto cancelled = r.b.cancel_queued("n2", error);
+  ASSERT_TRUE(cancelled);
+  EXPECT_EQ(cancelled->state(), pb::JOB_STATE_CANCELLED);
+  EXPECT_EQ(r.a.events("n2", 0).back().state().state(), pb::JOB_STATE_CANCELLED);
+  EXPECT_EQ(r.a.events("n2", 0).back().sequence(), 2);
+  EXPECT_FALSE(r.a.claim(true, milliseconds(10000))) << "a cancelled job is not claimed";
 }
 
 }  // namespace
