@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 
 #include "core/error.h"
+#include "server/shared_assets.h"
 
 namespace a3d::server {
 namespace fs = std::filesystem;
@@ -93,6 +94,8 @@ int64_t AssetStore::remove_unreferenced(const std::vector<std::string>& referenc
   bytes_ -= freed;
   if (removed > 0)
     spdlog::info("asset store '{}': removed {} assets no job refers to ({} bytes)", dir_, removed, freed);
+  // The shared copies go by the same rule: `referenced` names every replica's jobs.
+  if (shared_) freed += shared_->remove_unreferenced_assets(referenced, min_age_s);
   return freed;
 }
 
@@ -103,14 +106,14 @@ std::string AssetStore::path_of(const std::string& sha256) const {
 }
 
 bool AssetStore::contains(const std::string& sha256) const {
-  return fs::exists(path_of(sha256));
+  return fs::exists(path_of(sha256)) || (shared_ && shared_->has_asset(sha256));
 }
 
 std::string AssetStore::put(const std::string& bytes, bool* already_present) {
   // Content-addressed: an asset already stored is not written again (the common case of many
   // jobs on one asset sent inline).
   const std::string digest = sha256_hex(bytes);
-  if (contains(digest)) {
+  if (fs::exists(path_of(digest)) && (!shared_ || shared_->has_asset(digest))) {
     if (already_present) *already_present = true;
     return digest;
   }
@@ -122,8 +125,22 @@ std::string AssetStore::put(const std::string& bytes, bool* already_present) {
 std::string AssetStore::get(const std::string& sha256) const {
   const std::string path = path_of(sha256);
   std::ifstream in(path, std::ios::binary);
-  if (!in) not_found("asset sha256 {} is not on this server (upload it with UploadAsset)", sha256);
-  return std::string(std::istreambuf_iterator<char>(in), {});
+  if (in) return std::string(std::istreambuf_iterator<char>(in), {});
+  if (shared_) {
+    if (std::optional<std::string> bytes = shared_->get_asset(sha256)) {
+      keep_local(sha256, *bytes);
+      return std::move(*bytes);
+    }
+  }
+  not_found("asset sha256 {} is not on this server (upload it with UploadAsset)", sha256);
+}
+
+void AssetStore::keep_local(const std::string& sha256, const std::string& bytes) const {
+  Upload copy(*this, static_cast<int64_t>(bytes.size()));
+  copy.append(bytes);
+  bool present = false;
+  if (copy.commit_local(&present) != sha256)
+    internal_error("asset store: the shared copy of asset {} has another digest", sha256);
 }
 
 AssetStore::Upload::Upload(const AssetStore& store, int64_t max_bytes)
@@ -150,6 +167,23 @@ void AssetStore::Upload::append(const std::string& data) {
 }
 
 std::string AssetStore::Upload::commit(bool* already_present) {
+  bool local = false;
+  const std::string digest = commit_local(&local);
+  bool shared = false;
+  if (store_.shared_) {
+    // Every replica must find it, also when this one had a local copy already.
+    shared = store_.shared_->has_asset(digest);
+    if (!shared) {
+      std::ifstream in(store_.path_of(digest), std::ios::binary);
+      if (!in) internal_error("asset store: cannot read back asset {}", digest);
+      store_.shared_->put_asset(digest, std::string(std::istreambuf_iterator<char>(in), {}));
+    }
+  }
+  if (already_present) *already_present = store_.shared_ ? shared : local;
+  return digest;
+}
+
+std::string AssetStore::Upload::commit_local(bool* already_present) {
   if (std::fclose(file_) != 0) internal_error("asset store: closing '{}' failed", temp_path_);
   file_ = nullptr;
   const std::string digest = hash_.hex_digest();

@@ -1,5 +1,7 @@
 // Content-addressed store of uploaded assets: data_dir/assets/<sha256>. An asset uploaded once is
-// referenced by any number of jobs by its digest.
+// referenced by any number of jobs by its digest. With a store shared by replicas
+// (set_shared), every asset is also written there, and one that only another replica received
+// is read from there and kept in data_dir/assets as a local copy.
 #pragma once
 
 #include <atomic>
@@ -10,6 +12,8 @@
 #include <string>
 
 namespace a3d::server {
+
+class SharedAssets;
 
 // Incremental SHA-256 (lower-case hex digest).
 class Sha256 {
@@ -32,6 +36,8 @@ bool is_sha256_hex(const std::string& text);
 class AssetStore {
  public:
   explicit AssetStore(std::string dir);
+  // Before the first use.
+  void set_shared(SharedAssets* shared) { shared_ = shared; }
 
   // Writes the asset unless present; returns its digest. `already_present` tells which.
   std::string put(const std::string& bytes, bool* already_present = nullptr);
@@ -52,8 +58,11 @@ class AssetStore {
     ~Upload();
     void append(const std::string& data);
     int64_t size() const { return size_; }
-    // Returns the digest; `already_present` tells whether the store had it already.
+    // Returns the digest; `already_present` tells whether the store (the shared one, when
+    // set) had it already.
     std::string commit(bool* already_present);
+    // Only the local copy: data_dir/assets.
+    std::string commit_local(bool* already_present);
 
    private:
     const AssetStore& store_;
@@ -66,7 +75,10 @@ class AssetStore {
 
  private:
   std::string path_of(const std::string& sha256) const;
+  // Writes `bytes` (of digest `sha256`) as the local copy: temp file + rename.
+  void keep_local(const std::string& sha256, const std::string& bytes) const;
   std::string dir_;
+  SharedAssets* shared_ = nullptr;
   mutable std::atomic<int64_t> bytes_{0};
 };
 

@@ -46,7 +46,7 @@ int64_t now_unix_ms() {
 // ---------------------------------------------------------------------------------------------
 
 Job::Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy, std::string owner)
-    : info_(std::move(info)), request_(std::move(request)), digest_(std::move(digest)),
+    : id_(info.id()), kind_(info.kind()), priority_(info.priority()), info_(std::move(info)), request_(std::move(request)), digest_(std::move(digest)),
       heavy_(heavy), owner_(std::move(owner)) {}
 
 pb::Job Job::snapshot() const {
@@ -564,7 +564,8 @@ std::shared_ptr<Job> JobManager::find_any(const std::string& id) {
 // A finished job is read from the store each time it is asked for and is not kept: memory holds
 // only the jobs that are queued or running, whatever the uptime.
 std::shared_ptr<Job> JobManager::load(const std::string& id) {
-  auto stored = store_.load(id);
+  std::vector<pb::JobEvent> events;
+  auto stored = read_consistent(id, 0, &events);
   if (!stored) return nullptr;
   {
     // It may have been submitted (and so be newer in memory) since the look-up in find().
@@ -575,8 +576,8 @@ std::shared_ptr<Job> JobManager::load(const std::string& id) {
   const Stage* stage = stages_.find(stored->info.kind());
   auto job = std::make_shared<Job>(stored->info, stored->request, stored->request_digest,
                                    stage && stage->heavy(stored->request), stored->owner);
-  job->events_ = store_.events(id, 0);
-  // The record was read before the events, so the log holds at least what the record counts.
+  job->events_ = std::move(events);
+  // Read together with the record (read_consistent): the log holds what the record counts.
   if (!job->events_.empty()) job->info_.set_last_sequence(job->events_.back().sequence());
   if (shared_ && !is_terminal(stored->info.state())) {
     std::lock_guard lock(mu_);

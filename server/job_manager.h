@@ -38,9 +38,11 @@ class Job {
  public:
   Job(pb::Job info, pb::JobRequest request, std::string digest, bool heavy, std::string owner);
 
-  const std::string& id() const { return info_.id(); }
-  pb::JobKind kind() const { return info_.kind(); }
-  int priority() const { return info_.priority(); }
+  // A copy of its own: info_ is replaced whole (under mu_) as the job changes, and callers read
+  // the id without the lock.
+  const std::string& id() const { return id_; }
+  pb::JobKind kind() const { return kind_; }
+  int priority() const { return priority_; }
   bool heavy() const { return heavy_; }
   const pb::JobRequest& request() const { return request_; }
   const std::string& digest() const { return digest_; }
@@ -55,6 +57,9 @@ class Job {
 
  private:
   friend class JobManager;
+  const std::string id_;
+  const pb::JobKind kind_;
+  const int priority_;
   pb::Job info_;  // guarded by mu_ (id, kind and priority never change)
   const pb::JobRequest request_;
   const std::string digest_;
@@ -147,6 +152,11 @@ class JobManager {
   pb::Job cancel_shared(const std::shared_ptr<Job>& job);
   // Reads a followed job's new events and record from the store; forgets it once it ended.
   void refresh(const std::shared_ptr<Job>& job);
+  // Reads a job's record and its events after `after_sequence` so that they agree: the record
+  // is at least as new as every state event read, and the events hold the record's last state
+  // event (a watcher never sees an ending the record does not have, nor the reverse).
+  std::optional<StoredJob> read_consistent(const std::string& id, int64_t after_sequence,
+                                           std::vector<pb::JobEvent>* events) const;
   // Registers an unfinished job read from the shared store, so that notices keep it current.
   std::shared_ptr<Job> follow_locked(std::shared_ptr<Job> job);
   void listen_loop();  // notices: queue wake-ups, events of followed jobs, cancels

@@ -221,13 +221,10 @@ void JobManager::refresh(const std::shared_ptr<Job>& job) {
     if (!job->remote_) return;
     after = job->info_.last_sequence();
   }
-  // The record first, then the events: both are written in one transaction, so the events read
-  // second include every one the record counts (a watcher never sees an ending before its event).
   std::optional<StoredJob> stored;
   std::vector<pb::JobEvent> events;
   try {
-    stored = store_.load(job->id());
-    events = store_.events(job->id(), after);
+    stored = read_consistent(job->id(), after, &events);
   } catch (const Error& e) {
     spdlog::warn("job={} cannot be read from the shared store: {}", job->id(), e.what());
     return;
@@ -257,6 +254,26 @@ void JobManager::refresh(const std::shared_ptr<Job>& job) {
     forget_locked(job);
     update_gauges_locked();
   }
+}
+
+std::optional<StoredJob> JobManager::read_consistent(const std::string& id, int64_t after_sequence,
+                                                      std::vector<pb::JobEvent>* events) const {
+  // The record first, then the events: a state change and its event are committed together, so
+  // events read second include the record's. Progress events do not touch the record, but a
+  // state event newer than the record means its state changed in between: read it again (and
+  // the events after it), a bounded number of times (a job has few state changes).
+  std::optional<StoredJob> stored = store_.load(id);
+  *events = store_.events(id, after_sequence);
+  for (int round = 0; stored && round < 8; ++round) {
+    int64_t last_state = 0;
+    for (const pb::JobEvent& e : *events)
+      if (e.has_state()) last_state = std::max(last_state, e.sequence());
+    if (last_state <= stored->info.last_sequence()) break;
+    stored = store_.load(id);
+    const int64_t read = events->empty() ? after_sequence : events->back().sequence();
+    for (pb::JobEvent& e : store_.events(id, read)) events->push_back(std::move(e));
+  }
+  return stored;
 }
 
 void JobManager::listen_loop() {

@@ -31,6 +31,7 @@ namespace a3d::server {
 namespace pb = articulate3d::v1;
 struct ServerConfig;
 class SharedQueue;
+class SharedAssets;
 
 // A write for a job whose lease this replica no longer holds (a shared store, shared_queue.h):
 // another replica recovered the job, and nothing of this replica's run of it may be recorded.
@@ -99,6 +100,8 @@ class JobStore {
   // The deployment-wide queue when replicas share this store (see shared_queue.h); nullptr for
   // a store of one process, whose queue is the JobManager's own.
   virtual SharedQueue* shared() { return nullptr; }
+  // Uploaded assets kept for every replica (shared_assets.h); nullptr: data_dir/assets only.
+  virtual SharedAssets* shared_assets() { return nullptr; }
 
   // False after a write failed, until a write succeeds again; `fault()` says what failed.
   bool writable() const { return writable_.load(); }

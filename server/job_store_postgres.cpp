@@ -51,6 +51,11 @@ const char* const kMigrations[] = {
     " RETURN NULL; END $$;"
     "CREATE TRIGGER a3d_jobs_notify AFTER INSERT OR UPDATE ON a3d_jobs"
     " FOR EACH ROW EXECUTE FUNCTION a3d_notify_job();",
+
+    // 3: uploaded assets, content-addressed, for every replica.
+    "CREATE TABLE a3d_assets (sha256 text PRIMARY KEY, bytes bytea NOT NULL,"
+    " created_ms bigint NOT NULL);"
+    "ALTER TABLE a3d_assets ALTER COLUMN bytes SET STORAGE EXTERNAL;",
 };
 static_assert(std::size(kMigrations) == PostgresJobStore::kSchemaVersion);
 
@@ -346,7 +351,8 @@ int64_t PostgresJobStore::data_bytes() const {
   int64_t bytes = 0;
   pool_->with([&](pg::Connection& c) {
     bytes = c.exec("SELECT (pg_total_relation_size('a3d_jobs') + pg_total_relation_size('a3d_events')"
-                   " + pg_total_relation_size('a3d_results'))::bigint", {}, "measuring the store")
+                   " + pg_total_relation_size('a3d_results') + pg_total_relation_size('a3d_assets'))::bigint",
+                   {}, "measuring the store")
                 .int8(0, 0);
   });
   return bytes;
@@ -393,6 +399,56 @@ bool PostgresJobStore::remove_if(const std::string& id, pb::JobState state) {
     });
   });
   return removed;
+}
+
+void PostgresJobStore::put_asset(const std::string& sha256, const std::string& bytes) {
+  write([&] {
+    pool_->with([&](pg::Connection& c) {
+      c.exec("INSERT INTO a3d_assets (sha256, bytes, created_ms)"
+             " VALUES ($1, $2, (extract(epoch FROM now()) * 1000)::bigint) ON CONFLICT (sha256) DO NOTHING",
+             pg::Params().text(sha256).bytes(bytes), "storing an asset");
+    });
+  });
+}
+
+bool PostgresJobStore::has_asset(const std::string& sha256) const {
+  bool present = false;
+  pool_->with([&](pg::Connection& c) {
+    present = c.exec("SELECT 1 FROM a3d_assets WHERE sha256 = $1", pg::Params().text(sha256),
+                     "looking an asset up").rows() > 0;
+  });
+  return present;
+}
+
+std::optional<std::string> PostgresJobStore::get_asset(const std::string& sha256) const {
+  std::optional<std::string> out;
+  pool_->with([&](pg::Connection& c) {
+    const pg::Result r = c.exec("SELECT bytes FROM a3d_assets WHERE sha256 = $1", pg::Params().text(sha256),
+                                "reading an asset");
+    if (r.rows() > 0) out = r.bytes(0, 0);
+  });
+  return out;
+}
+
+int64_t PostgresJobStore::remove_unreferenced_assets(const std::vector<std::string>& referenced,
+                                                     double min_age_s) {
+  const std::set<std::string> keep(referenced.begin(), referenced.end());
+  int64_t freed = 0;
+  write([&] {
+    pool_->transaction([&](pg::Connection& c) {
+      const pg::Result r = c.exec(
+          "SELECT sha256, octet_length(bytes)::bigint FROM a3d_assets"
+          " WHERE created_ms < (extract(epoch FROM now()) * 1000)::bigint - $1",
+          pg::Params().int8(static_cast<int64_t>(min_age_s * 1000)), "listing old assets");
+      for (int i = 0; i < r.rows(); ++i) {
+        const std::string digest = r.bytes(i, 0);
+        if (keep.count(digest)) continue;
+        c.exec("DELETE FROM a3d_assets WHERE sha256 = $1", pg::Params().text(digest), "removing an asset");
+        freed += r.int8(i, 1);
+      }
+    });
+  });
+  return freed;
 }
 
 }  // namespace a3d::server

@@ -14,6 +14,7 @@
 
 #include "server/job_store.h"
 #include "server/pg.h"
+#include "server/shared_assets.h"
 #include "server/shared_queue.h"
 
 namespace a3d::server {
@@ -24,10 +25,10 @@ struct PostgresOptions {
   int connections = 4;        // the pool's size
 };
 
-class PostgresJobStore final : public JobStore, public SharedQueue {
+class PostgresJobStore final : public JobStore, public SharedQueue, public SharedAssets {
  public:
   // The schema version this server writes; a database at a later version is refused.
-  static constexpr int kSchemaVersion = 2;
+  static constexpr int kSchemaVersion = 3;
 
   // Connects, then creates or migrates the schema. Throws kInvalidArgument for a bad connection
   // string or password file and kFailedPrecondition (naming job_store) when the database cannot
@@ -75,6 +76,13 @@ class PostgresJobStore final : public JobStore, public SharedQueue {
   std::vector<Notice> wait_notices(std::chrono::milliseconds timeout) override;
   void finish_with_result(const pb::Job& info, const pb::JobEvent& event,
                           const std::string& bytes) override;
+
+  // SharedAssets (a3d_assets).
+  SharedAssets* shared_assets() override { return this; }
+  void put_asset(const std::string& sha256, const std::string& bytes) override;
+  bool has_asset(const std::string& sha256) const override;
+  std::optional<std::string> get_asset(const std::string& sha256) const override;
+  int64_t remove_unreferenced_assets(const std::vector<std::string>& referenced, double min_age_s) override;
 
  private:
   void migrate();

@@ -164,6 +164,7 @@ void ServerApp::start() {
 
   p.store = open_job_store(config_);
   p.assets = std::make_unique<AssetStore>(config_.data_dir + "/assets");
+  p.assets->set_shared(p.store->shared_assets());
   StageEnvironment environment{&config_, threads, p.assets.get(), load_resident(config_, threads)};
   p.stages = make_stage_registry(environment);
   p.jobs = std::make_unique<JobManager>(config_, *p.store, p.stages, p.metrics);

@@ -664,5 +664,37 @@ TEST(PostgresSharedQueue, NoticesCrossReplicas) {
   EXPECT_FALSE(r.a.claim(true, milliseconds(10000))) << "a cancelled job is not claimed";
 }
 
+// Uploaded assets in the shared store: content-addressed, visible to every replica, and removed
+// only when no job refers to them and they are old enough.
+TEST(PostgresSharedAssets, AssetsAreSharedAndCollectedByReference) {
+  TwoReplicas r;
+  const std::string bytes("glTF\0binary\xff", 13);
+  const std::string digest = sha256_hex(bytes);
+  EXPECT_FALSE(r.b.has_asset(digest));
+  EXPECT_FALSE(r.b.get_asset(digest));
+  r.a.put_asset(digest, bytes);
+  r.a.put_asset(digest, bytes);  // the same bytes again: no error, one row
+  EXPECT_TRUE(r.b.has_asset(digest));
+  EXPECT_EQ(*r.b.get_asset(digest), bytes);
+  r.a.put_asset(sha256_hex("other"), "other");
+  EXPECT_EQ(r.b.remove_unreferenced_assets({}, 3600), 0) << "young assets stay";
+  std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  EXPECT_EQ(r.b.remove_unreferenced_assets({digest}, 0), 5) << "only the unreferenced one goes";
+  EXPECT_TRUE(r.a.has_asset(digest));
+  EXPECT_FALSE(r.a.has_asset(sha256_hex("other")));
+
+  // An AssetStore over the shared store reads what another replica's put there.
+  AssetStore local_a(test::temp_dir("a3d-assets-a")), local_b(test::temp_dir("a3d-assets-b"));
+  local_a.set_shared(&r.a);
+  local_b.set_shared(&r.b);
+  bool present = true;
+  const std::string uploaded = local_a.put("uploaded to A", &present);
+  EXPECT_FALSE(present);
+  EXPECT_TRUE(local_b.contains(uploaded));
+  EXPECT_EQ(local_b.get(uploaded), "uploaded to A");
+  EXPECT_EQ(local_b.put("uploaded to A", &present), uploaded);
+  EXPECT_TRUE(present);
+}
+
 }  // namespace
 }  // namespace a3d::server

@@ -12,6 +12,7 @@
 #include "pg_cluster.h"
 #include "server_process.h"
 #include "stream_helpers.h"
+#include "server/asset_store.h"
 #include "support/test_support.h"
 
 namespace a3d::test {
@@ -273,10 +274,16 @@ TEST_F(Replicas, ThirtyTwoClientsOverThreeReplicasWithoutErrors) {
   for (auto& t : clients) t.join();
   for (int i = 0; i < kClients; ++i) {
     SCOPED_TRACE(i);
-    ASSERT_TRUE(outcomes[i].status.ok()) << outcomes[i].status.error_message();
+    EXPECT_TRUE(outcomes[i].status.ok()) << outcomes[i].status.error_message();
+    if (!outcomes[i].status.ok() || outcomes[i].events.empty()) continue;
     expect_gap_free(outcomes[i].events, 1);
     EXPECT_EQ(endings(outcomes[i].events), 1);
     EXPECT_EQ(outcomes[i].events.back().state().state(), pb::JOB_STATE_SUCCEEDED);
+  }
+  for (auto& r : replicas) {
+    const std::string log = r->log();
+    EXPECT_EQ(log.find("[error]"), std::string::npos) << log;
+    if (HasFailure()) std::printf("--- replica log tail:\n%s\n", log.substr(log.size() > 3000 ? log.size() - 3000 : 0).c_str());
   }
 }
 
@@ -356,6 +363,61 @@ TEST_F(Replicas, LosingTheDatabaseRefusesNewJobsUntilItIsBack) {
   ASSERT_TRUE(after.status.ok()) << after.status.error_message();
   EXPECT_EQ(after.events.back().state().state(), pb::JOB_STATE_SUCCEEDED);
 }
+
+// Assets live in the shared store: an asset sent inline to A, and one uploaded to A, are run by B
+// (A's only worker is busy, so B claims both jobs), which reads them from the database.
+#if A3D_SERVER_HAVE_RENDER
+TEST_F(Replicas, AssetsSentToOneReplicaAreUsedByAnother) {
+  const std::vector<unsigned char> file = read_file(shared_path("assets/khronos/Fox.glb"));
+  const std::string glb(file.begin(), file.end());
+  auto a = started("a", {"--light-workers", "1"});
+  auto busy = submit(*a, diagnostic(400, 50, "busy", /*keep_running=*/true));
+  ASSERT_TRUE(eventually([&] { return state_of(*a, "busy") == pb::JOB_STATE_RUNNING; }));
+  auto b = started("b", {"--light-workers", "1"});
+  pb::AssetRef ref;
+  {
+    auto stub = a->stub();
+    grpc::ClientContext context;
+    auto writer = stub->UploadAsset(&context, &ref);
+    pb::UploadAssetChunk chunk;
+    chunk.set_data(glb);
+    ASSERT_TRUE(writer->Write(chunk));
+    writer->WritesDone();
+    const grpc::Status status = writer->Finish();
+    ASSERT_TRUE(status.ok()) << status.error_message();
+  }
+  EXPECT_EQ(ref.sha256(), server::sha256_hex(glb));
+  auto render = [&](ServerProcess& server, pb::RenderRequest request) {
+    request.mutable_views()->set_views(1);
+    request.mutable_views()->set_size(32);
+    auto stub = server.stub();
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
+    auto reader = stub->Render(&context, request);
+    return drain_stream(context, reader);
+  };
+  pb::RenderRequest inline_request;
+  inline_request.mutable_asset()->set_data(glb);
+  inline_request.mutable_asset()->set_filename("Fox.glb");
+  const StreamOutcome sent_inline = render(*a, inline_request);
+  ASSERT_TRUE(sent_inline.status.ok()) << sent_inline.status.error_message();
+  EXPECT_EQ(sent_inline.events.back().state().state(), pb::JOB_STATE_SUCCEEDED);
+
+  pb::RenderRequest by_digest;
+  by_digest.mutable_asset()->set_sha256(ref.sha256());
+  const StreamOutcome uploaded = render(*b, by_digest);
+  ASSERT_TRUE(uploaded.status.ok()) << uploaded.status.error_message();
+  EXPECT_EQ(uploaded.events.back().state().state(), pb::JOB_STATE_SUCCEEDED);
+  EXPECT_NE(b->log().find("claimed from the shared queue"), std::string::npos);
+  EXPECT_EQ(state_of(*b, "busy"), pb::JOB_STATE_RUNNING) << "A was busy all along";
+  auto stub = b->stub();
+  grpc::ClientContext context;
+  pb::CancelJobRequest cancel;
+  cancel.set_job_id("busy");
+  pb::Job job;
+  EXPECT_TRUE(stub->CancelJob(&context, cancel, &job).ok());
+}
+#endif
 
 }  // namespace
 }  // namespace a3d::test
