@@ -23,3 +23,14 @@ add_dependencies(bench_server_soak articulate3d-server)
 target_compile_definitions(bench_server_soak PRIVATE
   A3D_SERVER_BINARY="$<TARGET_FILE:articulate3d-server>"
   A3D_SHARED_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared")
+
+# Replicas sharing one PostgreSQL job store (a throw-away cluster, tests/server/pg_cluster.h).
+# Run: bench_replicas [--clients 16] [--seconds 10] [--trials 3]; results in replicas_REPORT.md.
+add_executable(bench_replicas bench_replicas.cpp ${PROJECT_SOURCE_DIR}/tests/server/server_process.cpp
+               ${PROJECT_SOURCE_DIR}/tests/server/pg_cluster.cpp)
+target_include_directories(bench_replicas PRIVATE ${PROJECT_SOURCE_DIR}/tests/server)
+target_link_libraries(bench_replicas PRIVATE a3d_server a3d_tool_args)
+add_dependencies(bench_replicas articulate3d-server)
+target_compile_definitions(bench_replicas PRIVATE
+  A3D_SERVER_BINARY="$<TARGET_FILE:articulate3d-server>"
+  A3D_SHARED_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared")

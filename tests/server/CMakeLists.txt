@@ -43,3 +43,7 @@ add_test(NAME server_deploy_yamllint
 add_test(NAME server_deploy_manifests
   COMMAND ${A3D_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_manifests.py
           ${PROJECT_SOURCE_DIR}/deploy/kubernetes $<TARGET_FILE:articulate3d-server>)
+# The replicas of a deployment sharing one PostgreSQL job store.
+add_test(NAME server_deploy_manifests_shared
+  COMMAND ${A3D_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_manifests.py
+          ${PROJECT_SOURCE_DIR}/deploy/kubernetes-shared $<TARGET_FILE:articulate3d-server>)

@@ -18,12 +18,13 @@ import yaml
 # A small structural schema: {field: type or nested schema}; "!" marks a required field;
 # [schema] is a list of that schema.
 META = {"!name": str, "labels": {"*": str}, "annotations": {"*": str}}
-PROBE = {"grpc": {"!port": int, "service": str}, "periodSeconds": int, "timeoutSeconds": int,
-         "failureThreshold": int, "initialDelaySeconds": int}
+PROBE = {"grpc": {"!port": int, "service": str}, "exec": {"!command": [str]}, "periodSeconds": int,
+         "timeoutSeconds": int, "failureThreshold": int, "initialDelaySeconds": int}
 CONTAINER = {
     "!name": str, "!image": str, "imagePullPolicy": str, "args": [str], "command": [str],
     "ports": [{"name": str, "!containerPort": int, "protocol": str}],
-    "env": [{"!name": str, "value": str}],
+    "env": [{"!name": str, "value": str,
+             "valueFrom": {"secretKeyRef": {"!name": str, "!key": str}}}],
     "resources": {"requests": {"*": str}, "limits": {"*": str}},
     "securityContext": {"allowPrivilegeEscalation": bool, "readOnlyRootFilesystem": bool,
                         "capabilities": {"drop": [str], "add": [str]}, "runAsNonRoot": bool},
@@ -33,6 +34,12 @@ CONTAINER = {
 VOLUME = {"!name": str, "configMap": {"!name": str}, "secret": {"!secretName": str},
           "persistentVolumeClaim": {"!claimName": str, "readOnly": bool},
           "emptyDir": {"sizeLimit": str, "medium": str}}
+POD_TEMPLATE = {"!metadata": {"labels": {"*": str}, "annotations": {"*": str}}, "!spec": {
+    "terminationGracePeriodSeconds": int,
+    "securityContext": {"runAsNonRoot": bool, "runAsUser": int, "runAsGroup": int, "fsGroup": int},
+    "!containers": [CONTAINER], "volumes": [VOLUME]}}
+PVC_SPEC = {"!accessModes": [str], "storageClassName": str,
+            "!resources": {"!requests": {"!storage": str}}}
 SCHEMAS = {
     ("v1", "ConfigMap"): {"!metadata": META, "!data": {"*": str}},
     ("v1", "Secret"): {"!metadata": META, "type": str, "stringData": {"*": str}, "data": {"*": str}},
@@ -40,22 +47,24 @@ SCHEMAS = {
         "!selector": {"*": str}, "type": str,
         "!ports": [{"!name": str, "!port": int, "targetPort": (int, str), "protocol": str,
                     "appProtocol": str}]}},
-    ("v1", "PersistentVolumeClaim"): {"!metadata": META, "!spec": {
-        "!accessModes": [str], "storageClassName": str,
-        "!resources": {"!requests": {"!storage": str}}}},
+    ("v1", "PersistentVolumeClaim"): {"!metadata": META, "!spec": PVC_SPEC},
+    ("apps/v1", "StatefulSet"): {"!metadata": META, "!spec": {
+        "!serviceName": str, "replicas": int, "!selector": {"!matchLabels": {"*": str}},
+        "!template": POD_TEMPLATE,
+        "volumeClaimTemplates": [{"!metadata": META, "!spec": PVC_SPEC}]}},
     ("apps/v1", "Deployment"): {"!metadata": META, "!spec": {
         "replicas": int, "!selector": {"!matchLabels": {"*": str}},
         "strategy": {"type": str, "rollingUpdate": {"maxUnavailable": (int, str), "maxSurge": (int, str)}},
-        "!template": {"!metadata": {"labels": {"*": str}, "annotations": {"*": str}}, "!spec": {
-            "terminationGracePeriodSeconds": int,
-            "securityContext": {"runAsNonRoot": bool, "runAsUser": int, "runAsGroup": int, "fsGroup": int},
-            "!containers": [CONTAINER], "volumes": [VOLUME]}}}},
+        "!template": POD_TEMPLATE}},
     ("autoscaling/v2", "HorizontalPodAutoscaler"): {"!metadata": META, "!spec": {
         "!scaleTargetRef": {"!apiVersion": str, "!kind": str, "!name": str},
         "minReplicas": int, "!maxReplicas": int,
         "metrics": [{"!type": str,
                      "pods": {"!metric": {"!name": str, "selector": {"matchLabels": {"*": str}}},
                               "!target": {"!type": str, "averageValue": (str, int)}},
+                     "external": {"!metric": {"!name": str, "selector": {"matchLabels": {"*": str}}},
+                                  "!target": {"!type": str, "averageValue": (str, int),
+                                              "value": (str, int)}},
                      "resource": {"!name": str, "!target": {"!type": str, "averageUtilization": int}}}],
         "behavior": {"scaleDown": {"stabilizationWindowSeconds": int},
                      "scaleUp": {"stabilizationWindowSeconds": int}}}},
@@ -96,7 +105,8 @@ def check(value, schema, where):
 
 
 def main(deploy_dir, server_binary):
-    docs = {}
+    docs = {}  # kind -> the server's object of that kind (named "articulate3d", else the first)
+    every = []
     for path in sorted(glob.glob(os.path.join(deploy_dir, "*.yaml"))):
         for doc in yaml.safe_load_all(open(path)):
             where = os.path.basename(path)
@@ -106,7 +116,9 @@ def main(deploy_dir, server_binary):
                 continue
             body = {k: v for k, v in doc.items() if k not in ("apiVersion", "kind")}
             check(body, SCHEMAS[key], f"{where}:{key[1]}")
-            docs[key[1]] = doc
+            every.append(doc)
+            if key[1] not in docs or doc.get("metadata", {}).get("name") == "articulate3d":
+                docs[key[1]] = doc
     for kind in ("Deployment", "Service", "HorizontalPodAutoscaler", "PodDisruptionBudget", "ConfigMap"):
         if kind not in docs:
             errors.append(f"no {kind} in {deploy_dir}")
@@ -152,6 +164,23 @@ def main(deploy_dir, server_binary):
         errors.append(f"config listen port {listen_port} is not a container port")
     if config.get("drain_grace_s", 30) >= spec.get("terminationGracePeriodSeconds", 30):
         errors.append("terminationGracePeriodSeconds must exceed drain_grace_s")
+    # A shared job store: the password file is on a mounted volume, and a StatefulSet in the
+    # directory (the database) has a Service of its name that selects its pods.
+    password_file = config.get("job_store_password_file")
+    if password_file:
+        mounts = [m["mountPath"].rstrip("/") + "/" for m in container.get("volumeMounts", [])]
+        if not any(password_file.startswith(m) for m in mounts):
+            errors.append(f"job_store_password_file {password_file} is on no volumeMount of the Deployment")
+    services = {d["metadata"]["name"]: d for d in every if d["kind"] == "Service"}
+    for sts in (d for d in every if d["kind"] == "StatefulSet"):
+        service = services.get(sts["spec"]["serviceName"])
+        labels = sts["spec"]["template"]["metadata"]["labels"]
+        if not service:
+            errors.append(f"StatefulSet {sts['metadata']['name']}: no Service {sts['spec']['serviceName']}")
+        elif service["spec"]["selector"].items() - labels.items():
+            errors.append(f"Service {service['metadata']['name']} selects no pod of its StatefulSet")
+        elif config.get("job_store") and f"//{sts['spec']['serviceName']}:" not in config["job_store"]:
+            errors.append(f"job_store does not name the database Service {sts['spec']['serviceName']}")
 
 
 if __name__ == "__main__":
