@@ -91,7 +91,9 @@ std::string PgCluster::as_server_user(const std::string& command) const {
   // cd: the server user may not enter this process's working directory.
   const std::string in_dir = "cd " + dir_ + " && " + command;
   if (server_user_.empty()) return in_dir;
-  return "runuser -u " + server_user_ + " -- sh -c '" + in_dir + "'";
+  // setpriv rather than su/runuser: no PAM session, which a bare chroot may not have set up.
+  return "setpriv --reuid=" + server_user_ + " --regid=" + server_user_ + " --init-groups sh -c '" +
+         in_dir + "'";
 }
 
 void PgCluster::run(const std::string& command, const std::string& what) const {

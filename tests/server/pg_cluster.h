@@ -1,7 +1,7 @@
 // A throw-away PostgreSQL cluster from Debian's server packages, for the tests of the shared job
 // store: initdb + pg_ctl in a temp directory, listening on a Unix socket there only, password
 // authentication (scram-sha-256), removed on destruction. PostgreSQL refuses to run as root, so
-// under root (CI's chroot) the server runs as the `postgres` system user via runuser.
+// under root (CI's chroot) the server runs as the `postgres` system user (setpriv).
 //
 // Nothing is skipped: when the cluster cannot start, the constructor throws std::runtime_error
 // saying why (with the tail of the server's log), and the test that needed it fails.
