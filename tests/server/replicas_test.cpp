@@ -5,6 +5,7 @@
 #include <csignal>
 #include <fstream>
 #include <set>
+#include <sstream>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -282,7 +283,12 @@ TEST_F(Replicas, ThirtyTwoClientsOverThreeReplicasWithoutErrors) {
   }
   for (auto& r : replicas) {
     const std::string log = r->log();
-    EXPECT_EQ(log.find("[error]"), std::string::npos) << log;
+    // Text log lines are "TIMESTAMP LEVEL message": no replica logged an error.
+    std::istringstream lines(log);
+    for (std::string line; std::getline(lines, line);) {
+      const size_t space = line.find(' ');
+      EXPECT_NE(line.compare(space == std::string::npos ? 0 : space + 1, 6, "error "), 0) << line;
+    }
     if (HasFailure()) std::printf("--- replica log tail:\n%s\n", log.substr(log.size() > 3000 ? log.size() - 3000 : 0).c_str());
   }
 }
