@@ -62,40 +62,15 @@ target_link_libraries(a3d_server
   PRIVATE PkgConfig::A3D_SQLITE PkgConfig::A3D_LIBCRYPTO PkgConfig::A3D_HTTPLIB ${A3D_GRPCPP_REFLECTION})
 target_compile_definitions(a3d_server PRIVATE A3D_VERSION="${PROJECT_VERSION}")
 
-# Stages plug in as their rooms land: a stage is compiled in only once its library has the
-# implementation (so the server builds at every point of the project's history).
-get_target_property(A3D_RENDER_SOURCES a3d_render SOURCES)
-get_target_property(A3D_ASSET_SOURCES a3d_asset SOURCES)
-option(A3D_SERVER_WITH_RENDER "Serve the Render stage when src/render has its renderer" ON)
-if(A3D_SERVER_WITH_RENDER AND A3D_RENDER_SOURCES MATCHES "renderer\\.cpp"
-   AND A3D_ASSET_SOURCES MATCHES "gltf_io\\.cpp")
-  target_sources(a3d_server PRIVATE render_stage.cpp stage_views.cpp image_codec.cpp)
-  target_link_libraries(a3d_server PRIVATE a3d_render a3d_asset PUBLIC a3d_opencv)
-  # PUBLIC: the tests check the Render RPC for real when it is built in.
-  target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_RENDER=1)
-  set(A3D_SERVER_RENDER_BUILT ON)
-endif()
-option(A3D_SERVER_WITH_SOLVE "Serve the SolvePose stage when src/solve has its solver" ON)
-if(A3D_SERVER_WITH_SOLVE AND A3D_SERVER_RENDER_BUILT AND TARGET a3d_solve)
-  get_target_property(A3D_SOLVE_SOURCES a3d_solve SOURCES)
-  if(A3D_SOLVE_SOURCES MATCHES "solve\\.cpp")
-    target_sources(a3d_server PRIVATE solve_stage.cpp)
-    target_link_libraries(a3d_server PRIVATE a3d_solve)
-    target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_SOLVE=1)
-  endif()
-endif()
-
-# DetectKeypoints, Generate and Articulate: the model rooms (keypoints, diffusion RSActrl, the
-# pipeline) and the resident MVDream model. Only these files include libtorch headers.
-option(A3D_SERVER_WITH_MODELS "Serve DetectKeypoints, Generate and Articulate when their rooms are built" ON)
-if(A3D_SERVER_WITH_MODELS AND A3D_SERVER_RENDER_BUILT AND TARGET a3d_pipeline AND TARGET a3d_diffusion
-   AND TARGET a3d_keypoints)
-  target_sources(a3d_server PRIVATE stage_convert.cpp keypoints_stage.cpp generate_stage.cpp
-                 articulate_stage.cpp resident_model.cpp)
-  target_link_libraries(a3d_server PRIVATE a3d_pipeline a3d_keypoints a3d_diffusion ${TORCH_LIBRARIES})
-  target_compile_definitions(a3d_server PUBLIC A3D_SERVER_HAVE_KEYPOINTS=1 A3D_SERVER_HAVE_GENERATE=1
-                             A3D_SERVER_HAVE_ARTICULATE=1)
-endif()
+# Every stage: Render and SolvePose on the renderer and solver, DetectKeypoints, Generate and
+# Articulate on the model rooms and the resident MVDream model. A stage whose device or model is
+# missing at run time reports NOT_SERVING with the reason; none is left out at build time.
+target_sources(a3d_server PRIVATE render_stage.cpp stage_views.cpp image_codec.cpp solve_stage.cpp
+               stage_convert.cpp keypoints_stage.cpp generate_stage.cpp articulate_stage.cpp
+               resident_model.cpp)
+target_link_libraries(a3d_server
+  PUBLIC a3d_opencv
+  PRIVATE a3d_render a3d_asset a3d_solve a3d_pipeline a3d_keypoints a3d_diffusion ${TORCH_LIBRARIES})
 
 add_executable(articulate3d-server main.cpp)
 target_link_libraries(articulate3d-server PRIVATE a3d_server)

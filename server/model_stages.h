@@ -1,5 +1,5 @@
 // Factories of the stages built on the model rooms: DetectKeypoints (src/keypoints), Generate
-// (src/diffusion RSActrl) and Articulate (src/pipeline). Each exists whenever it is built in and
+// (src/diffusion RSActrl) and Articulate (src/pipeline). Each is always registered and
 // reports NOT_SERVING with the reason when the resident renderer or model it needs is missing.
 #pragma once
 

@@ -6,15 +6,12 @@
 
 #include "core/error.h"
 #include "server/asset_store.h"
-#if A3D_SERVER_HAVE_RENDER
 #include "asset/model.h"
 #include "render/renderer.h"
 #include "server/stage_views.h"
-#endif
 
 namespace a3d::server {
 
-#if A3D_SERVER_HAVE_RENDER
 int64_t estimated_bytes(const asset::Asset& asset, size_t source_bytes) {
   const asset::SkinnedMesh& m = asset.mesh;
   int64_t bytes = static_cast<int64_t>(source_bytes);  // the document keeps the encoded buffers
@@ -57,7 +54,6 @@ std::shared_ptr<const asset::Asset> ParsedAssetCache::get(const articulate3d::v1
   }
   return parsed;
 }
-#endif
 
 int64_t ParsedAssetCache::bytes() const {
   std::lock_guard lock(mu_);
@@ -72,7 +68,6 @@ size_t ParsedAssetCache::entries() const {
 std::shared_ptr<Resident> load_resident(const ServerConfig& config, const ThreadSettings& threads) {
   auto resident = std::make_shared<Resident>();
   resident->assets.configure(config.asset_cache_bytes, config.max_texture_pixels);
-#if A3D_SERVER_HAVE_RENDER
   render::RendererConfig renderer_config;
   renderer_config.threads = threads;
   renderer_config.max_image_size = config.max_image_size;
@@ -87,9 +82,6 @@ std::shared_ptr<Resident> load_resident(const ServerConfig& config, const Thread
     spdlog::error("renderer unavailable: {}", e.what());
     resident->renderer_detail = fmt::format("renderer unavailable: {}", e.what());
   }
-#else
-  resident->renderer_detail = "the renderer (src/render) is not built into this server";
-#endif
   ResidentModel& model = resident->mvdream_info;
   model.name = "mvdream";
   model.path = config.model_dir;
@@ -99,11 +91,7 @@ std::shared_ptr<Resident> load_resident(const ServerConfig& config, const Thread
   }
   std::ifstream in(config.model_dir + "/model.json");
   if (in) model.config_json.assign(std::istreambuf_iterator<char>(in), {});
-#if A3D_SERVER_HAVE_GENERATE
   detail::load_mvdream(config, threads, *resident);
-#else
-  model.detail = "the diffusion stage (src/diffusion) is not built into this server";
-#endif
   return resident;
 }
 

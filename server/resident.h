@@ -83,13 +83,12 @@ struct Resident {
 };
 
 // Creates the renderer and loads the model directory. Never throws for a missing device or model:
-// the stages that need them report NOT_SERVING with the reason instead. The model is only loaded
-// when this server is built with the diffusion stage.
+// the stages that need them report NOT_SERVING with the reason instead.
 std::shared_ptr<Resident> load_resident(const ServerConfig& config, const ThreadSettings& threads);
 
 }  // namespace a3d::server
 
 namespace a3d::server::detail {
-// resident_model.cpp (built with the diffusion stage): loads config.model_dir into `out`.
+// resident_model.cpp: loads config.model_dir into `out`.
 void load_mvdream(const ServerConfig& config, const ThreadSettings& threads, Resident& out);
 }  // namespace a3d::server::detail

@@ -63,8 +63,8 @@ class Stage {
   virtual pb::JobResult run(const pb::JobRequest& request, JobContext& context) = 0;
 };
 
-// The stages this server has, by kind. A kind with no stage is reported NOT_SERVING and its RPC
-// answers UNAVAILABLE.
+// The stages this server has, by kind. A kind with no stage (diagnostic, when disabled) is reported
+// NOT_SERVING and its RPC answers UNAVAILABLE.
 class StageRegistry {
  public:
   void add(std::unique_ptr<Stage> stage);
@@ -78,17 +78,18 @@ class StageRegistry {
   std::shared_ptr<Resident> resident_;
 };
 
-// Every public stage with the reason it is missing when it is not built into this server.
+// Every public stage, with the reason it is absent from the registry for the one stage that
+// configuration can leave out (diagnostic); the others are always registered.
 struct StageDescriptor {
   pb::JobKind kind;
   const char* name;
   bool heavy;
-  const char* missing_detail;  // shown while the stage is not available
+  const char* missing_detail;  // shown while the stage is not registered; "" for the others
 };
 const std::vector<StageDescriptor>& public_stages();
 const char* stage_name(pb::JobKind kind);
 
-// Builds the registry from what this binary was built with (see stages.cpp).
+// Registers every stage (the diagnostic one when config 'diagnostics' is on).
 StageRegistry make_stage_registry(const StageEnvironment& environment);
 
 // Shared request checks, so that every stage names problems the same way.

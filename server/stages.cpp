@@ -5,15 +5,9 @@
 
 #include "core/error.h"
 #include "server/asset_store.h"
-#if A3D_SERVER_HAVE_RENDER
 #include "server/render_stage.h"
-#endif
-#if A3D_SERVER_HAVE_SOLVE
 #include "server/solve_stage.h"
-#endif
-#if A3D_SERVER_HAVE_KEYPOINTS
 #include "server/model_stages.h"
-#endif
 
 namespace a3d::server {
 
@@ -34,12 +28,13 @@ std::vector<Stage*> StageRegistry::all() const {
 }
 
 const std::vector<StageDescriptor>& public_stages() {
+  // Every stage is built into every server; only the diagnostic one can be left out (by config).
   static const std::vector<StageDescriptor> kStages = {
-      {pb::JOB_KIND_RENDER, "render", false, "the renderer (src/render) is not built into this server yet"},
-      {pb::JOB_KIND_GENERATE, "generate", true, "the diffusion stage (src/diffusion) is not wired into this server yet"},
-      {pb::JOB_KIND_DETECT_KEYPOINTS, "keypoints", false, "the keypoint stage (src/keypoints) is not wired into this server yet"},
-      {pb::JOB_KIND_SOLVE_POSE, "solve", false, "the pose solver (src/solve) is not wired into this server yet"},
-      {pb::JOB_KIND_ARTICULATE, "articulate", true, "the pipeline (src/pipeline) is not wired into this server yet"},
+      {pb::JOB_KIND_RENDER, "render", false, ""},
+      {pb::JOB_KIND_GENERATE, "generate", true, ""},
+      {pb::JOB_KIND_DETECT_KEYPOINTS, "keypoints", false, ""},
+      {pb::JOB_KIND_SOLVE_POSE, "solve", false, ""},
+      {pb::JOB_KIND_ARTICULATE, "articulate", true, ""},
       {pb::JOB_KIND_DIAGNOSTIC, "diagnostic", false, "diagnostics are disabled (config 'diagnostics')"},
   };
   return kStages;
@@ -55,21 +50,11 @@ StageRegistry make_stage_registry(const StageEnvironment& environment) {
   StageRegistry registry;
   registry.set_resident(environment.resident);
   if (environment.config->diagnostics) registry.add(make_diagnostic_stage(environment));
-#if A3D_SERVER_HAVE_RENDER
   registry.add(make_render_stage(environment));
-#endif
-#if A3D_SERVER_HAVE_SOLVE
   registry.add(make_solve_stage(environment));
-#endif
-#if A3D_SERVER_HAVE_KEYPOINTS
   registry.add(make_keypoints_stage(environment));
-#endif
-#if A3D_SERVER_HAVE_GENERATE
   registry.add(make_generate_stage(environment));
-#endif
-#if A3D_SERVER_HAVE_ARTICULATE
   registry.add(make_articulate_stage(environment));
-#endif
   return registry;
 }
 

@@ -8,11 +8,7 @@ target_compile_definitions(bench_server PRIVATE
   A3D_SERVER_BINARY="$<TARGET_FILE:articulate3d-server>"
   A3D_SHARED_DIR_DEFAULT="${PROJECT_SOURCE_DIR}/../shared")
 # The direct-call baseline of the Render RPC needs the renderer itself.
-get_target_property(A3D_BENCH_RENDER_SOURCES a3d_render SOURCES)
-if(A3D_SERVER_WITH_RENDER AND A3D_BENCH_RENDER_SOURCES MATCHES "renderer\\.cpp")
-  target_link_libraries(bench_server PRIVATE a3d_render a3d_asset)
-  target_compile_definitions(bench_server PRIVATE A3D_BENCH_DIRECT_RENDER=1)
-endif()
+target_link_libraries(bench_server PRIVATE a3d_render a3d_asset)
 
 # Soak: 5,000 mixed jobs through a real server, its RSS every 500 (issue 24: memory must be flat).
 # Run: bench_server_soak [--jobs 5000] [--clients 4] [--every 500]; results in REPORT.md.

@@ -19,11 +19,9 @@
 #include "server_process.h"
 #include "surface_matches.h"
 
-#if A3D_BENCH_DIRECT_RENDER
 #include "asset/gltf_io.h"
 #include "asset/pose.h"
 #include "render/renderer.h"
-#endif
 
 namespace {
 
@@ -134,7 +132,6 @@ int main(int argc, char** argv) {
     std::ifstream in(shared_dir() + "/assets/khronos/Fox.glb", std::ios::binary);
     fox.assign(std::istreambuf_iterator<char>(in), {});
   }
-#if A3D_BENCH_DIRECT_RENDER
   if (render_serving && !fox.empty()) {
     // RPC and direct call alternate in one loop, so that machine load shifts both alike.
     auto renderer = a3d::render::Renderer::create();
@@ -165,7 +162,6 @@ int main(int argc, char** argv) {
                   rpc.percentile(0.5) - direct.percentile(0.5));
     }
   }
-#endif
 
   // Load tests: N clients, a channel each, submitting jobs back to back for S seconds.
   std::atomic<int> errors{0};

@@ -102,7 +102,6 @@ pb::JobResult fetch_result(pb::Articulate3D::Stub& stub, const std::string& id) 
   return result;
 }
 
-#if A3D_SERVER_HAVE_RENDER
 TEST(ModelStages, RenderStoresViewImagesOnceInTheResult) {
   const std::string dir = temp_dir("a3d-render-store");
   auto server = start_server({}, dir);
@@ -138,9 +137,7 @@ TEST(ModelStages, RenderStoresViewImagesOnceInTheResult) {
   for (int v = 0; v < 3; ++v)
     EXPECT_EQ(result.render().views(v).color().data(), live[static_cast<size_t>(v)].color().data());
 }
-#endif
 
-#if A3D_SERVER_HAVE_KEYPOINTS
 TEST(ModelStages, DetectKeypointsMatchesRenderedTargetsAndFeedsSolvePose) {
   auto server = start_server();
   auto stub = server->stub();
@@ -209,9 +206,7 @@ TEST(ModelStages, DetectKeypointsMatchesRenderedTargetsAndFeedsSolvePose) {
   EXPECT_EQ(size.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NE(size.status.error_message().find("images[0]"), std::string::npos) << size.status.error_message();
 }
-#endif
 
-#if A3D_SERVER_HAVE_GENERATE
 pb::GenerateRequest tiny_generate(int views, int steps, int preview_every) {
   pb::GenerateRequest r;
   *r.mutable_asset() = fox();
@@ -323,9 +318,7 @@ TEST(ModelStages, CancelledGenerationFreesItsSlotWithinAStep) {
   ASSERT_TRUE(after.status.ok()) << after.status.error_message();
   EXPECT_LT(std::chrono::steady_clock::now() - cancelled_at, std::chrono::seconds(20));
 }
-#endif
 
-#if A3D_SERVER_HAVE_ARTICULATE
 TEST(ModelStages, ArticulateToAClipFrameReturnsAPosedGlbAndMetrics) {
   auto server = start_server();
   auto stub = server->stub();
@@ -376,7 +369,6 @@ TEST(ModelStages, ArticulateToAClipFrameReturnsAPosedGlbAndMetrics) {
   EXPECT_EQ(no_clip.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NE(no_clip.status.error_message().find("Survey"), std::string::npos) << no_clip.status.error_message();
 }
-#endif
 
 // Text mode on the tiny random-weight model: the generated targets are noise-like, so this checks
 // the job's mechanics (events, result, inversion reuse, cancellation), not pose quality.

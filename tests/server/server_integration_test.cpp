@@ -594,7 +594,6 @@ StreamOutcome run_render(pb::Articulate3D::Stub& stub, const pb::RenderRequest& 
   return drain_stream(context, reader);
 }
 
-#if A3D_SERVER_HAVE_RENDER
 TEST_F(ServerTest, RenderStreamsEachViewWithItsBuffers) {
   auto server = start();
   auto stub = server->stub();
@@ -648,17 +647,7 @@ TEST_F(ServerTest, RenderStreamsEachViewWithItsBuffers) {
   unknown.mutable_asset()->set_sha256(std::string(64, 'e'));
   EXPECT_EQ(run_render(*stub, unknown).status.error_code(), grpc::StatusCode::NOT_FOUND);
 }
-#else
-TEST_F(ServerTest, RenderIsUnavailableWhenNotBuiltIn) {
-  auto server = start();
-  auto stub = server->stub();
-  StreamOutcome out = run_render(*stub, render_request("assets/khronos/Fox.glb", 2, 64));
-  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::UNAVAILABLE);
-  EXPECT_NE(out.status.error_message().find("render"), std::string::npos);
-}
-#endif
 
-#if A3D_SERVER_HAVE_SOLVE
 TEST_F(ServerTest, SolvePoseFromRenderedSurfacePointsKeepsTheRestPose) {
   auto server = start();
   auto stub = server->stub();
@@ -698,17 +687,6 @@ TEST_F(ServerTest, SolvePoseFromRenderedSurfacePointsKeepsTheRestPose) {
   EXPECT_NE(refused.status.error_message().find("correspondences[0].view 5"), std::string::npos)
       << refused.status.error_message();
 }
-#else
-TEST_F(ServerTest, SolvePoseIsUnavailableWhenNotBuiltIn) {
-  auto server = start();
-  auto stub = server->stub();
-  grpc::ClientContext context;
-  auto reader = stub->SolvePose(&context, pb::SolvePoseRequest());
-  StreamOutcome out = drain_stream(context, reader);
-  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::UNAVAILABLE);
-  EXPECT_NE(out.status.error_message().find("solve"), std::string::npos);
-}
-#endif
 
 TEST(ServerStartup, BadConfigurationExitsWithAClearMessage) {
   const std::string dir = temp_dir("a3d-badconfig");

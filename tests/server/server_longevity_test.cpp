@@ -17,9 +17,7 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <sqlite3.h>
-#if A3D_SERVER_HAVE_RENDER
 #include <opencv2/imgcodecs.hpp>
-#endif
 
 #include "server/asset_store.h"
 #include "server_process.h"
@@ -162,7 +160,6 @@ TEST(StorageFaults, DataQuotaEvictsUnreferencedAssetsThenRefusesWork) {
                                    "--asset-grace-s", "0"});
   auto stub = server->stub();
   grpc::Status status;
-#if A3D_SERVER_HAVE_RENDER
   // An asset a stored job refers to is kept, however old.
   std::string fox_sha;
   {
@@ -177,7 +174,6 @@ TEST(StorageFaults, DataQuotaEvictsUnreferencedAssetsThenRefusesWork) {
     ASSERT_TRUE(drain_stream(context, reader).status.ok());
     fox_sha = server::sha256_hex(std::string(fox.begin(), fox.end()));
   }
-#endif
   std::vector<std::string> assets;
   for (char fill : {'a', 'b', 'c'}) {
     assets.push_back(upload_blob(*stub, 1500000, fill, &status));
@@ -187,9 +183,7 @@ TEST(StorageFaults, DataQuotaEvictsUnreferencedAssetsThenRefusesWork) {
   ASSERT_TRUE(run_diagnostic(*stub, diagnostic(1, 0, "after-uploads")).status.ok());
   for (const std::string& sha : assets)
     EXPECT_FALSE(std::filesystem::exists(dir + "/store/assets/" + sha)) << sha;
-#if A3D_SERVER_HAVE_RENDER
   EXPECT_TRUE(std::filesystem::exists(dir + "/store/assets/" + fox_sha));
-#endif
 
   // Results are the clients' until they expire: they are not evicted, so work is refused.
   grpc::Status refusal;
@@ -557,7 +551,6 @@ TEST(Codes, InvalidUtf8IsAnInvalidArgumentWithAMessage) {
   EXPECT_TRUE(run_diagnostic(*stub, diagnostic(1, 0, "fine")).status.ok());
 }
 
-#if A3D_SERVER_HAVE_RENDER
 // An asset over one of the loader's limits fails the same way every time: INVALID_ARGUMENT, not
 // the RESOURCE_EXHAUSTED of a full queue that tells a client to retry.
 TEST(Codes, AssetLimitsArePermanentRefusals) {
@@ -578,7 +571,6 @@ TEST(Codes, AssetLimitsArePermanentRefusals) {
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << out.status.error_message();
   EXPECT_TRUE(contains(out.status.error_message(), "65 images")) << out.status.error_message();
 }
-#endif
 
 // A job belongs to the token that created it: another token sees NOT_FOUND for it (and cannot
 // cancel it, list it, or take its id) unless it holds the admin scope; this survives a restart.
@@ -779,7 +771,6 @@ TEST(Ownership, ServerJobIdsAreLongAndRandom) {
   EXPECT_EQ(ids.size(), 20u);
 }
 
-#if A3D_SERVER_HAVE_RENDER
 std::string base64(const std::vector<uchar>& bytes) {
   static const char* kAlphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
   std::string out;
@@ -820,7 +811,6 @@ TEST(DecodedSize, TexturePixelsAreSummedPerAsset) {
   EXPECT_TRUE(contains(out.status.error_message(), "image 2 (2048x2048) takes the decoded textures to 12582912 pixels, the limit is 8388608"))
       << out.status.error_message();
 }
-#endif
 
 }  // namespace
 }  // namespace a3d::test

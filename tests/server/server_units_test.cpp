@@ -11,10 +11,8 @@
 #include "server/auth.h"
 #include "server/config.h"
 #include "server/error_map.h"
-#if A3D_SERVER_HAVE_RENDER
 #include "server/image_codec.h"
 #include "server/resident.h"
-#endif
 #include "server/job_store.h"
 #include "server/metrics.h"
 #include "server/stage.h"
@@ -173,6 +171,37 @@ TEST(AssetStore, PutIsContentAddressedAndSkipsStoredBytes) {
   EXPECT_EQ(files, 1);
 }
 
+// Every public stage is registered in every server, whatever it was built or started with; one
+// whose device or model is missing says why through its status. Only config can drop a stage.
+TEST(StageRegistry, EveryStageIsRegisteredAndOnlyDiagnosticsDependOnConfig) {
+  AssetStore store(test::temp_dir("a3d-registry"));
+  for (const bool diagnostics : {false, true}) {
+    ServerConfig config;
+    config.diagnostics = diagnostics;
+    StageEnvironment environment;
+    environment.config = &config;
+    environment.assets = &store;
+    environment.resident = std::make_shared<Resident>();  // no renderer, no model
+    environment.resident->renderer_detail = "no Vulkan device (test)";
+    environment.resident->mvdream_info.detail = "no model directory (test)";
+    const StageRegistry registry = make_stage_registry(environment);
+    for (const StageDescriptor& d : public_stages()) {
+      const Stage* stage = registry.find(d.kind);
+      if (d.kind == pb::JOB_KIND_DIAGNOSTIC) {
+        EXPECT_EQ(stage != nullptr, diagnostics);
+        EXPECT_FALSE(std::string(d.missing_detail).empty());
+        continue;
+      }
+      ASSERT_NE(stage, nullptr) << d.name;
+      EXPECT_EQ(stage->name(), d.name);
+      const StageStatus status = stage->status();
+      // Only the solver needs neither the renderer nor a model.
+      EXPECT_EQ(status.serving, d.kind == pb::JOB_KIND_SOLVE_POSE) << d.name;
+      EXPECT_FALSE(status.detail.empty()) << d.name;
+    }
+  }
+}
+
 TEST(Validation, MorePromptsAreCountedAndEachChecked) {
   ServerConfig config;
   config.max_more_prompts = 3;
@@ -203,7 +232,6 @@ TEST(Validation, JobOptionsTimeoutAndIds) {
   EXPECT_LT(message.size(), 200u);
 }
 
-#if A3D_SERVER_HAVE_RENDER
 TEST(ImageCodec, ClientImagesAreCheckedAgainstTheirHeaders) {
   articulate3d::v1::Image image;
   image.set_format(articulate3d::v1::Image::FORMAT_U8);
@@ -277,7 +305,6 @@ TEST(ParsedAssetCache, IsBoundedInBytes) {
   EXPECT_EQ(tiny.entries(), 0u);
   EXPECT_EQ(tiny.bytes(), 0);
 }
-#endif
 
 }  // namespace
 }  // namespace a3d::server
