@@ -5,6 +5,9 @@ find_package(spdlog REQUIRED)
 find_package(fmt REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Ceres REQUIRED)
+find_package(PkgConfig REQUIRED)
+# OpenSSL's libcrypto (libssl-dev, which gRPC needs anyway): SHA-256 in src/core, random job ids.
+pkg_check_modules(A3D_LIBCRYPTO REQUIRED IMPORTED_TARGET GLOBAL libcrypto)
 # OpenCV: only the modules we use (Debian's libopencv-dev meta package, which carries the CMake
 # config, would pull in all of OpenCV), found directly.
 find_path(OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)

@@ -4,7 +4,6 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(A3D_GRPCPP REQUIRED IMPORTED_TARGET GLOBAL grpc++)
 pkg_check_modules(A3D_PROTOBUF REQUIRED IMPORTED_TARGET GLOBAL protobuf)
 pkg_check_modules(A3D_SQLITE REQUIRED IMPORTED_TARGET GLOBAL sqlite3)
-pkg_check_modules(A3D_LIBCRYPTO REQUIRED IMPORTED_TARGET GLOBAL libcrypto)
 find_library(A3D_GRPCPP_REFLECTION grpc++_reflection REQUIRED)
 
 find_program(A3D_PROTOC protoc REQUIRED)

@@ -9,25 +9,9 @@
 #include <cstdio>
 #include <string>
 
+#include "core/sha256.h"
+
 namespace a3d::server {
-
-// Incremental SHA-256 (lower-case hex digest).
-class Sha256 {
- public:
-  Sha256();
-  ~Sha256();
-  Sha256(const Sha256&) = delete;
-  Sha256& operator=(const Sha256&) = delete;
-  void update(const void* data, size_t size);
-  std::string hex_digest();
-
- private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
-};
-
-std::string sha256_hex(const std::string& bytes);
-bool is_sha256_hex(const std::string& text);
 
 class AssetStore {
  public:

@@ -88,7 +88,7 @@ bool read_back(pb::Articulate3D::Stub& stub, const std::string& id) {
   std::string bytes;
   pb::ResultChunk chunk;
   while (reader->Read(&chunk)) bytes += chunk.data();
-  return reader->Finish().ok() && a3d::server::sha256_hex(bytes) == job.result_sha256();
+  return reader->Finish().ok() && a3d::sha256_hex(bytes) == job.result_sha256();
 }
 
 }  // namespace

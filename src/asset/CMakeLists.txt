@@ -3,7 +3,6 @@
 add_library(a3d_asset STATIC
   pose.cpp
   animation.cpp
-  sha256.cpp
   accessor_reader.cpp
   gltf_precheck.cpp
   asset_builder.cpp

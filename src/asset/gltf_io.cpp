@@ -11,7 +11,7 @@
 #include "asset/asset_builder.h"
 #include "asset/gltf_document.h"
 #include "asset/gltf_precheck.h"
-#include "asset/sha256.h"
+#include "core/sha256.h"
 #include "core/error.h"
 
 namespace a3d::asset {

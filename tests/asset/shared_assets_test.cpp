@@ -8,6 +8,7 @@
 #include "asset/animation.h"
 #include "asset/gltf_io.h"
 #include "asset/pose.h"
+#include "core/sha256.h"
 #include "reference_gltf.h"
 #include "support/test_support.h"
 
@@ -60,7 +61,9 @@ TEST_P(SharedAsset, LoadsWithTheDocumentedCounts) {
     ASSERT_NEAR(sum, 1.0f, 1e-5f);
   }
   for (const auto& n : a.mesh.normals) ASSERT_NEAR(n.norm(), 1.0f, 1e-4f);
-  EXPECT_EQ(a.content_hash.size(), 64u);
+  // The content hash is the file's SHA-256, the same digest the server's asset store files it by.
+  const std::vector<unsigned char> file = test::read_file(test::shared_path(std::string("assets/") + e.path));
+  EXPECT_EQ(a.content_hash, a3d::sha256_hex(std::span<const uint8_t>(file.data(), file.size())));
   const Bounds b = bounds(posed_vertices(a, rest_pose(a.tree)));
   for (int k = 0; k < 3; ++k) EXPECT_NEAR(b.size()[k], e.bbox_size[k], 0.002f * e.bbox_size.maxCoeff()) << k;
 }

@@ -146,7 +146,7 @@ TEST_F(ServerTest, BigResultIsChunkedAndReassembles) {
   ASSERT_TRUE(reader->Finish().ok());
   EXPECT_GT(chunks, 48);
   EXPECT_EQ(static_cast<int64_t>(bytes.size()), last.result_bytes());
-  EXPECT_EQ(server::sha256_hex(bytes), digest);
+  EXPECT_EQ(a3d::sha256_hex(bytes), digest);
   pb::JobResult result;
   ASSERT_TRUE(result.ParseFromString(bytes));
   const std::string& payload = result.diagnostic().payload();
@@ -351,7 +351,7 @@ TEST_F(ServerTest, UploadAssetIsContentAddressed) {
     writer->WritesDone();
     return std::make_pair(writer->Finish(), ref);
   };
-  const std::string digest = server::sha256_hex(bytes);
+  const std::string digest = a3d::sha256_hex(bytes);
   auto [status, ref] = upload(digest);
   ASSERT_TRUE(status.ok()) << status.error_message();
   EXPECT_EQ(ref.sha256(), digest);
@@ -630,7 +630,7 @@ TEST_F(ServerTest, RenderStreamsEachViewWithItsBuffers) {
 
   // An upload referenced by sha256 renders the same.
   pb::RenderRequest by_digest = render_request("assets/khronos/Fox.glb", 1, 32);
-  by_digest.mutable_asset()->set_sha256(server::sha256_hex(by_digest.asset().data()));
+  by_digest.mutable_asset()->set_sha256(a3d::sha256_hex(by_digest.asset().data()));
   StreamOutcome again = run_render(*stub, by_digest);
   ASSERT_TRUE(again.status.ok()) << again.status.error_message();
 

@@ -172,7 +172,7 @@ TEST(StorageFaults, DataQuotaEvictsUnreferencedAssetsThenRefusesWork) {
     context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
     auto reader = stub->Render(&context, render);
     ASSERT_TRUE(drain_stream(context, reader).status.ok());
-    fox_sha = server::sha256_hex(std::string(fox.begin(), fox.end()));
+    fox_sha = a3d::sha256_hex(std::string(fox.begin(), fox.end()));
   }
   std::vector<std::string> assets;
   for (char fill : {'a', 'b', 'c'}) {
@@ -368,7 +368,7 @@ TEST(Integrity, CorruptOrMissingResultsAreReportedAndFailTheJob) {
   std::string chunk_digest;
   const std::string bytes = read_result(*stub, "intact", &status, &chunk_digest);
   ASSERT_TRUE(status.ok()) << status.error_message();
-  EXPECT_EQ(intact.result_sha256(), server::sha256_hex(bytes));
+  EXPECT_EQ(intact.result_sha256(), a3d::sha256_hex(bytes));
   EXPECT_EQ(chunk_digest, intact.result_sha256());
 
   const std::string results = dir + "/store/results/";
