@@ -184,12 +184,7 @@ class ArticulateStage final : public Stage {
   static pipeline::TextModeOptions text_options(const pb::ArticulateRequest& r) {
     pipeline::TextModeOptions t;
     t.source_prompt = r.source_prompt();
-    if (r.steps() > 0) {
-      t.rsactrl.steps = r.steps();
-      // The default depth is 35 of 50 steps; other step counts keep that fraction.
-      t.rsactrl.depth = std::clamp(static_cast<int>(std::lround(0.7 * r.steps())), 1, r.steps());
-    }
-    if (r.guidance_scale() > 0) t.rsactrl.guidance = t.rsactrl.inversion_guidance = r.guidance_scale();
+    t.rsactrl = rsactrl_options(r.steps(), r.guidance_scale());
     return t;
   }
 

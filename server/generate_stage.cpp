@@ -21,6 +21,7 @@
 #include "render/renderer.h"
 #include "server/image_codec.h"
 #include "server/model_stages.h"
+#include "server/stage_convert.h"
 #include "server/stage_views.h"
 
 namespace a3d::server {
@@ -29,7 +30,6 @@ namespace {
 constexpr float kBackground = 0.5f;          // rsactrl-spec §11: uniform grey
 constexpr const char* kPromptSuffix = ", 3d asset";
 constexpr int kPreviewSide = 64;             // previews are at most this many pixels per view
-constexpr double kDepthFraction = 0.7;       // the default 35 of 50 steps, kept for other counts
 
 // [V, 3, H, W] in [−1, 1] → one RGB8 Image per view.
 std::vector<pb::Image> to_images(const at::Tensor& images) {
@@ -183,12 +183,7 @@ class GenerateStage final : public Stage {
   }
 
   static diffusion::RsactrlOptions options(const pb::GenerateRequest& r) {
-    diffusion::RsactrlOptions o;
-    if (r.steps() > 0) {
-      o.steps = r.steps();
-      o.depth = std::clamp(static_cast<int>(std::lround(kDepthFraction * o.steps)), 1, o.steps);
-    }
-    if (r.guidance_scale() > 0) o.guidance = o.inversion_guidance = r.guidance_scale();
+    diffusion::RsactrlOptions o = rsactrl_options(r.steps(), r.guidance_scale());
     o.preview_every = r.preview_every();
     return o;
   }

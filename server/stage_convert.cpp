@@ -62,4 +62,11 @@ pb::ViewKeypoints to_view_keypoints(const keypoints::ViewCorrespondences& view) 
   return out;
 }
 
+diffusion::RsactrlOptions rsactrl_options(int steps, double guidance_scale) {
+  diffusion::RsactrlOptions o;
+  if (steps > 0) o.set_steps(steps);
+  if (guidance_scale > 0) o.set_guidance(guidance_scale);
+  return o;
+}
+
 }  // namespace a3d::server

@@ -2,6 +2,11 @@ add_library(a3d_tool_args STATIC args.cpp)
 target_include_directories(a3d_tool_args PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(a3d_tool_args PUBLIC a3d_core)
 
+# The RSActrl command-line options, shared by the sampling commands and held equal to the server's
+# reading of a request by a test.
+add_library(a3d_tool_rsactrl STATIC rsactrl_args.cpp)
+target_link_libraries(a3d_tool_rsactrl PUBLIC a3d_tool_args a3d_diffusion)
+
 file(GLOB A3D_TOOL_COMMANDS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cmd_*.cpp)
 add_executable(articulate3d-tool main.cpp ${A3D_TOOL_COMMANDS})
-target_link_libraries(articulate3d-tool PRIVATE articulate3d a3d_tool_args)
+target_link_libraries(articulate3d-tool PRIVATE articulate3d a3d_tool_args a3d_tool_rsactrl)

@@ -24,6 +24,7 @@
 #include "diffusion/torch_threads.h"
 #include "render/camera.h"
 #include "render/renderer.h"
+#include "rsactrl_args.h"
 
 namespace a3d::tools {
 namespace {
@@ -173,14 +174,7 @@ int cmd_generate(const std::vector<std::string>& argv) {
   for (const render::Camera& c : cams)
     cam_rows.push_back(at::tensor(std::vector<float>(c.conditioning.begin(), c.conditioning.end())));
 
-  RsactrlOptions options;
-  options.steps = args.get_int("steps", options.steps);
-  options.guidance = args.get_double("guidance", options.guidance);
-  options.inversion_guidance = args.get_double("inversion-guidance", options.inversion_guidance);
-  options.inversion_mode = parse_inversion_mode(args.get("inversion-mode", "authors"));
-  options.depth = args.get_int("depth", options.depth);
-  options.depth_mode = parse_depth_mode(args.get("depth-mode", "fixed"));
-  options.anchor_weight = args.get_double("anchor-weight", options.anchor_weight);
+  RsactrlOptions options = rsactrl_options(args);
   options.time_shift = !args.has("no-time-shift");
   options.rewire.enabled = !args.has("no-rewire");
   if (args.has("rewire-layers"))

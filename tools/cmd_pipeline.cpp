@@ -25,6 +25,7 @@
 #include "diffusion/torch_threads.h"
 #include "pipeline/articulate.h"
 #include "pipeline/text_mode.h"
+#include "rsactrl_args.h"
 #include "solve/recovery.h"
 
 namespace a3d::tools {
@@ -133,14 +134,8 @@ int articulate_text(const Args& args, const asset::Asset& asset, render::Rendere
   text.source_prompt = args.get("source-prompt", "");
   text.negative_prompt = args.get("negative-prompt", "");
   text.prompt_suffix = args.get("suffix", text.prompt_suffix);
-  auto& r = text.rsactrl;
-  r.steps = args.get_int("steps", r.steps);
-  r.guidance = args.get_double("guidance", r.guidance);
-  r.inversion_guidance = args.get_double("inversion-guidance", r.inversion_guidance);
-  r.inversion_mode = diffusion::parse_inversion_mode(args.get("inversion-mode", "authors"));
-  r.depth_mode = diffusion::parse_depth_mode(args.get("depth-mode", "fixed"));
-  r.depth = args.get_int("depth", std::min(r.depth, r.steps));
-  r.anchor_weight = args.get_double("anchor-weight", r.anchor_weight);
+  text.rsactrl = rsactrl_options(args);
+  const auto& r = text.rsactrl;
   const std::vector<std::string> prompts = args.get_all("prompt");
   keypoints::KeypointModels keypoint_models;
   if (options.keypoints.method == keypoints::Method::kFeatures || options.keypoints.method == keypoints::Method::kAuto)

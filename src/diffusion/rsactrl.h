@@ -53,13 +53,22 @@ DepthMode parse_depth_mode(const std::string& text);  // "fixed" | "noise-differ
 // latents (no decodes; a documented deviation for when decoding dominates).
 enum class SearchSpace { kImage, kLatent };
 
+// The articulation depth when a request gives none: 0.7 of the sampling steps (35 of the default
+// 50), rounded half up, within [1, steps]. Every entry point (server stages, tool commands)
+// resolves steps through RsactrlOptions::set_steps, so one request gets one depth wherever it
+// comes from.
+constexpr int default_depth(int steps) {
+  const int depth = (7 * steps + 5) / 10;
+  return depth < 1 ? 1 : (depth > steps ? steps : depth);
+}
+
 struct RsactrlOptions {
   int steps = 50;
   double guidance = 10.0;            // articulation, all frames
   double inversion_guidance = 10.0;  // the authors invert with guidance too (1 = cond only)
   InversionMode inversion_mode = InversionMode::kAuthors;
   DepthMode depth_mode = DepthMode::kFixed;
-  int depth = 35;
+  int depth = default_depth(50);
   NoiseDifferenceRule depth_rule;
   std::vector<int> search_depths = {5, 10, 15, 20, 25, 30, 35, 40, 45};
   SearchSpace search_space = SearchSpace::kImage;
@@ -72,6 +81,13 @@ struct RsactrlOptions {
   RewireSchedule rewire;
   RewireForm rewire_form = RewireForm::kEfficient;
   int preview_every = 0;  // 0 = no previews; k: decode the articulation x̂0 after every k-th step
+  // A step count with the depth that goes with it (default_depth); an explicit depth is set after.
+  void set_steps(int count) {
+    steps = count;
+    depth = default_depth(count);
+  }
+  // One guidance scale for the articulation and the inversion, as the authors use.
+  void set_guidance(double scale) { guidance = inversion_guidance = scale; }
   void validate(int views) const;  // kInvalidArgument naming the option
 };
 
