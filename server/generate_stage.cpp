@@ -111,7 +111,7 @@ class GenerateStage final : public Stage {
     render_options.background = {kBackground, kBackground, kBackground, 1.0f};
     render_options.buffers = render::kColor;
     const std::vector<render::ViewImages> renders = resident_->renderer->render(
-        *loaded, asset::rest_pose(loaded->tree), rest_framing(*loaded), views, render_options);
+        *loaded, asset::rest_pose(loaded->tree), render::rest_framing(*loaded), views, render_options);
 
     diffusion::RsactrlInputs inputs;
     std::vector<at::Tensor> images, rows;

@@ -56,7 +56,7 @@ class KeypointsStage final : public Stage {
     const std::vector<keypoints::TargetView> targets =
         decode_targets(r.images(), &r.masks(), cameras.front().width, "images");
     const asset::Pose rest = asset::rest_pose(loaded->tree);
-    const render::Framing framing = rest_framing(*loaded);
+    const render::Framing framing = render::rest_framing(*loaded);
     context.token().throw_if_cancelled("keypoints");
     const std::vector<render::ViewImages> renders =
         resident_->renderer->render(*loaded, rest, framing, cameras);

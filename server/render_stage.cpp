@@ -46,7 +46,7 @@ class RenderStage final : public Stage {
     const auto loaded = resident_->assets.get(r.asset(), assets_, config_.max_asset_bytes);
     const std::string name = r.asset().filename().empty() ? "asset.glb" : r.asset().filename();
     const asset::Pose pose = asset::rest_pose(loaded->tree);
-    const render::Framing framing = rest_framing(*loaded);
+    const render::Framing framing = render::rest_framing(*loaded);
     const std::vector<render::Camera> cameras = view_cameras(r.views());
     const int total = static_cast<int>(cameras.size());
     context.progress(clock.event(0, total, "load",

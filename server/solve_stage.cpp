@@ -53,7 +53,7 @@ class SolveStage final : public Stage {
     const std::vector<render::Camera> cameras = view_cameras(r.views());
     solve::SolveInput input;
     input.asset = &loaded;
-    input.framing = rest_framing(loaded);
+    input.framing = render::rest_framing(loaded);
     std::map<int, size_t> view_slot;
     for (const pb::ViewCorrespondences& v : r.correspondences()) {
       auto [it, added] = view_slot.emplace(v.view(), input.views.size());

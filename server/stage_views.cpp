@@ -8,8 +8,6 @@ namespace a3d::server {
 namespace {
 constexpr int kDefaultViews = 8;
 constexpr int kDefaultSize = 256;
-constexpr float kDefaultDistance = 2.5f;
-constexpr float kDefaultFov = 28.84f;
 }  // namespace
 
 std::vector<render::Camera> view_cameras(const articulate3d::v1::ViewSet& views) {
@@ -19,15 +17,10 @@ std::vector<render::Camera> view_cameras(const articulate3d::v1::ViewSet& views)
   std::vector<render::Camera> cameras;
   for (const auto& c : views.cameras())
     cameras.push_back(render::orbit_camera(c.elevation_deg(), c.azimuth_deg(),
-                                           c.distance() > 0 ? c.distance() : kDefaultDistance,
-                                           c.fov_y_deg() > 0 ? c.fov_y_deg() : kDefaultFov, size,
+                                           c.distance() > 0 ? c.distance() : render::kReferenceDistance,
+                                           c.fov_y_deg() > 0 ? c.fov_y_deg() : render::kReferenceFovYDeg, size,
                                            size));
   return cameras;
-}
-
-render::Framing rest_framing(const asset::Asset& asset) {
-  return render::Framing::unit_cube(
-      asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))));
 }
 
 asset::Asset load_request_asset(const std::string& bytes, const std::string& filename,

@@ -1,5 +1,6 @@
-// The cameras and framing of a request's ViewSet, shared by the stages that render or solve
-// (render, solve), so that a solve sees exactly the views a render of the same request produced.
+// The cameras of a request's ViewSet, shared by the stages that render or solve (render, solve),
+// so that a solve sees exactly the views a render of the same request produced (the framing is
+// render::rest_framing for all of them).
 #pragma once
 
 #include <string>
@@ -13,9 +14,6 @@ namespace a3d::server {
 
 // Empty `cameras` = the reference view set (8 views, 256 px by default); otherwise orbit cameras.
 std::vector<render::Camera> view_cameras(const articulate3d::v1::ViewSet& views);
-
-// The unit-cube framing of the asset's rest pose (articulation-spec §2).
-render::Framing rest_framing(const asset::Asset& asset);
 
 // Loads the glTF/GLB bytes of a request with the server's byte limit.
 asset::Asset load_request_asset(const std::string& bytes, const std::string& filename,

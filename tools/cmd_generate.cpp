@@ -89,7 +89,7 @@ std::vector<at::Tensor> render_views(const asset::Asset& a, const std::vector<re
   options.background = {kBackground, kBackground, kBackground, 1.0f};
   options.buffers = render::kColor;
   const asset::Pose rest = asset::rest_pose(a.tree);
-  const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, rest)));
+  const render::Framing framing = render::rest_framing(a);
   std::vector<at::Tensor> views;
   for (const render::ViewImages& v : renderer->render(a, rest, framing, cams, options))
     views.push_back(to_tensor(v.color, cams.front().width, name));

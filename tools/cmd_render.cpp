@@ -49,8 +49,8 @@ int cmd_render(const std::vector<std::string>& argv) {
   if (args.has("elevation") || args.has("distance") || args.has("fov")) {
     render::OrbitSpec spec;
     spec.elevation_deg = static_cast<float>(args.get_double("elevation", 0.0));
-    spec.distance = static_cast<float>(args.get_double("distance", 2.5));
-    spec.fov_y_deg = static_cast<float>(args.get_double("fov", 28.84));
+    spec.distance = static_cast<float>(args.get_double("distance", render::kReferenceDistance));
+    spec.fov_y_deg = static_cast<float>(args.get_double("fov", render::kReferenceFovYDeg));
     spec.width = spec.height = size;
     for (int v = 0; v < views; ++v) spec.azimuths_deg.push_back(360.0f * v / std::max(views, 1));
     cams = render::orbit_cameras(spec);
@@ -63,8 +63,7 @@ int cmd_render(const std::vector<std::string>& argv) {
   auto renderer = render::Renderer::create(config);
   render::RenderOptions options;
   options.lighting = !args.has("no-lighting");
-  const render::Framing framing =
-      render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, asset::rest_pose(a.tree))));
+  const render::Framing framing = render::rest_framing(a);
   const auto t0 = std::chrono::steady_clock::now();
   const auto images = renderer->render(a, pose, framing, cams, options);
   const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

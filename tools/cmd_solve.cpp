@@ -55,10 +55,6 @@ asset::Asset load_mesh(const std::string& path) {
   return path == "sample" ? asset::make_sample_asset() : asset::load_asset_file(path);
 }
 
-render::Framing rest_framing(const asset::Asset& a) {
-  return render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, asset::rest_pose(a.tree))));
-}
-
 }  // namespace
 
 int cmd_solve(const std::vector<std::string>& argv) {
@@ -84,7 +80,7 @@ int cmd_solve(const std::vector<std::string>& argv) {
   o.max_time_s = args.get_double("max-time", o.max_time_s);
   o.threads = args.get_int("threads", o.threads);
   o.verbose_log = args.has("verbose");
-  const solve::SolveInput in{&a, file.framing ? *file.framing : rest_framing(a), file.views, nullptr};
+  const solve::SolveInput in{&a, file.framing ? *file.framing : render::rest_framing(a), file.views, nullptr};
   const solve::SolveResult r = solve::solve_pose(in, o);
   asset::write_file(out, asset::save_posed_glb(a, r.pose));
   if (args.has("result")) write_text(args.get("result", ""), solve::result_to_json(a, r));
@@ -112,7 +108,7 @@ int cmd_make_correspondences(const std::vector<std::string>& argv) {
   so.seed = static_cast<uint32_t>(args.get_int("seed", 1));
   const auto cams = render::reference_views(args.get_int("views", 8), args.get_int("size", 256));
   solve::CorrespondenceFile file;
-  file.framing = rest_framing(a);
+  file.framing = render::rest_framing(a);
   file.views = solve::synthesize_correspondences(a, *file.framing, cams, asset::rest_pose(a.tree), target, so);
   const std::string out = args.require("out");
   write_text(out, solve::correspondences_to_json(file));

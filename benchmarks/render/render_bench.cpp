@@ -39,7 +39,7 @@ const Scene& scene(int size_class) {
         {"assets/quaternius/Sheep.glb", 1}, {"assets/quaternius/Alpaca.glb", 3}, {"assets/khronos/CesiumMan.glb", 4}};
     s = std::make_unique<Scene>();
     s->asset = asset::load_asset_file(shared(recipes[size_class].first));
-    s->framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(s->asset, asset::rest_pose(s->asset.tree))));
+    s->framing = render::rest_framing(s->asset);
     for (int i = 0; i < recipes[size_class].second; ++i) s->asset = test::subdivide(s->asset);
     const auto& clip = s->asset.clips.front();
     s->pose = asset::sample_clip(s->asset, clip, clip.start + 0.5f * clip.duration());

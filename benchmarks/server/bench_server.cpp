@@ -147,8 +147,7 @@ int main(int argc, char** argv) {
         const auto asset = a3d::asset::load_asset_bytes(
             {reinterpret_cast<const uint8_t*>(fox.data()), fox.size()}, "Fox.glb");
         const auto pose = a3d::asset::rest_pose(asset.tree);
-        const auto framing = a3d::render::Framing::unit_cube(
-            a3d::asset::bounds(a3d::asset::posed_vertices(asset, pose)));
+        const auto framing = a3d::render::rest_framing(asset);
         const auto cameras = a3d::render::reference_views(views, size);
         a3d::render::RenderOptions options;
         options.buffers = a3d::render::kColor;

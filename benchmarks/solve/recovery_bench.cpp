@@ -215,7 +215,7 @@ int main(int argc, char** argv) {
       continue;
     }
     const asset::Pose rest = asset::rest_pose(a.tree);
-    const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, rest)));
+    const render::Framing framing = render::rest_framing(a);
     const auto clips = pick_clips(a, clips_per_asset);
     std::fprintf(stderr, "%s: %zu joints, %zu triangles, clips:", name.c_str(), a.skeleton.joints.size(),
                  a.mesh.triangle_count());
@@ -351,7 +351,7 @@ int main(int argc, char** argv) {
   if (solver_runs > 0) try {
     const asset::Asset horse = asset::load_asset_file(shared("assets/quaternius/Horse.glb"));
     const asset::Pose rest = asset::rest_pose(horse.tree);
-    const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(horse, rest)));
+    const render::Framing framing = render::rest_framing(horse);
     const auto* clip = asset::find_clip(horse, "Gallop");
     const asset::Pose target = asset::sample_clip(horse, *clip, clip->start + 0.3f * clip->duration());
     solve::SyntheticOptions so;

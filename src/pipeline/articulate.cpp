@@ -285,8 +285,7 @@ std::vector<render::Camera> job_cameras(const ArticulateOptions& options) {
 }
 
 render::Framing job_framing(const asset::Asset& asset) {
-  return render::Framing::unit_cube(
-      asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))));
+  return render::rest_framing(asset);
 }
 
 asset::Pose clip_pose(const asset::Asset& asset, const std::string& clip_name, float time) {

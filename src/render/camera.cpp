@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 
+#include "asset/pose.h"
 #include "core/error.h"
 
 namespace a3d::render {
@@ -27,6 +28,10 @@ Framing Framing::unit_cube(const asset::Bounds& b) {
   f.scale = 1.0f / side;
   f.offset = -f.scale * b.center();
   return f;
+}
+
+Framing rest_framing(const asset::Asset& asset) {
+  return Framing::unit_cube(asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))));
 }
 
 Eigen::Vector3f Camera::position() const {

@@ -16,6 +16,12 @@
 
 namespace a3d::render {
 
+// The reference camera (MVDream's training views): distance from the origin of the unit cube and
+// vertical field of view. Every default camera (reference_views, orbit specs, the server's view
+// sets, the tools, correspondence files without a lens) uses these two numbers.
+inline constexpr float kReferenceDistance = 2.5f;
+inline constexpr float kReferenceFovYDeg = 28.84f;
+
 // The similarity that puts an asset into the unit cube the cameras look at (articulation-spec §2):
 // s = 1 / longest bounding-box side of the rest pose, centre moved to the origin.
 struct Framing {
@@ -26,9 +32,13 @@ struct Framing {
   static Framing unit_cube(const asset::Bounds& rest_bounds);
 };
 
+// The unit-cube framing of an asset's rest pose: the one placement every stage renders, lifts,
+// matches and solves under (render and solve must agree on it, or a pixel means another place).
+Framing rest_framing(const asset::Asset& asset);
+
 struct Camera {
   Eigen::Matrix4f world_to_camera = Eigen::Matrix4f::Identity();
-  float fov_y_deg = 28.84f;  // vertical field of view
+  float fov_y_deg = kReferenceFovYDeg;  // vertical field of view
   float near_plane = 0.1f, far_plane = 1000.0f;
   int width = 256, height = 256;
   // The MVDream conditioning vector for this view (mvdream-spec §6). Set by the view-set builder:
@@ -66,8 +76,8 @@ Camera orbit_camera(float elevation_deg, float azimuth_deg, float distance, floa
 struct OrbitSpec {
   float elevation_deg = 0.0f;
   std::vector<float> azimuths_deg;
-  float distance = 2.5f;
-  float fov_y_deg = 28.84f;
+  float distance = kReferenceDistance;
+  float fov_y_deg = kReferenceFovYDeg;
   int width = 256, height = 256;
 };
 
@@ -77,7 +87,7 @@ std::vector<Camera> orbit_cameras(const OrbitSpec& spec, int max_size = 4096);
 
 // The reference's view set for V views (rsactrl-spec §2.2): MVDream azimuths az_v = 135 + 360·v/V
 // at elevation 15° condition the UNet; the solve/render camera of view v sits at azimuth
-// φ_v = (180 − az_v) mod 360, elevation 0°, r = 2.5, fov 28.84°.
+// φ_v = (180 − az_v) mod 360, elevation 0°, kReferenceDistance, kReferenceFovYDeg.
 std::vector<Camera> reference_views(int views, int size);
 
 }  // namespace a3d::render

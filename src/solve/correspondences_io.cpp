@@ -22,7 +22,7 @@ double required_number(const json& j, const char* key, const std::string& where)
 
 render::Camera parse_camera(const json& j, const std::string& where) {
   if (!j.is_object()) invalid_argument("{} must be an object", where);
-  const double fov = number(j, "fov_y_deg", 28.84, where);
+  const double fov = number(j, "fov_y_deg", render::kReferenceFovYDeg, where);
   const int width = static_cast<int>(number(j, "width", 256, where));
   const int height = static_cast<int>(number(j, "height", 256, where));
   if (j.contains("world_to_camera")) {

@@ -196,7 +196,7 @@ TEST(TextureTwins, BadInputIsRejectedWithTheProblemNamed) {
 TEST(SourceGeometry, CarriesTheColourTextureMappingOfTexturedMaterialsOnly) {
   asset::Asset a = asset::make_sample_asset();
   const asset::Pose rest = asset::rest_pose(a.tree);
-  const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, rest)));
+  const render::Framing framing = render::rest_framing(a);
   const SourceGeometry g = source_geometry(a, rest, framing);
   ASSERT_EQ(g.vertices.size(), a.mesh.positions.size());
   EXPECT_EQ(g.indices, a.mesh.indices);

@@ -7,6 +7,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "asset/pose.h"
+#include "asset/sample.h"
 #include "core/error.h"
 #include "render/camera.h"
 #include "support/test_support.h"
@@ -128,6 +130,29 @@ TEST(Camera, FramingPutsTheRestBoxInTheUnitCube) {
   EXPECT_TRUE((f.matrix() * Eigen::Vector4f(5, 2, 4, 1)).head<3>().isApprox(f.apply({5, 2, 4})));
   asset::Bounds empty;
   EXPECT_THROW(render::Framing::unit_cube(empty), Error);
+}
+
+// rest_framing is the framing every stage renders and solves under: the rest pose's bounding box,
+// scaled so its longest side is 1 and centred on the origin the reference cameras look at.
+TEST(Camera, RestFramingPutsTheRestPoseInTheUnitCube) {
+  const asset::Asset a = asset::make_sample_asset();
+  const render::Framing f = render::rest_framing(a);
+  asset::Bounds framed;
+  for (const Eigen::Vector3f& p : asset::posed_vertices(a, asset::rest_pose(a.tree))) framed.extend(f.apply(p));
+  EXPECT_NEAR(framed.size().maxCoeff(), 1.0f, 1e-5f);
+  EXPECT_LT(framed.center().norm(), 1e-5f);
+}
+
+// One reference lens: the default orbit spec and the reference view set use the same distance
+// and field of view.
+TEST(Camera, DefaultCamerasUseTheReferenceLens) {
+  EXPECT_EQ(render::OrbitSpec().distance, render::kReferenceDistance);
+  EXPECT_EQ(render::OrbitSpec().fov_y_deg, render::kReferenceFovYDeg);
+  EXPECT_EQ(Camera().fov_y_deg, render::kReferenceFovYDeg);
+  for (const Camera& c : render::reference_views(4, 64)) {
+    EXPECT_NEAR(c.position().norm(), render::kReferenceDistance, 1e-5f);
+    EXPECT_EQ(c.fov_y_deg, render::kReferenceFovYDeg);
+  }
 }
 
 TEST(Camera, OrbitSpecRejectsBadInput) {

@@ -36,7 +36,7 @@ Renderer& shared_renderer() {
 }
 
 Framing rest_framing(const asset::Asset& a) {
-  return Framing::unit_cube(asset::bounds(asset::posed_vertices(a, asset::rest_pose(a.tree))));
+  return render::rest_framing(a);
 }
 
 std::vector<Eigen::Vector3f> framed_vertices(const asset::Asset& a, const asset::Pose& pose, const Framing& f) {

@@ -78,7 +78,7 @@ TEST(ReprojectionCost, AnalyticJacobianMatchesFiniteDifferences) {
   const asset::Asset& a = sample();
   const SolveRig rig(a, asset::rest_pose(a.tree), resolve_free_joints(a.skeleton, {"all"}));
   const auto cam = render::reference_views(8, 256)[2];
-  const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, asset::rest_pose(a.tree))));
+  const render::Framing framing = render::rest_framing(a);
   const ViewProjection vp = ViewProjection::from(cam, framing, 0.3);
   std::mt19937 rng(7);
   std::uniform_int_distribution<uint32_t> tri(0, static_cast<uint32_t>(a.mesh.triangle_count() - 1));
@@ -131,7 +131,7 @@ TEST(ReprojectionCost, AnalyticJacobianMatchesFiniteDifferences) {
 TEST(ReprojectionCost, SharedJointFramesMatchPerBlockKinematics) {
   const asset::Asset& a = sample();
   const SolveRig rig(a, asset::rest_pose(a.tree), resolve_free_joints(a.skeleton, {"all"}));
-  const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, asset::rest_pose(a.tree))));
+  const render::Framing framing = render::rest_framing(a);
   const ViewProjection vp = ViewProjection::from(render::reference_views(8, 256)[1], framing, 0.3);
   std::mt19937 rng(11);
   std::vector<std::array<double, 4>> quats;

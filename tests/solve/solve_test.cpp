@@ -24,7 +24,7 @@ const asset::Asset& sample() {
 }
 
 render::Framing framing_of(const asset::Asset& a) {
-  return render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, asset::rest_pose(a.tree))));
+  return render::rest_framing(a);
 }
 
 asset::Pose clip_pose(const asset::Asset& a, const char* clip, float t) {
