@@ -1,24 +1,18 @@
 #include "diffusion/ddim.h"
 
 #include <cmath>
-#include <sstream>
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <spdlog/spdlog.h>
 
 #include "core/error.h"
 #include "diffusion/rsactrl_schedule.h"
+#include "diffusion/shape.h"
 #include "diffusion/unet.h"
 
 namespace a3d::diffusion {
 
 namespace {
-
-std::string shape_of(const at::Tensor& t) {
-  std::ostringstream s;
-  s << t.sizes();
-  return s.str();
-}
 
 void check_conditioning(const Conditioning& c, int64_t n, const char* which) {
   if (!c.context.defined() || c.context.dim() != 3 || c.context.size(0) != n)

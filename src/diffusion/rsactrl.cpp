@@ -3,12 +3,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <sstream>
 
 #include <spdlog/spdlog.h>
 
 #include "core/error.h"
 #include "diffusion/model.h"
+#include "diffusion/shape.h"
 #include "diffusion/unet.h"
 #include "diffusion/vae.h"
 
@@ -117,13 +117,6 @@ void check_model(const RsactrlModel& model) {
   if (model.unet == nullptr) fail(ErrorCode::kFailedPrecondition, "rsactrl: no UNet loaded");
   if (model.alphas_cumprod.empty())
     fail(ErrorCode::kFailedPrecondition, "rsactrl: no noise schedule");
-}
-
-std::string shape_of(const at::Tensor& t) {
-  if (!t.defined()) return "undefined";
-  std::ostringstream s;
-  s << t.sizes();
-  return s.str();
 }
 
 void check_context(const RsactrlModel& model, const at::Tensor& context, const char* name) {

@@ -2,22 +2,16 @@
 
 #include <algorithm>
 #include <cmath>
-#include <sstream>
 #include <variant>
 #include <vector>
 
 #include "core/error.h"
 #include "diffusion/layers.h"
+#include "diffusion/shape.h"
 
 namespace a3d::diffusion {
 
 namespace {
-
-std::string shape_of(const at::Tensor& t) {
-  std::ostringstream s;
-  s << t.sizes();
-  return s.str();
-}
 
 struct ResBlock {
   GroupNorm in_norm;

@@ -3,12 +3,12 @@
 #include <algorithm>
 #include <cmath>
 #include <optional>
-#include <sstream>
 #include <vector>
 
 #include "core/error.h"
 #include "diffusion/attention.h"
 #include "diffusion/layers.h"
+#include "diffusion/shape.h"
 
 namespace a3d::diffusion {
 
@@ -94,12 +94,6 @@ at::Tensor in_groups(const at::Tensor& x, int64_t group, Pass&& pass) {
   for (int64_t start = 0; start < x.size(0); start += group)
     parts.push_back(pass(x.narrow(0, start, std::min(group, x.size(0) - start))));
   return at::cat(parts, 0);
-}
-
-std::string shape_of(const at::Tensor& t) {
-  std::ostringstream s;
-  s << t.sizes();
-  return s.str();
 }
 
 }  // namespace
