@@ -30,9 +30,9 @@ using tools::Args;
 constexpr int kMaxMessageBytes = 256 << 20;  // the client accepts whatever the server may send
 constexpr int kUploadChunkBytes = 1 << 20;
 
-const std::set<std::string> kFlags = {"json", "depth", "surface", "detach", "heavy", "fail", "help"};
+const std::set<std::string> kFlags = {"json", "depth", "surface", "detach", "heavy", "fail"};
 const std::set<std::string> kConnectionOptions = {"server", "token", "tls-ca", "tls-cert", "tls-key",
-                                                  "tls-name", "json", "timeout", "help"};
+                                                  "tls-name", "json", "timeout"};
 const std::set<std::string> kJobOptions = {"job-id", "priority", "job-timeout", "detach", "out",
                                            "request", "resume-retries"};
 
@@ -489,7 +489,11 @@ int print_job(const Connection& c, const pb::Job& job) {
 
 int cmd_job(const Args& args) {
   const auto& pos = args.positional();
-  if (pos.empty()) invalid_argument("usage: articulate3d job get|watch|cancel|list|result ...");
+  if (pos.empty()) {
+    // `job --help`: the options of every verb.
+    args.allow_only(known({"after", "out", "resume-retries", "state", "limit"}, false));
+    invalid_argument("usage: articulate3d job get|watch|cancel|list|result ...");
+  }
   const std::string verb = pos[0];
   Connection c = connect(args);
   auto need_id = [&]() -> std::string {
@@ -615,6 +619,10 @@ int main(int argc, char** argv) {
     try {
       a3d::tools::Args args(std::vector<std::string>(argv + 2, argv + argc), kFlags);
       return c.run(args);
+    } catch (const a3d::tools::HelpRequested& help) {
+      std::fputs(a3d::tools::help_text(std::string("articulate3d ") + c.name + " [options]", c.summary, help).c_str(),
+                 stdout);
+      return kOk;
     } catch (const a3d::Error& e) {
       std::fprintf(stderr, "articulate3d %s: %s\n", c.name, e.what());
       return e.code() == a3d::ErrorCode::kInvalidArgument ? kUsage : kFailed;

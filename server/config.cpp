@@ -4,11 +4,13 @@
 #include <charconv>
 #include <fstream>
 #include <functional>
+#include <optional>
 #include <sstream>
 #include <variant>
 
 #include <nlohmann/json.hpp>
 
+#include "core/bool_word.h"
 #include "core/error.h"
 
 extern char** environ;
@@ -104,9 +106,9 @@ void set_from_text(ServerConfig& config, const Setting& s, const std::string& te
         if constexpr (std::is_same_v<T, std::string>) {
           config.*member = text;
         } else if constexpr (std::is_same_v<T, bool>) {
-          if (text == "true" || text == "1" || text == "yes") config.*member = true;
-          else if (text == "false" || text == "0" || text == "no") config.*member = false;
-          else invalid_argument("{}: '{}' is not a boolean (true/false)", where, text);
+          const std::optional<bool> on = parse_bool_word(text);
+          if (!on) invalid_argument("{}: '{}' is not a boolean (true/false)", where, text);
+          config.*member = *on;
         } else if constexpr (std::is_same_v<T, double>) {
           char* end = nullptr;
           double v = std::strtod(text.c_str(), &end);
@@ -215,10 +217,21 @@ ServerConfig load_config(const std::vector<std::string>& args,
     std::string key = name;
     for (char& c : key) if (c == '-') c = '_';
     const Setting* s = find_setting(key);
+    // --no-NAME turns a boolean setting off, as in the CLI and the tool (tools/args.h).
+    if (!s && key.rfind("no_", 0) == 0) {
+      const Setting* negated = find_setting(key.substr(3));
+      if (negated && std::holds_alternative<bool ServerConfig::*>(negated->field)) {
+        if (has_value) invalid_argument("flag '--{}' takes no value", name);
+        set_from_text(config, *negated, "false", "flag --" + name);
+        continue;
+      }
+    }
     if (!s) invalid_argument("unknown flag '--{}' (see --help)", name);
     if (!has_value) {
       if (std::holds_alternative<bool ServerConfig::*>(s->field)) {
+        // `--name`, or `--name true|false` as two words.
         value = "true";
+        if (i + 1 < args.size() && (args[i + 1] == "true" || args[i + 1] == "false")) value = args[++i];
       } else {
         if (i + 1 >= args.size()) invalid_argument("flag '--{}' needs a value", name);
         value = args[++i];
@@ -313,7 +326,7 @@ std::string config_help() {
   std::ostringstream out;
   out << "usage: articulate3d-server [--config FILE.json] [--setting VALUE ...]\n\n"
          "Settings (JSON key / --flag / A3D_VARIABLE; flags override the environment, which\n"
-         "overrides the file):\n";
+         "overrides the file). A boolean is --name, --name=true|false or --no-name:\n";
   ServerConfig defaults;
   for (const Setting& s : kSettings) {
     std::string def = std::visit(

@@ -2,7 +2,9 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <iterator>
 
+#include "core/bool_word.h"
 #include "core/error.h"
 
 namespace a3d::tools {
@@ -10,17 +12,41 @@ namespace a3d::tools {
 Args::Args(const std::vector<std::string>& argv, std::set<std::string> flags) : flags_(std::move(flags)) {
   for (size_t i = 0; i < argv.size(); ++i) {
     const std::string& a = argv[i];
+    if (a == "--help" || a == "-h") {
+      help_ = true;
+      continue;
+    }
     if (a.rfind("--", 0) != 0 || a.size() == 2) {
       positional_.push_back(a);
       continue;
     }
     std::string name = a.substr(2), value;
-    if (auto eq = name.find('='); eq != std::string::npos) {
+    const auto eq = name.find('=');
+    const bool inline_value = eq != std::string::npos;
+    if (inline_value) {
       value = name.substr(eq + 1);
       name = name.substr(0, eq);
-    } else if (flags_.count(name)) {
-      value = "true";
-    } else {
+    }
+    // --no-NAME clears the flag NAME (unless no-NAME is itself the flag, as in --no-lighting).
+    if (!flags_.count(name) && name.rfind("no-", 0) == 0 && flags_.count(name.substr(3))) {
+      if (inline_value) invalid_argument("option --{} takes no value", name);
+      options_.emplace(name.substr(3), "false");
+      continue;
+    }
+    if (flags_.count(name)) {
+      if (inline_value) {
+        const std::optional<bool> on = parse_bool_word(value);
+        if (!on) invalid_argument("option --{}: '{}' is not true or false", name, value);
+        value = *on ? "true" : "false";
+      } else if (i + 1 < argv.size() && (argv[i + 1] == "true" || argv[i + 1] == "false")) {
+        // Only these two words: a positional "1" or "yes" after a flag stays a positional.
+        value = argv[++i];
+      } else {
+        value = "true";
+      }
+    } else if (!inline_value) {
+      // `--mesh --help` asks for help; it does not give --mesh the value "--help".
+      if (i + 1 < argv.size() && (argv[i + 1] == "--help" || argv[i + 1] == "-h")) continue;
       if (i + 1 >= argv.size()) invalid_argument("option --{} needs a value", name);
       value = argv[++i];
     }
@@ -28,7 +54,11 @@ Args::Args(const std::vector<std::string>& argv, std::set<std::string> flags) : 
   }
 }
 
-bool Args::has(const std::string& name) const { return options_.count(name) > 0; }
+bool Args::has(const std::string& name) const {
+  if (!flags_.count(name)) return options_.count(name) > 0;
+  const auto [lo, hi] = options_.equal_range(name);
+  return lo != hi && std::prev(hi)->second == "true";
+}
 
 std::string Args::get(const std::string& name, const std::string& fallback) const {
   auto it = options_.find(name);
@@ -67,8 +97,23 @@ std::vector<std::string> Args::get_all(const std::string& name) const {
 }
 
 void Args::allow_only(const std::set<std::string>& known) const {
+  if (help_) {
+    HelpRequested help;
+    for (const std::string& name : known)
+      if (name != "help") help.options.push_back(flags_.count(name) ? "--" + name : "--" + name + " VALUE");
+    throw help;
+  }
   for (const auto& [name, value] : options_)
     if (!known.count(name)) invalid_argument("unknown option --{}", name);
+}
+
+std::string help_text(const std::string& usage, const std::string& summary, const HelpRequested& help) {
+  std::string out = "usage: " + usage + "\n" + summary + "\n";
+  if (!help.options.empty()) {
+    out += "\noptions (flags also take --no-NAME and --NAME=true|false):\n";
+    for (const std::string& option : help.options) out += "  " + option + "\n";
+  }
+  return out;
 }
 
 ClipAt parse_clip_at(const std::string& name, const std::string& value, bool seconds_required) {

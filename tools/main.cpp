@@ -6,6 +6,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "args.h"
 #include "commands.h"
 #include "core/error.h"
 
@@ -43,6 +44,10 @@ int main(int argc, char** argv) {
     if (name != c.name) continue;
     try {
       return c.run(args);
+    } catch (const a3d::tools::HelpRequested& help) {
+      std::fputs(a3d::tools::help_text(std::string("articulate3d-tool ") + c.name + " [options]", c.summary, help).c_str(),
+                 stdout);
+      return 0;
     } catch (const a3d::Error& e) {
       std::fprintf(stderr, "articulate3d-tool %s: %s\n", c.name, e.what());
       return e.code() == a3d::ErrorCode::kInvalidArgument ? 2 : 1;

@@ -44,6 +44,25 @@ class CliTest : public ::testing::Test {
   std::string at_;
 };
 
+// --help on every command prints that command's options on stdout and exits 0, without trying
+// to reach a server (127.0.0.1:1 has none).
+TEST(CliHelp, EveryCommandPrintsItsOptions) {
+  const std::vector<std::pair<std::string, std::string>> commands = {
+      {"info", "--server"},        {"health", "--service"},     {"upload", "--token"},
+      {"render", "--surface"},     {"generate", "--prompt"},    {"keypoints", "--image"},
+      {"solve", "--max-iterations"}, {"articulate", "--target-clip"}, {"diagnose", "--step-ms"},
+      {"job", "--after"}};
+  for (const auto& [command, option] : commands) {
+    const CliRun run = cli(command + " --help --server 127.0.0.1:1");
+    EXPECT_EQ(run.exit_code, 0) << command << ": " << run.out;
+    EXPECT_NE(run.out.find("usage: articulate3d " + command), std::string::npos) << run.out;
+    EXPECT_NE(run.out.find(option), std::string::npos) << command << ": " << run.out;
+  }
+  EXPECT_EQ(cli("job watch --help").exit_code, 0);
+  // Boolean flags take every spelling; a bad word is a usage error (2), not a connection attempt.
+  EXPECT_EQ(cli("diagnose --json=maybe --server 127.0.0.1:1").exit_code, 2);
+}
+
 TEST_F(CliTest, DiagnoseJsonEventsAndJobCommands) {
   CliRun run = cli("diagnose --steps 4 --step-ms 1 --job-id cli-1 --json" + at_);
   ASSERT_EQ(run.exit_code, 0) << run.out;

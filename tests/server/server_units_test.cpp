@@ -43,6 +43,32 @@ TEST(Config, FileThenEnvironmentThenFlags) {
   EXPECT_FALSE(load_config({"--diagnostics=false"}, {}).diagnostics);
 }
 
+// A boolean setting is spelt as in the CLI and the tool: --name, --name=WORD, --name true|false
+// (two words), --no-name; the environment takes the same words.
+TEST(Config, BooleanFlagsTakeEverySpelling) {
+  for (const auto& [args, want] : std::vector<std::pair<std::vector<std::string>, bool>>{
+           {{"--diagnostics"}, true},
+           {{"--diagnostics", "true"}, true},
+           {{"--diagnostics", "false"}, false},
+           {{"--diagnostics=true"}, true},
+           {{"--diagnostics=no"}, false},
+           {{"--diagnostics", "--no-diagnostics"}, false},
+           {{"--no-diagnostics", "--diagnostics=on"}, true}}) {
+    std::string joined;
+    for (const std::string& a : args) joined += a + " ";
+    EXPECT_EQ(load_config(args, {}).diagnostics, want) << joined;
+  }
+  // Two words and a value setting after it: the boolean does not swallow the next flag.
+  const ServerConfig c = load_config({"--reflection", "false", "--max-queue", "3"}, {});
+  EXPECT_FALSE(c.reflection);
+  EXPECT_EQ(c.max_queue, 3);
+  EXPECT_TRUE(load_config({}, {{"A3D_DIAGNOSTICS", "yes"}}).diagnostics);
+  EXPECT_NE(error_of([] { load_config({"--diagnostics=maybe"}, {}); }).find("--diagnostics"), std::string::npos);
+  EXPECT_NE(error_of([] { load_config({"--no-diagnostics=true"}, {}); }).find("takes no value"), std::string::npos);
+  // --no- only negates booleans.
+  EXPECT_NE(error_of([] { load_config({"--no-max-queue"}, {}); }).find("unknown flag"), std::string::npos);
+}
+
 TEST(Config, ErrorsNameTheSetting) {
   const std::string dir = test::temp_dir("a3d-config");
   std::ofstream(dir + "/bad.json") << R"({"max_qeue": 7})";

@@ -39,3 +39,8 @@ a3d_add_test(test_tool_args SOURCES args_test.cpp LIBS a3d_tool_args)
 
 # The server and the tool read a sampling request into the same RSActrl options.
 a3d_add_test(test_rsactrl_resolution SOURCES rsactrl_resolution_test.cpp LIBS a3d_tool_rsactrl a3d_server a3d_keypoints)
+
+# --help on every tool command.
+a3d_add_test(test_tool_help SOURCES tool_help_test.cpp)
+target_compile_definitions(test_tool_help PRIVATE A3D_TOOL_PATH="$<TARGET_FILE:articulate3d-tool>")
+add_dependencies(test_tool_help articulate3d-tool)
