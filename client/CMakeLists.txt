@@ -1,6 +1,6 @@
 # The CLI binary is called `articulate3d`; the CMake target has another name because `articulate3d`
 # is the library. It needs only the generated API (a3d_proto), the option parser and a3d_core.
-add_executable(articulate3d-cli main.cpp progress_bar.cpp)
+add_executable(articulate3d-cli main.cpp)
 set_target_properties(articulate3d-cli PROPERTIES OUTPUT_NAME articulate3d)
 target_link_libraries(articulate3d-cli PRIVATE a3d_proto a3d_tool_args a3d_core)
 

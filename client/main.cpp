@@ -26,6 +26,7 @@ namespace {
 
 namespace pb = articulate3d::v1;
 using tools::Args;
+using tools::ProgressBar;
 
 constexpr int kMaxMessageBytes = 256 << 20;  // the client accepts whatever the server may send
 constexpr int kUploadChunkBytes = 1 << 20;

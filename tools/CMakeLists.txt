@@ -1,6 +1,7 @@
-add_library(a3d_tool_args STATIC args.cpp)
+# Command-line helpers of the CLI and the tool: the option parser and the progress display.
+add_library(a3d_tool_args STATIC args.cpp progress_bar.cpp)
 target_include_directories(a3d_tool_args PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(a3d_tool_args PUBLIC a3d_core)
+target_link_libraries(a3d_tool_args PUBLIC a3d_core fmt::fmt)
 
 # The RSActrl command-line options, shared by the sampling commands and held equal to the server's
 # reading of a request by a test.

@@ -24,6 +24,7 @@
 #include "diffusion/torch_threads.h"
 #include "render/camera.h"
 #include "render/renderer.h"
+#include "progress_bar.h"
 #include "rsactrl_args.h"
 
 namespace a3d::tools {
@@ -123,18 +124,6 @@ std::pair<int, int> parse_range(const std::string& text, const char* option) {
   }
 }
 
-void progress_bar(const ProgressEvent& e) {
-  const int width = 30;
-  const int filled = e.total > 0 ? width * e.step / e.total : 0;
-  std::string bar(filled, '#');
-  bar.resize(width, '-');
-  const std::string eta = e.eta_s >= 0 ? fmt::format("{:.0f}s", e.eta_s) : "?";
-  std::fprintf(stderr, "\r%-12s [%s] %3d/%-3d  elapsed %6.1fs  ETA %6s  UNet %4.0f", e.phase.c_str(), bar.c_str(),
-               e.step, e.total, e.elapsed_s, eta.c_str(), e.metrics.count("unet_evals") ? e.metrics.at("unet_evals") : 0.0);
-  if (e.step == e.total) std::fprintf(stderr, "\n");
-  std::fflush(stderr);
-}
-
 }  // namespace
 
 int cmd_generate(const std::vector<std::string>& argv) {
@@ -197,7 +186,9 @@ int cmd_generate(const std::vector<std::string>& argv) {
   std::vector<std::string> names;
   for (size_t v = 0; v < cams.size(); ++v) names.push_back(fmt::format("{}", v));
   RsactrlCallbacks callbacks;
-  if (!args.has("quiet")) callbacks.progress = progress_bar;
+  ProgressBar bar;
+  if (!args.has("quiet"))
+    callbacks.progress = [&](const ProgressEvent& e) { bar.update(e.phase, e.step, e.total, e.elapsed_s, e.eta_s); };
   callbacks.preview = [&](const Preview& p) { write_images(p.images, fmt::format("{}/previews/step{:03d}", out, p.step), names); };
 
   const RsactrlModel rsactrl = rsactrl_model(model);

@@ -25,6 +25,7 @@
 #include "diffusion/torch_threads.h"
 #include "pipeline/articulate.h"
 #include "pipeline/text_mode.h"
+#include "progress_bar.h"
 #include "rsactrl_args.h"
 #include "solve/recovery.h"
 
@@ -51,13 +52,10 @@ std::vector<keypoints::TargetView> read_targets(const std::string& dir, int view
   return targets;
 }
 
-void progress_line(const ProgressEvent& e, int& last_percent) {
+// The job's progress as one bar of percent (the job fraction covers every stage of the plan).
+void show_progress(ProgressBar& bar, const ProgressEvent& e) {
   const int percent = static_cast<int>(100 * e.metrics.at("job_fraction"));
-  if (percent == last_percent && e.message.empty()) return;
-  last_percent = percent;
-  const double eta = e.metrics.at("job_eta_s");
-  std::fprintf(stderr, "\r[%3d%%] ETA %5.0fs %-12s %-50.50s", percent, eta < 0 ? 0.0 : eta, e.stage.c_str(),
-               e.message.c_str());
+  bar.update(e.stage, percent, 100, e.elapsed_s, e.metrics.at("job_eta_s"));
 }
 
 // posed.glb, contact_sheet.png and the per-view images of one job in `dir`; its summary as JSON.
@@ -141,11 +139,11 @@ int articulate_text(const Args& args, const asset::Asset& asset, render::Rendere
   if (options.keypoints.method == keypoints::Method::kFeatures || options.keypoints.method == keypoints::Method::kAuto)
     keypoint_models.features = pipeline::resident_feature_extractor(model);
 
-  int last_percent = -1;
-  const auto progress = [&](const ProgressEvent& e) { progress_line(e, last_percent); };
+  ProgressBar bar;
+  const auto progress = [&](const ProgressEvent& e) { show_progress(bar, e); };
   const pipeline::MultiPromptResult result =
       pipeline::articulate_prompts(renderer, model, asset, prompts, options, text, nullptr, keypoint_models, {}, progress);
-  std::fprintf(stderr, "\n");
+  bar.finish();
 
   std::filesystem::create_directories(out);
   asset::write_file(out + "/posed.glb", result.glb);
@@ -212,11 +210,11 @@ int cmd_articulate(const std::vector<std::string>& argv) {
     targets = read_targets(args.get("targets", ""), options.views, options.image_size);
   }
 
-  int last_percent = -1;
-  const auto progress = [&](const ProgressEvent& e) { progress_line(e, last_percent); };
+  ProgressBar bar;
+  const auto progress = [&](const ProgressEvent& e) { show_progress(bar, e); };
   const pipeline::ArticulateResult result =
       pipeline::articulate_to_targets(*renderer, asset, targets, options, {}, {}, progress);
-  std::fprintf(stderr, "\n");
+  bar.finish();
 
   nlohmann::json summary = write_job(out, asset, result, args.get_double("sheet-scale", 1.0));
   if (truth) {

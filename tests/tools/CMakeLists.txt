@@ -35,7 +35,7 @@ set_tests_properties(tools_converted_model_loads PROPERTIES
   ENVIRONMENT "A3D_CONVERTED_TINY_DIR=${A3D_CONVERTED_TINY_DIR}")
 
 # The tools' option parser (tools/args.h).
-a3d_add_test(test_tool_args SOURCES args_test.cpp LIBS a3d_tool_args)
+a3d_add_test(test_tool_args SOURCES args_test.cpp progress_bar_test.cpp LIBS a3d_tool_args)
 
 # The server and the tool read a sampling request into the same RSActrl options.
 a3d_add_test(test_rsactrl_resolution SOURCES rsactrl_resolution_test.cpp LIBS a3d_tool_rsactrl a3d_server a3d_keypoints)

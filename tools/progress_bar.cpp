@@ -1,11 +1,11 @@
 #include "progress_bar.h"
 
-#include <cstdio>
+#include <algorithm>
 #include <unistd.h>
 
 #include <fmt/format.h>
 
-namespace a3d::client {
+namespace a3d::tools {
 
 std::string format_seconds(double s) {
   if (s < 0) return "?";
@@ -15,11 +15,19 @@ std::string format_seconds(double s) {
   return fmt::format("{}h{:02d}m", total / 3600, (total / 60) % 60);
 }
 
-ProgressBar::ProgressBar() : tty_(::isatty(STDERR_FILENO) == 1) {}
+ProgressBar::ProgressBar(std::FILE* out) : ProgressBar(out, ::isatty(::fileno(out)) == 1) {}
+ProgressBar::ProgressBar(std::FILE* out, bool terminal) : out_(out), tty_(terminal) {}
 ProgressBar::~ProgressBar() { finish(); }
 
 void ProgressBar::update(const std::string& stage, int step, int total, double elapsed_s, double eta_s) {
-  const double fraction = total > 0 ? std::min(1.0, static_cast<double>(step) / total) : 0.0;
+  const double fraction = total > 0 ? std::clamp(static_cast<double>(step) / total, 0.0, 1.0) : 0.0;
+  if (!tty_) {
+    // A stage without a known total prints once; one with a total once per tenth it reaches.
+    const int tenth = total > 0 ? static_cast<int>(10 * fraction + 1e-9) : 0;
+    if (stage == plain_stage_ && tenth <= plain_tenth_) return;
+    plain_stage_ = stage;
+    plain_tenth_ = tenth;
+  }
   constexpr int kWidth = 30;
   const int filled = static_cast<int>(fraction * kWidth + 0.5);
   const std::string bar = std::string(filled, '#') + std::string(kWidth - filled, '.');
@@ -28,27 +36,25 @@ void ProgressBar::update(const std::string& stage, int step, int total, double e
                                        100 * fraction, counts, format_seconds(elapsed_s),
                                        format_seconds(eta_s));
   if (tty_) {
-    std::fprintf(stderr, "\r\033[K%s", line.c_str());
+    std::fprintf(out_, "\r\033[K%s", line.c_str());
     drawn_ = true;
   } else {
-    const auto now = std::chrono::steady_clock::now();
-    if (now - last_plain_ >= std::chrono::seconds(1) || step == total) {
-      std::fprintf(stderr, "%s\n", line.c_str());
-      last_plain_ = now;
-    }
+    std::fprintf(out_, "%s\n", line.c_str());
   }
-  std::fflush(stderr);
+  std::fflush(out_);
 }
 
 void ProgressBar::note(const std::string& line) {
-  if (tty_ && drawn_) std::fprintf(stderr, "\r\033[K");
-  std::fprintf(stderr, "%s\n", line.c_str());
+  if (tty_ && drawn_) std::fprintf(out_, "\r\033[K");
+  std::fprintf(out_, "%s\n", line.c_str());
   drawn_ = false;
+  std::fflush(out_);
 }
 
 void ProgressBar::finish() {
-  if (tty_ && drawn_) std::fprintf(stderr, "\n");
+  if (tty_ && drawn_) std::fprintf(out_, "\n");
   drawn_ = false;
+  std::fflush(out_);
 }
 
-}  // namespace a3d::client
+}  // namespace a3d::tools
