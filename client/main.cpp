@@ -58,11 +58,16 @@ std::string to_json(const google::protobuf::Message& m) {
 }
 
 struct Connection {
+  std::string address;
   std::shared_ptr<grpc::Channel> channel;
   std::unique_ptr<pb::Articulate3D::Stub> stub;
   std::string token;
   double timeout_s = 0;
   bool json = false;
+
+  // Whether the channel is connected now (a server whose stage is not serving also answers
+  // UNAVAILABLE, over a working connection).
+  bool channel_reached() const { return channel->GetState(false) == GRPC_CHANNEL_READY; }
 
   void prepare(grpc::ClientContext& context) const {
     if (!token.empty()) context.AddMetadata("authorization", "Bearer " + token);
@@ -80,6 +85,7 @@ std::string env_or(const char* name, const std::string& fallback) {
 Connection connect(const Args& args) {
   Connection c;
   const std::string server = args.get("server", env_or("A3D_SERVER", "127.0.0.1:50051"));
+  c.address = server;
   c.token = args.get("token", env_or("A3D_TOKEN", ""));
   c.timeout_s = args.get_double("timeout", 0);
   c.json = args.has("json");
@@ -129,10 +135,12 @@ struct Watched {
   int64_t result_bytes = 0;
   pb::JobState state = pb::JOB_STATE_UNSPECIFIED;
   std::vector<pb::RenderedView> views;
+  bool heard = false;  // any event came: the server was reached at least once
 };
 
 // Shows one event (progress bar or NDJSON) and records what the caller needs.
 void show(const pb::JobEvent& e, const Connection& c, ProgressBar& bar, Watched& w) {
+  w.heard = true;
   w.job_id = e.job_id();
   w.last_sequence = e.sequence();
   if (e.has_view()) w.views.push_back(e.view());
@@ -184,6 +192,15 @@ grpc::Status follow(const Connection& c, Start&& start, int retries, Watched& w)
     pb::JobEvent event;
     while (reader->Read(&event)) show(event, c, bar, w);
     status = reader->Finish();
+  }
+  // Nothing heard: the server is down, elsewhere, or said no (a stage not serving). One clear
+  // message and no resume attempts; resuming is for a connection lost in the middle of a job.
+  if (status.error_code() == grpc::StatusCode::UNAVAILABLE && !w.heard) {
+    bar.finish();
+    if (!c.channel_reached())
+      return grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                          fmt::format("cannot connect to the server at {}: {}", c.address, status.error_message()));
+    return status;
   }
   for (int attempt = 1; status.error_code() == grpc::StatusCode::UNAVAILABLE && !w.job_id.empty() &&
                         w.state != pb::JOB_STATE_INTERRUPTED && attempt <= retries;
@@ -600,7 +617,8 @@ void usage() {
                "            --tls-ca PEM [--tls-cert PEM --tls-key PEM] [--tls-name NAME] --timeout SECONDS --json\n"
                "jobs:       --job-id ID (re-attach) --priority N --job-timeout S --detach --out DIR|FILE.glb\n"
                "            --request FILE.json (the request as protobuf JSON) --resume-retries N\n"
-               "exit codes: 0 ok, 1 failed, 2 invalid argument, 3 not found, 4 unavailable/interrupted,\n"
+               "exit codes: 0 ok, 1 failed, 2 invalid argument, 3 not found, 4 unavailable/interrupted\n"
+               "            (server unreachable, stage not serving, job interrupted),\n"
                "            5 out of capacity: queue full, disk full or data quota (retry later),\n"
                "            6 deadline exceeded, 7 cancelled, 8 auth, 9 precondition\n");
 }

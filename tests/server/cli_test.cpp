@@ -31,6 +31,33 @@ CliRun cli(const std::string& arguments) {
   return run;
 }
 
+// stdout and stderr together.
+CliRun cli_all(const std::string& arguments) {
+  CliRun run;
+  const std::string command = std::string(A3D_CLI_BINARY) + " " + arguments + " 2>&1";
+  FILE* pipe = ::popen(command.c_str(), "r");
+  char buffer[4096];
+  size_t n;
+  while ((n = std::fread(buffer, 1, sizeof buffer, pipe)) > 0) run.out.append(buffer, n);
+  const int status = ::pclose(pipe);
+  run.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return run;
+}
+
+size_t occurrences(const std::string& text, const std::string& what) {
+  size_t count = 0;
+  for (size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++count;
+  return count;
+}
+
+// With no server, `job watch` says so once and exits 4 (unavailable), without resume attempts.
+TEST(CliOffline, WatchSaysOnceItCannotConnect) {
+  const CliRun run = cli_all("job watch some-job --after 3 --server 127.0.0.1:1");
+  EXPECT_EQ(run.exit_code, 4) << run.out;
+  EXPECT_EQ(occurrences(run.out, "cannot connect to the server at 127.0.0.1:1"), 1u) << run.out;
+  EXPECT_EQ(occurrences(run.out, "resuming"), 0u) << run.out;
+}
+
 class CliTest : public ::testing::Test {
  protected:
   void SetUp() override {
