@@ -1,8 +1,15 @@
+# What --out writes (GLBs, PNGs through OpenCV's imgcodecs, JSON), a library so a test can check
+# the layout without a server.
+add_library(a3d_client_outputs STATIC outputs.cpp)
+target_include_directories(a3d_client_outputs PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(a3d_client_outputs PUBLIC a3d_proto PRIVATE a3d_core a3d_opencv nlohmann_json::nlohmann_json)
+
 # The CLI binary is called `articulate3d`; the CMake target has another name because `articulate3d`
-# is the library. It needs only the generated API (a3d_proto), the option parser and a3d_core.
+# is the library. It needs only the generated API (a3d_proto), the command-line helpers, the
+# output writer and a3d_core.
 add_executable(articulate3d-cli main.cpp)
 set_target_properties(articulate3d-cli PROPERTIES OUTPUT_NAME articulate3d)
-target_link_libraries(articulate3d-cli PRIVATE a3d_proto a3d_tool_args a3d_core)
+target_link_libraries(articulate3d-cli PRIVATE a3d_proto a3d_tool_args a3d_client_outputs a3d_core)
 
 # The Python client's stubs, generated at build time next to the package (client/python).
 find_program(A3D_GRPC_PYTHON_PLUGIN grpc_python_plugin)

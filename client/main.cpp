@@ -19,6 +19,7 @@
 #include "core/error.h"
 #include "exit_codes.h"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "outputs.h"
 #include "progress_bar.h"
 
 namespace a3d::client {
@@ -41,12 +42,6 @@ std::string read_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) invalid_argument("cannot read '{}'", path);
   return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-void write_file(const std::string& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary);
-  if (!out || !out.write(bytes.data(), static_cast<std::streamsize>(bytes.size())))
-    fail(ErrorCode::kInternal, "cannot write '{}'", path);
 }
 
 std::string to_json(const google::protobuf::Message& m) {
@@ -136,6 +131,7 @@ struct Watched {
   pb::JobState state = pb::JOB_STATE_UNSPECIFIED;
   std::vector<pb::RenderedView> views;
   bool heard = false;  // any event came: the server was reached at least once
+  std::vector<pb::Progress> previews;  // progress events that carry a preview image
 };
 
 // Shows one event (progress bar or NDJSON) and records what the caller needs.
@@ -165,6 +161,7 @@ void show(const pb::JobEvent& e, const Connection& c, ProgressBar& bar, Watched&
     std::fflush(stdout);
     return;
   }
+  if (e.has_progress() && e.progress().has_preview()) w.previews.push_back(e.progress());
   if (e.has_progress()) {
     const pb::Progress& p = e.progress();
     bar.update(p.phase().empty() ? p.stage() : p.stage() + "/" + p.phase(), p.step(), p.total(),
@@ -238,41 +235,6 @@ grpc::Status fetch_result(const Connection& c, const std::string& id, std::strin
   return reader->Finish();
 }
 
-// Writes a PNM image (PPM for colour over white, PGM for one channel) of an 8-bit image.
-void write_pnm(const std::string& path, const pb::Image& image) {
-  if (image.format() != pb::Image::FORMAT_U8 || image.data().empty()) return;
-  const int w = image.width(), h = image.height(), ch = image.channels();
-  std::string out = fmt::format("{}\n{} {}\n255\n", ch == 1 ? "P5" : "P6", w, h);
-  const auto* d = reinterpret_cast<const unsigned char*>(image.data().data());
-  for (int i = 0; i < w * h; ++i) {
-    if (ch == 1) { out += static_cast<char>(d[i]); continue; }
-    for (int k = 0; k < 3; ++k) out += static_cast<char>(d[i * ch + k]);
-  }
-  write_file(path, out);
-}
-
-// Saves a finished job's outputs under `out` (a directory; or a file for a posed GLB).
-void save_outputs(const pb::JobResult& result, const std::string& out) {
-  if (out.empty()) return;
-  if (result.has_articulate() && out.size() > 4 && out.substr(out.size() - 4) == ".glb") {
-    write_file(out, result.articulate().posed_glb());
-    return;
-  }
-  std::filesystem::create_directories(out);
-  write_file(out + "/result.pb", result.SerializeAsString());
-  for (const pb::RenderedView& v : result.render().views()) {
-    write_pnm(fmt::format("{}/view_{:02d}_color.ppm", out, v.index()), v.color());
-    write_pnm(fmt::format("{}/view_{:02d}_mask.pgm", out, v.index()), v.mask());
-  }
-  for (int i = 0; i < result.generate().target_views_size(); ++i)
-    write_pnm(fmt::format("{}/target_{:02d}.ppm", out, i), result.generate().target_views(i));
-  if (result.has_articulate()) {
-    write_file(out + "/posed.glb", result.articulate().posed_glb());
-    for (int i = 0; i < result.articulate().target_views_size(); ++i)
-      write_pnm(fmt::format("{}/target_{:02d}.ppm", out, i), result.articulate().target_views(i));
-  }
-}
-
 int finish_job(const Connection& c, const grpc::Status& status, const Watched& w, const Args& args) {
   if (!status.ok()) return report(status, "job");
   const std::string out = args.get("out", "");
@@ -284,7 +246,8 @@ int finish_job(const Connection& c, const grpc::Status& status, const Watched& w
     if (!result.ParseFromString(bytes))
       return report(grpc::Status(grpc::StatusCode::DATA_LOSS, "the result does not parse"), "result");
   }
-  save_outputs(result, out);
+  const std::vector<std::string> files = save_outputs(result, w.previews, out);
+  if (!c.json && !files.empty()) std::fprintf(stderr, "wrote %zu files under %s\n", files.size(), out.c_str());
   if (!c.json) std::fprintf(stderr, "job %s succeeded%s\n", w.job_id.c_str(), out.empty() ? "" : (" → " + out).c_str());
   return kOk;
 }
@@ -578,7 +541,7 @@ int cmd_job(const Args& args) {
     pb::JobResult result;
     if (!result.ParseFromString(bytes))
       return report(grpc::Status(grpc::StatusCode::DATA_LOSS, "the result does not parse"), "result");
-    if (args.has("out")) save_outputs(result, args.get("out", ""));
+    if (args.has("out")) save_outputs(result, {}, args.get("out", ""));
     else if (c.json) std::printf("%s\n", to_json(result).c_str());
     else std::printf("%zu result bytes (use --out DIR to save them)\n", bytes.size());
     return kOk;

@@ -1,6 +1,8 @@
 # Server room: unit tests of the parts (no process) and integration tests against a real
 # articulate3d-server process on 127.0.0.1.
 a3d_add_test(test_server_units SOURCES server_units_test.cpp LIBS a3d_server)
+# The CLI's --out layout, without a server.
+a3d_add_test(test_client_outputs SOURCES client_outputs_test.cpp LIBS a3d_client_outputs a3d_opencv nlohmann_json::nlohmann_json)
 
 a3d_add_test(test_server_integration
   SOURCES server_process.cpp server_integration_test.cpp server_longevity_test.cpp cli_test.cpp

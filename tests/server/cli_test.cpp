@@ -1,6 +1,7 @@
 // The `articulate3d` CLI against a real server: output, --json events and the exit codes that
 // scripts rely on.
 #include <algorithm>
+#include <filesystem>
 #include <cstdio>
 #include <sstream>
 #include <sys/wait.h>
@@ -136,6 +137,17 @@ TEST_F(CliTest, ExitCodesScriptsCanRelyOn) {
   EXPECT_EQ(cli("diagnose --steps 1" + at_).exit_code, 5);
   EXPECT_EQ(cli("job cancel busy" + at_).exit_code, 0);
   EXPECT_EQ(cli("health" + at_).exit_code, 0);
+}
+
+// --out of a real job: PNG images, not PPM.
+TEST_F(CliTest, RenderOutWritesPngViews) {
+  const std::string dir = temp_dir("a3d-cli-render");
+  const CliRun run = cli("render --asset " + shared_path("assets/khronos/Fox.glb") + " --views 2 --size 64 --out " +
+                         dir + at_);
+  ASSERT_EQ(run.exit_code, 0) << run.out;
+  for (const char* f : {"view_00_color.png", "view_01_color.png", "view_00_mask.png", "result.pb"})
+    EXPECT_TRUE(std::filesystem::is_regular_file(dir + "/" + f)) << f;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/view_00_color.ppm"));
 }
 
 }  // namespace
