@@ -15,7 +15,7 @@ enum ExitCode : int {
   kDeadlineExceeded = 6,
   kCancelled = 7,
   kAuth = 8,               // UNAUTHENTICATED / PERMISSION_DENIED
-  kFailedPrecondition = 9, // e.g. the job id names a different request, no result yet
+  kFailedPrecondition = 9, // ALREADY_EXISTS (the job id names a different request), no result yet
 };
 
 inline int exit_code(const grpc::Status& status) {

@@ -212,9 +212,9 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     if (auto existing = find_any(options.job_id())) {
       // Another client's id: taken, without saying whose or what it runs.
       if (!caller.sees(existing->owner()))
-        fail(ErrorCode::kFailedPrecondition, "job id '{}' is taken; choose another id", options.job_id());
+        fail(ErrorCode::kAlreadyExists, "job id '{}' is taken; choose another id", options.job_id());
       if (existing->digest() != digest)
-        fail(ErrorCode::kFailedPrecondition,
+        fail(ErrorCode::kAlreadyExists,
              "job id '{}' already names a different request; choose another id",
              options.job_id());
       if (existing->snapshot().state() == pb::JOB_STATE_INTERRUPTED) {
@@ -270,9 +270,9 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     if (jobs_.count(job->id())) {
       auto existing = jobs_[job->id()];
       if (!caller.sees(existing->owner()))
-        fail(ErrorCode::kFailedPrecondition, "job id '{}' is taken; choose another id", job->id());
+        fail(ErrorCode::kAlreadyExists, "job id '{}' is taken; choose another id", job->id());
       if (existing->digest() != digest)
-        fail(ErrorCode::kFailedPrecondition, "job id '{}' already names a different request",
+        fail(ErrorCode::kAlreadyExists, "job id '{}' already names a different request; choose another id",
              job->id());
       return {existing, true};
     }

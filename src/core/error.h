@@ -15,6 +15,7 @@ enum class ErrorCode {
   kInvalidArgument,     // the caller's input is wrong (bad glTF, NaN camera, unknown joint name)
   kNotFound,            // a file, model, job or key that should exist does not
   kFailedPrecondition,  // the system is not in a state to do this (no Vulkan device, model not loaded)
+  kAlreadyExists,       // a name the caller chose is taken (a job id bound to another request)
   kResourceExhausted,   // a limit or a queue is full
   kCancelled,           // a cancellation token fired
   kDeadlineExceeded,    // a time limit passed

@@ -183,9 +183,11 @@ TEST_F(ServerTest, DisconnectThenWatchJobResumesWithoutLosingEvents) {
   EXPECT_EQ(again.events.size(), 23u);
   expect_gap_free(again.events, 1);
 
-  // The same id for different work is refused.
+  // The same id for different work is refused as the proto says: ALREADY_EXISTS, naming the id.
   StreamOutcome other = run_diagnostic(*stub, diagnostic(3, 1, "resume-me"));
-  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::ALREADY_EXISTS);
+  EXPECT_NE(other.status.error_message().find("'resume-me' already names a different request"), std::string::npos)
+      << other.status.error_message();
 }
 
 TEST_F(ServerTest, ClientDisconnectCancelsJobByDefault) {

@@ -482,7 +482,7 @@ TEST(Codes, InterruptedJobRunsAgainUnderItsId) {
 
   // Different work under the id is still refused, naming the id.
   const StreamOutcome other = run_diagnostic(*stub, diagnostic(2, 0, "cut-short"));
-  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::ALREADY_EXISTS);
   EXPECT_TRUE(contains(other.status.error_message(), "cut-short")) << other.status.error_message();
   // The same work (other per-call options are fine) runs from the start.
   pb::DiagnosticRequest again = request;
@@ -649,7 +649,7 @@ TEST(Ownership, JobsBelongToTheTokenThatCreatedThem) {
     EXPECT_EQ(list_as("admin-token-3"), (std::set<std::string>{"alice-done", "alice-running", bob_job}));
     // Bob can neither take Alice's id nor re-attach to her job by re-sending her request.
     const StreamOutcome squat = run_as("bob-token-22", diagnostic(2, 0, "alice-done"));
-    EXPECT_EQ(squat.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+    EXPECT_EQ(squat.status.error_code(), grpc::StatusCode::ALREADY_EXISTS);
     EXPECT_TRUE(contains(squat.status.error_message(), "taken")) << squat.status.error_message();
     if (restart == 0) {
       EXPECT_EQ(cancel_as("bob-token-22", "alice-running").error_code(), grpc::StatusCode::NOT_FOUND);

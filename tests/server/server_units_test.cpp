@@ -169,8 +169,9 @@ TEST(ErrorMap, EveryCodeHasAGrpcStatus) {
   EXPECT_EQ(to_grpc_code(ErrorCode::kInvalidArgument), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_EQ(to_grpc_code(ErrorCode::kResourceExhausted), grpc::StatusCode::RESOURCE_EXHAUSTED);
   EXPECT_EQ(to_grpc_code(ErrorCode::kUnavailable), grpc::StatusCode::UNAVAILABLE);
+  EXPECT_EQ(to_grpc_code(ErrorCode::kAlreadyExists), grpc::StatusCode::ALREADY_EXISTS);
   for (ErrorCode c : {ErrorCode::kInvalidArgument, ErrorCode::kNotFound, ErrorCode::kFailedPrecondition,
-                      ErrorCode::kResourceExhausted, ErrorCode::kCancelled, ErrorCode::kDeadlineExceeded,
+                      ErrorCode::kAlreadyExists, ErrorCode::kResourceExhausted, ErrorCode::kCancelled, ErrorCode::kDeadlineExceeded,
                       ErrorCode::kUnavailable, ErrorCode::kInternal})
     EXPECT_EQ(from_grpc_code(to_grpc_code(c)), c);
   const auto job_error = to_job_error(Error(ErrorCode::kNotFound, "joint 'x' missing"));
