@@ -558,17 +558,32 @@ void JobManager::forget_locked(const std::shared_ptr<Job>& job) {
   if (auto it = jobs_.find(job->id()); it != jobs_.end() && it->second == job) jobs_.erase(it);
 }
 
+pb::Job JobManager::snapshot_locked(const Job& job) const {
+  pb::Job info = job.snapshot();
+  if (info.state() != pb::JOB_STATE_QUEUED) return info;
+  // The queue is ordered as the workers take it (priority, then arrival): 1 = next in its pool.
+  int position = 0;
+  for (const auto& [key, queued] : job.heavy() ? heavy_queue_ : light_queue_) {
+    ++position;
+    if (queued.get() == &job) {
+      info.set_queue_position(position);
+      break;
+    }
+  }
+  return info;
+}
+
 std::optional<pb::Job> JobManager::info(const std::string& id, const Caller& caller) {
   {
     std::lock_guard lock(mu_);
     if (auto it = jobs_.find(id); it != jobs_.end())
-      return caller.sees(it->second->owner()) ? std::optional(it->second->snapshot()) : std::nullopt;
+      return caller.sees(it->second->owner()) ? std::optional(snapshot_locked(*it->second)) : std::nullopt;
   }
   auto stored = store_.load(id);
   if (!stored || !caller.sees(stored->owner)) return std::nullopt;
   {
     std::lock_guard lock(mu_);
-    if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
+    if (auto it = jobs_.find(id); it != jobs_.end()) return snapshot_locked(*it->second);
   }
   check_result_file(&stored->info);
   return stored->info;
@@ -613,7 +628,7 @@ std::vector<pb::Job> JobManager::list(const std::vector<pb::JobState>& states, i
                                           caller.admin ? std::nullopt : std::optional(caller.principal));
   std::lock_guard lock(mu_);
   for (pb::Job& j : jobs)
-    if (auto it = jobs_.find(j.id()); it != jobs_.end()) j = it->second->snapshot();
+    if (auto it = jobs_.find(j.id()); it != jobs_.end()) j = snapshot_locked(*it->second);
   return jobs;
 }
 

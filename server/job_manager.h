@@ -147,6 +147,8 @@ class JobManager {
   // Drops a finished job from memory (the store serves it from now on).
   void forget_locked(const std::shared_ptr<Job>& job);
   std::shared_ptr<Job> find_any(const std::string& id);
+  // The job's record with its queue_position filled in (under mu_).
+  pb::Job snapshot_locked(const Job& job) const;
   std::shared_ptr<Job> load(const std::string& id);
   void update_gauges_locked();
   std::optional<std::chrono::steady_clock::time_point> next_queued_deadline_locked() const;

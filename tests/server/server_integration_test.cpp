@@ -260,7 +260,7 @@ TEST_F(ServerTest, QueueFullIsResourceExhaustedWithRetryHint) {
 TEST_F(ServerTest, PriorityDecidesWhichQueuedJobRunsFirst) {
   auto server = start({"--light-workers", "1"});
   auto stub = server->stub();
-  ASSERT_EQ(run_diagnostic(*stub, diagnostic(30, 10, "blocker", true), 1).events.size(), 1u);
+  ASSERT_EQ(run_diagnostic(*stub, diagnostic(150, 10, "blocker", true), 1).events.size(), 1u);
   ASSERT_TRUE(eventually([&] { return get_job(*stub, "blocker").state() == pb::JOB_STATE_RUNNING; }));
   pb::DiagnosticRequest low = diagnostic(1, 1, "low", true);
   low.mutable_options()->set_priority(-5);
@@ -268,7 +268,23 @@ TEST_F(ServerTest, PriorityDecidesWhichQueuedJobRunsFirst) {
   high.mutable_options()->set_priority(5);
   ASSERT_EQ(run_diagnostic(*stub, low, 1).events.size(), 1u);
   ASSERT_EQ(run_diagnostic(*stub, high, 1).events.size(), 1u);
+  // Job.queue_position: the place in the order the worker takes them (1 = next), 0 once running.
+  ASSERT_EQ(get_job(*stub, "blocker").state(), pb::JOB_STATE_RUNNING);  // 1.5 s of steps
+  EXPECT_EQ(get_job(*stub, "blocker").queue_position(), 0);
+  EXPECT_EQ(get_job(*stub, "high").queue_position(), 1);
+  EXPECT_EQ(get_job(*stub, "low").queue_position(), 2);
+  {
+    grpc::ClientContext context;
+    pb::ListJobsRequest request;
+    request.add_states(pb::JOB_STATE_QUEUED);
+    pb::ListJobsResponse listed;
+    ASSERT_TRUE(stub->ListJobs(&context, request, &listed).ok());
+    std::map<std::string, int> positions;
+    for (const pb::Job& j : listed.jobs()) positions[j.id()] = j.queue_position();
+    EXPECT_EQ(positions, (std::map<std::string, int>{{"high", 1}, {"low", 2}}));
+  }
   ASSERT_TRUE(eventually([&] { return get_job(*stub, "low").state() == pb::JOB_STATE_SUCCEEDED; }));
+  EXPECT_EQ(get_job(*stub, "low").queue_position(), 0);
   EXPECT_LT(get_job(*stub, "high").started_unix_ms(), get_job(*stub, "low").started_unix_ms());
 }
 
