@@ -81,7 +81,10 @@ class JobManager::Context final : public JobContext {
     p->set_step(e.step);
     p->set_total(e.total);
     p->set_elapsed_s(e.elapsed_s);
-    p->set_eta_s(e.eta_s);
+    // A stage that plans the whole job (Articulate) reports the job's ETA as a metric; that is the
+    // number a client waits on, so it is the event's eta_s.
+    const auto job_eta = e.metrics.find("job_eta_s");
+    p->set_eta_s(job_eta != e.metrics.end() ? job_eta->second : e.eta_s);
     p->set_message(e.message);
     for (const auto& [k, v] : e.metrics) (*p->mutable_metrics())[k] = v;
     if (preview) *p->mutable_preview() = *preview;

@@ -337,6 +337,14 @@ TEST(ModelStages, ArticulateToAClipFrameReturnsAPosedGlbAndMetrics) {
     if (e.has_progress() && (stages.empty() || stages.back() != e.progress().stage()))
       stages.push_back(e.progress().stage());
   EXPECT_EQ(stages, (std::vector<std::string>{"render", "keypoints", "solve", "refine", "save"}));
+  // Progress.eta_s is the job's ETA (the plan over every stage), the same number as the metric.
+  int with_eta = 0;
+  for (const auto& e : out.events) {
+    if (!e.has_progress() || !e.progress().metrics().count("job_eta_s")) continue;
+    EXPECT_EQ(e.progress().eta_s(), e.progress().metrics().at("job_eta_s"));
+    with_eta += e.progress().eta_s() >= 0;
+  }
+  EXPECT_GT(with_eta, 0);
 
   const pb::JobEvent& last = out.events.back();
   pb::JobResult full = last.has_result() ? last.result() : fetch_result(*stub, last.job_id());
