@@ -176,7 +176,14 @@ void ServerApp::start() {
   p.service->set_intra_op_threads(threads.intra_op);
 
   grpc::EnableDefaultHealthCheckService(true);
-  if (config_.reflection) grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  if (config_.reflection) {
+    grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+    // Reflection describes what is in protobuf's generated pool. grpc++'s default health service
+    // is not built from generated protobuf code, so grpc.health.v1.Health is listed but its file
+    // is only in the pool if our generated copy (proto/grpc/health) is linked and registered:
+    // touching its descriptor does both, and grpcurl-style tools can describe every service.
+    (void)grpc::health::v1::HealthCheckRequest::descriptor();
+  }
   grpc::ServerBuilder builder;
   // Meshes and 8 views exceed gRPC's 4 MB default; both ends set the limit explicitly.
   builder.SetMaxReceiveMessageSize(static_cast<int>(config_.max_message_bytes));

@@ -560,7 +560,7 @@ TEST_F(ServerTest, MetricsEndpointServesPrometheusText) {
   EXPECT_NE(response->body.find("a3d_stage_steps_total{stage=\"diagnostic\"} 2"), std::string::npos);
 }
 
-TEST_F(ServerTest, ReflectionListsTheService) {
+TEST_F(ServerTest, ReflectionListsAndDescribesEveryService) {
   auto server = start();
   grpc::GenericStub generic(server->channel());
   grpc::ClientContext context;
@@ -580,11 +580,35 @@ TEST_F(ServerTest, ReflectionListsTheService) {
   grpc::ByteBuffer response;
   call->Read(&response, reinterpret_cast<void*>(3));
   ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
-  std::vector<grpc::Slice> slices;
-  ASSERT_TRUE(response.Dump(&slices).ok());
-  std::string text;
-  for (const auto& s : slices) text.append(reinterpret_cast<const char*>(s.begin()), s.size());
-  EXPECT_NE(text.find("articulate3d.v1.Articulate3D"), std::string::npos);
+  const auto text_of = [](grpc::ByteBuffer& buffer) {
+    std::vector<grpc::Slice> slices;
+    EXPECT_TRUE(buffer.Dump(&slices).ok());
+    std::string text;
+    for (const auto& s : slices) text.append(reinterpret_cast<const char*>(s.begin()), s.size());
+    return text;
+  };
+  const std::string listed = text_of(response);
+  EXPECT_NE(listed.find("articulate3d.v1.Articulate3D"), std::string::npos);
+  EXPECT_NE(listed.find("grpc.health.v1.Health"), std::string::npos);
+  // Every listed service can be described (what grpcurl/grpcui do next): the file that defines
+  // it comes back, not an error_response (field 7) "Symbol not found".
+  for (const std::string symbol : {"articulate3d.v1.Articulate3D", "grpc.health.v1.Health"}) {
+    // ServerReflectionRequest{file_containing_symbol: symbol}: field 4, length-delimited.
+    std::string request_bytes = {0x22, static_cast<char>(symbol.size())};
+    request_bytes += symbol;
+    grpc::Slice request_slice(request_bytes.data(), request_bytes.size());
+    grpc::ByteBuffer request_buffer(&request_slice, 1);
+    call->Write(request_buffer, reinterpret_cast<void*>(5));
+    ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
+    grpc::ByteBuffer described;
+    call->Read(&described, reinterpret_cast<void*>(6));
+    ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
+    const std::string text = text_of(described);
+    EXPECT_EQ(text.find("not found"), std::string::npos) << symbol;
+    const std::string file = symbol == "grpc.health.v1.Health" ? "grpc/health/v1/health.proto"
+                                                               : "articulate3d/v1/articulate3d.proto";
+    EXPECT_NE(text.find(file), std::string::npos) << symbol;
+  }
   context.TryCancel();
   grpc::Status finish_status;
   call->Finish(&finish_status, reinterpret_cast<void*>(4));
