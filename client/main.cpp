@@ -235,17 +235,26 @@ grpc::Status fetch_result(const Connection& c, const std::string& id, std::strin
   return reader->Finish();
 }
 
-int finish_job(const Connection& c, const grpc::Status& status, const Watched& w, const Args& args) {
+// `explain`: the job chose a keypoint method (articulate, keypoints); its result is fetched even
+// without --out so that the choice and its reason are printed.
+int finish_job(const Connection& c, const grpc::Status& status, const Watched& w, const Args& args,
+               bool explain = false) {
   if (!status.ok()) return report(status, "job");
   const std::string out = args.get("out", "");
   pb::JobResult result = w.result;
-  if (!w.has_result && !out.empty()) {
+  if (!w.has_result && (!out.empty() || (explain && !c.json))) {
     std::string bytes;
     grpc::Status s = fetch_result(c, w.job_id, &bytes);
     if (!s.ok()) return report(s, "result");
     if (!result.ParseFromString(bytes))
       return report(grpc::Status(grpc::StatusCode::DATA_LOSS, "the result does not parse"), "result");
   }
+  // Which keypoint method ran and why (auto may pass over a model's features), in the output.
+  const auto say_method = [&](const std::string& method, const std::string& reason) {
+    if (!c.json && !method.empty()) std::fprintf(stderr, "keypoints: %s (%s)\n", method.c_str(), reason.c_str());
+  };
+  if (result.has_articulate()) say_method(result.articulate().keypoint_method(), result.articulate().keypoint_reason());
+  if (result.has_keypoints()) say_method(result.keypoints().method(), result.keypoints().reason());
   const std::vector<std::string> files = save_outputs(result, w.previews, out);
   if (!c.json && !files.empty()) std::fprintf(stderr, "wrote %zu files under %s\n", files.size(), out.c_str());
   if (!c.json) std::fprintf(stderr, "job %s succeeded%s\n", w.job_id.c_str(), out.empty() ? "" : (" → " + out).c_str());
@@ -362,13 +371,13 @@ int cmd_upload(const Args& args) {
 }
 
 template <typename Request, typename Call>
-int run_stage(const Args& args, Request request, Call call) {
+int run_stage(const Args& args, Request request, Call call, bool explain = false) {
   Connection c = connect(args);
   Watched w;
   const grpc::Status s = follow(
       c, [&](grpc::ClientContext& context) { return call(*c.stub, context, request); },
       args.get_int("resume-retries", 3), w);
-  return finish_job(c, s, w, args);
+  return finish_job(c, s, w, args, explain);
 }
 
 int cmd_render(const Args& args) {
@@ -408,7 +417,8 @@ int cmd_keypoints(const Args& args) {
     image->set_data(read_file(path));
   }
   if (args.has("method")) r.set_method(args.get("method", ""));
-  return run_stage(args, r, [](auto& stub, auto& ctx, const auto& req) { return stub.DetectKeypoints(&ctx, req); });
+  return run_stage(args, r, [](auto& stub, auto& ctx, const auto& req) { return stub.DetectKeypoints(&ctx, req); },
+                   /*explain=*/true);
 }
 
 int cmd_solve(const Args& args) {
@@ -442,7 +452,8 @@ int cmd_articulate(const Args& args) {
   if (args.has("guidance")) r.set_guidance_scale(static_cast<float>(args.get_double("guidance", 0)));
   if (args.has("seed")) r.set_seed(args.get_int("seed", 0));
   if (args.has("preview-every")) r.set_preview_every(args.get_int("preview-every", 0));
-  return run_stage(args, r, [](auto& stub, auto& ctx, const auto& req) { return stub.Articulate(&ctx, req); });
+  return run_stage(args, r, [](auto& stub, auto& ctx, const auto& req) { return stub.Articulate(&ctx, req); },
+                   /*explain=*/true);
 }
 
 int cmd_diagnose(const Args& args) {

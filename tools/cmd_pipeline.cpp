@@ -81,6 +81,7 @@ nlohmann::json write_job(const std::string& dir, const asset::Asset& asset, cons
   summary["views"] = result.cameras.size();
   summary["method"] = keypoints::to_string(result.correspondences.method);
   summary["method_reason"] = result.correspondences.reason;
+  summary["method_reason"] = result.correspondences.reason;
   summary["correspondences"] = result.correspondences.total_pairs();
   summary["reprojection_px"] = {{"before_mean", result.solve.before.mean_px},
                                 {"after_mean", result.solve.after.mean_px},
@@ -166,9 +167,10 @@ int articulate_text(const Args& args, const asset::Asset& asset, render::Rendere
     j["unet_calls"] = p.text.unet_calls;
     std::ofstream(fmt::format("{}/prompt_{}/summary.json", out, i)) << j.dump(2) << "\n";
     summary["prompts"].push_back(j);
-    std::printf("articulate: \"%s\" (source \"%s\", depth %d%s): %zu correspondences, reprojection %.2f px → %.2f px in %.2f s\n",
+    std::printf("articulate: \"%s\" (source \"%s\", depth %d%s): %zu correspondences by %s (%s), reprojection %.2f px → %.2f px in %.2f s\n",
                 p.text.target_prompt.c_str(), p.text.source_prompt.c_str(), p.text.depth,
                 p.text.inversion_ran ? ", inverted" : ", inversion reused", p.job.correspondences.total_pairs(),
+                std::string(keypoints::to_string(p.job.correspondences.method)).c_str(), p.job.correspondences.reason.c_str(),
                 p.job.solve.before.mean_px, p.job.solve.after.mean_px, p.job.total_seconds());
   }
   std::ofstream(out + "/summary.json") << summary.dump(2) << "\n";
@@ -236,8 +238,9 @@ int cmd_articulate(const std::vector<std::string>& argv) {
                                {"rest_representable_vertex_percent", rest_representable.vertex_percent}};
   }
   std::ofstream(out + "/summary.json") << summary.dump(2) << "\n";
-  std::printf("articulate: %zu correspondences (%s), reprojection %.2f px → %.2f px in %.2f s\n",
+  std::printf("articulate: %zu correspondences by %s (%s), reprojection %.2f px → %.2f px in %.2f s\n",
               result.correspondences.total_pairs(), summary["method"].get<std::string>().c_str(),
+              result.correspondences.reason.c_str(),
               result.solve.before.mean_px, result.solve.after.mean_px, result.total_seconds());
   if (truth)
     std::printf("articulate: vs the true pose: joint error %.2f %% of the bbox diagonal (rest pose: %.2f %%); "

@@ -153,6 +153,10 @@ ModelConfig parse_model_config(const json& j, const std::string& where) {
   read_field(s, "linear_end", c.schedule.linear_end, sw);
   read_field(s, "timesteps", c.schedule.timesteps, sw);
   read_field(s, "scale_factor", c.schedule.scale_factor, sw);
+  if (j.contains("random_weights")) {
+    if (!j.at("random_weights").is_boolean()) invalid_argument("{}: random_weights must be true or false", where);
+    c.random_weights = j.at("random_weights").get<bool>();
+  }
   validate(c, where);
   return c;
 }
@@ -207,7 +211,9 @@ json to_json(const ModelConfig& c) {
   const ScheduleConfig& s = c.schedule;
   json schedule = {{"linear_start", s.linear_start}, {"linear_end", s.linear_end},
                    {"timesteps", s.timesteps}, {"scale_factor", s.scale_factor}};
-  return {{"unet", unet}, {"vae", vae}, {"text", text}, {"schedule", schedule}};
+  json out = {{"unet", unet}, {"vae", vae}, {"text", text}, {"schedule", schedule}};
+  if (c.random_weights) out["random_weights"] = true;
+  return out;
 }
 
 ModelConfig full_size_config() { return ModelConfig{}; }

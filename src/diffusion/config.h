@@ -62,6 +62,10 @@ struct ModelConfig {
   VaeConfig vae;
   TextConfig text;
   ScheduleConfig schedule;
+  // model.json "random_weights": true in a directory `init-weights` wrote (seeded random weights,
+  // for tests and demos): its images and features run but mean nothing, so nothing picks it
+  // automatically where a better method exists.
+  bool random_weights = false;
 };
 
 // Parses and validates (channel counts divisible by 32 for GroupNorm, heads dividing channels, …);

@@ -78,6 +78,7 @@ MvDreamModel MvDreamModel::load(const std::string& dir, const ModelParts& parts)
 MvDreamModel MvDreamModel::random(const ModelConfig& config, uint64_t seed, ModelParts parts) {
   MvDreamModel m;
   m.config_ = config;
+  m.config_.random_weights = true;
   m.schedule_ = NoiseSchedule::make(config.schedule);
   m.precision_ = resolve_precision(parts.precision);
   Weights w = Weights::random(seed, compute_dtype(m.precision_));
@@ -147,7 +148,9 @@ size_t write_random_model(const ModelConfig& config, uint64_t seed, const std::s
   for (auto& named : schedule_buffers(NoiseSchedule::make(config.schedule))) tensors.push_back(std::move(named));
   write_safetensors((root / MvDreamModel::kWeightsFile).string(), tensors,
                     {{"format", "pt"}, {"origin", fmt::format("articulate3d-tool init-weights --seed {}", seed)}});
-  std::ofstream(root / MvDreamModel::kConfigFile) << to_json(config).dump(2) << "\n";
+  ModelConfig marked = config;
+  marked.random_weights = true;  // whoever loads this directory knows its weights are noise
+  std::ofstream(root / MvDreamModel::kConfigFile) << to_json(marked).dump(2) << "\n";
   if (!vocab_path.empty()) {
     fs::copy_file(vocab_path, root / MvDreamModel::kVocabFile, fs::copy_options::overwrite_existing, ec);
     if (ec) not_found("init-weights: cannot copy the vocabulary '{}': {}", vocab_path, ec.message());

@@ -79,11 +79,15 @@ MethodChoice choose_method(const CorrespondenceRequest& request, const KeypointM
   const bool quadruped = request.asset_is_quadruped || (!request.category.empty() && is_quadruped_word(request.category));
   if (models.superanimal && quadruped) return {Method::kSuperAnimal, "auto: SuperAnimal model loaded and the asset is a quadruped"};
   std::string why = models.superanimal ? "the asset is not a quadruped" : "no SuperAnimal model";
-  if (models.features)
+  if (models.features && models.features->trained())
     return {Method::kFeatures, "auto: " + why + "; dense features (" + models.features->describe() + ")"};
+  // Features of random weights (an init-weights model) would give noise matches: the classical
+  // matcher does better, and the reason says so ("features" explicitly still runs them).
+  const std::string no_features =
+      models.features ? "the feature model has random weights (init-weights)" : "no feature extractor";
   const bool akaze = request.classical.detector == ClassicalOptions::Detector::kAkaze;
   return {Method::kClassical,
-          "auto: " + why + " and no feature extractor; classical " + (akaze ? "AKAZE" : "SIFT") + " matcher"};
+          "auto: " + why + " and " + no_features + "; classical " + (akaze ? "AKAZE" : "SIFT") + " matcher"};
 }
 
 SourceKeypoints source_keypoints(const std::vector<SourceView>& sources, const CorrespondenceRequest& request,

@@ -71,6 +71,9 @@ class FeatureExtractor {
   virtual std::vector<FeatureMap> extract(const std::vector<cv::Mat>& images,
                                           const std::vector<render::Camera>& cameras) const = 0;
   virtual std::string describe() const = 0;  // e.g. "MVDream UNet output_blocks[5], t=261"
+  // False for features of seeded random weights (an init-weights model): they run, but match
+  // nothing, so the automatic method choice passes them over.
+  virtual bool trained() const { return true; }
 };
 
 // Queries, matching and lifting over all views, from precomputed per-view feature maps.

@@ -28,6 +28,7 @@ struct DiffusionFeatureOptions {
   int grid = 64;             // features are upsampled bilinearly to grid × grid, then normalised
   uint64_t noise_seed = 42;  // one fixed noise tensor, so results are reproducible (spec §5)
   int64_t num_frames = 0;    // views per multi-view attention group; 0 = all images of a call
+  bool random_weights = false;  // the UNet/VAE have seeded random weights (FeatureExtractor::trained)
 };
 
 // MVDream-UNet features: VAE posterior mean × scale factor, noised to `timestep` with a fixed
@@ -44,6 +45,7 @@ class DiffusionFeatureExtractor : public FeatureExtractor {
   std::vector<FeatureMap> extract(const std::vector<cv::Mat>& images,
                                   const std::vector<render::Camera>& cameras) const override;
   std::string describe() const override;
+  bool trained() const override { return !options_.random_weights; }
   const DiffusionFeatureOptions& options() const { return options_; }
 
  private:
@@ -79,6 +81,7 @@ class FusedFeatureExtractor : public FeatureExtractor {
   std::vector<FeatureMap> extract(const std::vector<cv::Mat>& images,
                                   const std::vector<render::Camera>& cameras) const override;
   std::string describe() const override;
+  bool trained() const override { return first_->trained() && second_->trained(); }
 
  private:
   std::shared_ptr<const FeatureExtractor> first_, second_;

@@ -440,6 +440,7 @@ std::shared_ptr<const keypoints::FeatureExtractor> resident_feature_extractor(co
   // decoder blocks reads its last one. decoder_features stops the pass there.
   constexpr int kDiftBlock = 5;
   o.output_blocks = {std::min(kDiftBlock, model.unet().num_output_blocks() - 1)};
+  o.random_weights = model.config().random_weights;
   return std::make_shared<keypoints::DiffusionFeatureExtractor>(model.unet(), model.vae(), model.config().schedule,
                                                                 model.encode_prompts({""}), o);
 }

@@ -83,6 +83,11 @@ TEST(ModelDir, InitWeightsWritesExactlyTheReferenceKeysAndShapes) {
                            reference.tensor("posterior_log_variance_clipped"), 1e-5, 1e-6));
   EXPECT_TRUE(at::allclose(mine.tensor("sqrt_recipm1_alphas_cumprod"), reference.tensor("sqrt_recipm1_alphas_cumprod"),
                            1e-5, 1e-6));
+  // model.json says the weights are random, so the automatic keypoint choice can pass them over;
+  // a converted checkpoint's config (the goldens' tiny model) does not.
+  EXPECT_TRUE(load_model_config(dir + "/model.json").random_weights);
+  EXPECT_FALSE(load_model_config(test::tiny_dir() + "/model.json").random_weights);
+  EXPECT_TRUE(MvDreamModel::random(named_model_config("tiny"), 1, {}).config().random_weights);
 }
 
 TEST(ModelDir, MissingKeyIsNamed) {

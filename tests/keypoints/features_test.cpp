@@ -186,6 +186,11 @@ class FakeExtractor : public FeatureExtractor {
   std::string describe() const override { return "fake"; }
 };
 
+class RandomWeightsExtractor : public FakeExtractor {
+ public:
+  bool trained() const override { return false; }
+};
+
 TEST(MethodChoice, AutoPrefersSuperAnimalForQuadrupedsThenFeaturesThenClassical) {
   CorrespondenceRequest r;
   KeypointModels none;
@@ -204,6 +209,18 @@ TEST(MethodChoice, AutoPrefersSuperAnimalForQuadrupedsThenFeaturesThenClassical)
   EXPECT_EQ(choose_method(r, features).method, Method::kClassical);
   EXPECT_EQ(parse_method("features"), Method::kFeatures);
   EXPECT_THROW(parse_method("sift"), Error);
+}
+
+// Features of an init-weights model (seeded random weights) match noise: auto passes them over
+// for the classical matcher and says why; asking for them by name still runs them.
+TEST(MethodChoice, AutoPassesOverFeaturesOfRandomWeights) {
+  CorrespondenceRequest r;
+  const KeypointModels random{nullptr, std::make_shared<RandomWeightsExtractor>()};
+  const MethodChoice choice = choose_method(r, random);
+  EXPECT_EQ(choice.method, Method::kClassical);
+  EXPECT_NE(choice.reason.find("random weights (init-weights)"), std::string::npos) << choice.reason;
+  r.method = Method::kFeatures;
+  EXPECT_EQ(choose_method(r, random).method, Method::kFeatures);
 }
 
 TEST(MethodChoice, QuadrupedsAreRecognisedByCategoryOrByFourNamedLegs) {

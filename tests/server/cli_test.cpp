@@ -150,5 +150,15 @@ TEST_F(CliTest, RenderOutWritesPngViews) {
   EXPECT_FALSE(std::filesystem::exists(dir + "/view_00_color.ppm"));
 }
 
+// The keypoint method a job chose, and why, is in the CLI's output (not only in the result).
+TEST_F(CliTest, ArticulateSaysWhichKeypointMethodRanAndWhy) {
+  const CliRun run = cli_all("articulate --asset " + shared_path("assets/khronos/Fox.glb") +
+                             " --views 4 --size 128 --target-clip Walk --target-time 0.4" + at_);
+  ASSERT_EQ(run.exit_code, 0) << run.out;
+  EXPECT_NE(run.out.find("keypoints: classical (auto: no SuperAnimal model and no feature extractor"),
+            std::string::npos)
+      << run.out;
+}
+
 }  // namespace
 }  // namespace a3d::test
