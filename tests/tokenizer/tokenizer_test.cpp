@@ -178,7 +178,7 @@ std::string utf8_of_hex(const std::string& hex_code_points) {
 }
 
 // 2000 strings of combining marks, decomposable characters and jamo with CPython's
-// unicodedata.normalize("NFC", s).lower() (tests/tokenizer/gen_unicode_tables.py --cases).
+// unicodedata.normalize("NFC", s).lower() (tools/gen_unicode_tables.py --cases).
 TEST(TokenizerCleaning, NfcAndLowerMatchCPythonOnGeneratedCases) {
   std::ifstream in(test::source_dir() + "/tests/tokenizer/nfc_cases.txt");
   ASSERT_TRUE(in) << "nfc_cases.txt missing";
