@@ -7,7 +7,7 @@
 #include "asset/model.h"
 #include "asset/pose.h"
 #include "core/error.h"
-#include "keypoints/correspond.h"
+#include "keypoints/find_correspondences.h"
 #include "render/renderer.h"
 #include "server/model_stages.h"
 #include "server/stage_convert.h"

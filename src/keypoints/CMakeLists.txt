@@ -16,7 +16,7 @@ set(A3D_KEYPOINTS_SOURCES
   superanimal.cpp
   superanimal_model.cpp
   features_torch.cpp
-  correspond.cpp
+  find_correspondences.cpp
   silhouette.cpp
 )
 add_library(a3d_keypoints STATIC ${A3D_KEYPOINTS_SOURCES})

@@ -19,7 +19,7 @@
 #include "asset/model.h"
 #include "core/error.h"
 #include "core/progress.h"
-#include "keypoints/correspond.h"
+#include "keypoints/find_correspondences.h"
 #include "keypoints/pose_guided.h"
 #include "pipeline/refine.h"
 #include "render/camera.h"

@@ -10,7 +10,7 @@
 #include "asset/sample.h"
 #include "core/error.h"
 #include "keypoints/classical.h"
-#include "keypoints/correspond.h"
+#include "keypoints/find_correspondences.h"
 #include "keypoints/lifting.h"
 #include "render_pairs.h"
 #include "support/test_support.h"

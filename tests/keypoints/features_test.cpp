@@ -6,7 +6,7 @@
 #include <random>
 
 #include "core/error.h"
-#include "keypoints/correspond.h"
+#include "keypoints/find_correspondences.h"
 #include "keypoints/features.h"
 #include "support/expect_error.h"
 

@@ -1,4 +1,4 @@
-#include "keypoints/correspond.h"
+#include "keypoints/find_correspondences.h"
 
 #include <algorithm>
 #include <array>
