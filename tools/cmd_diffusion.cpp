@@ -11,8 +11,8 @@
 #include "diffusion/config.h"
 #include "diffusion/model.h"
 #include "diffusion/precision.h"
-#include "diffusion/run_module.h"
 #include "diffusion/torch_threads.h"
+#include "run_module.h"
 
 namespace a3d::tools {
 
@@ -44,7 +44,7 @@ int cmd_run_module(const std::vector<std::string>& argv) {
   Args args(argv);
   args.allow_only({"model", "module", "inputs", "outputs", "steps", "guidance", "eta", "seed", "threads", "precision"});
   apply_threads(args);
-  diffusion::RunModuleRequest r;
+  RunModuleRequest r;
   r.model_dir = args.require("model");
   r.module = args.require("module");
   r.inputs = args.require("inputs");
@@ -56,7 +56,7 @@ int cmd_run_module(const std::vector<std::string>& argv) {
   const int seed = args.get_int("seed", 0);
   if (seed < 0) invalid_argument("--seed must be >= 0");
   r.seed = static_cast<uint64_t>(seed);
-  diffusion::run_module(r);
+  run_module(r);
   std::printf("wrote %s\n", r.outputs.c_str());
   return 0;
 }

@@ -10,7 +10,7 @@
 #include "core/error.h"
 #include "diffusion/config.h"
 #include "diffusion/model.h"
-#include "diffusion/run_module.h"
+#include "tools/run_module.h"
 #include "parity.h"
 #include "support/expect_error.h"
 
@@ -134,7 +134,7 @@ TEST(ModelDir, MissingDirectoryAndVocabAreErrors) {
 
 TEST(RunModuleTool, UNetOnAGoldenFileEndToEnd) {
   const std::string out = a3d::test::temp_dir("run") + "/eps.safetensors";
-  run_module({test::tiny_dir(), "unet", test::tiny_dir() + "/unet_f4_cfg.safetensors", out});
+  tools::run_module({test::tiny_dir(), "unet", test::tiny_dir() + "/unet_f4_cfg.safetensors", out});
   const auto result = SafetensorsFile::open(out);
   EXPECT_EQ(result.metadata().at("module"), "unet");
   EXPECT_TRUE(close_to_golden(result.tensor("eps"), golden("tiny/unet_f4_cfg").tensor("eps"), {1e-4, 1e-4, 2e-5}));
@@ -150,7 +150,7 @@ TEST(RunModuleTool, EveryOneShotModuleWritesTheGoldenOutputs) {
     SCOPED_TRACE(c.module);
     const std::string out = a3d::test::temp_dir("run") + "/out.safetensors";
     const std::string in = test::tiny_dir() + "/" + c.golden + ".safetensors";
-    run_module({test::tiny_dir(), c.module, in, out});
+    tools::run_module({test::tiny_dir(), c.module, in, out});
     const auto result = SafetensorsFile::open(out);
     const auto g = SafetensorsFile::open(in);
     std::stringstream names(g.metadata().at("outputs"));
@@ -163,15 +163,15 @@ TEST(RunModuleTool, EveryOneShotModuleWritesTheGoldenOutputs) {
 
 TEST(RunModuleTool, TokenizeMatchesTheReferenceIds) {
   const std::string out = a3d::test::temp_dir("run") + "/ids.safetensors";
-  run_module({test::tiny_dir(), "tokenize", a3d::test::shared_path("goldens/common/tokenizer.json"), out});
+  tools::run_module({test::tiny_dir(), "tokenize", a3d::test::shared_path("goldens/common/tokenizer.json"), out});
   EXPECT_TRUE(at::equal(SafetensorsFile::open(out).tensor("ids"), golden("common/tokenizer").tensor("ids")));
 }
 
 TEST(RunModuleTool, BadRequestsAreNamed) {
   const std::string out = a3d::test::temp_dir("run") + "/x.safetensors";
-  EXPECT_THROW(run_module({test::tiny_dir(), "bogus", test::tiny_dir() + "/unet_f4.safetensors", out}), Error);
+  EXPECT_THROW(tools::run_module({test::tiny_dir(), "bogus", test::tiny_dir() + "/unet_f4.safetensors", out}), Error);
   a3d::test::expect_invalid_argument(
-      "'x'", [&] { run_module({test::tiny_dir(), "unet", test::tiny_dir() + "/vae_decode.safetensors", out}); });
+      "'x'", [&] { tools::run_module({test::tiny_dir(), "unet", test::tiny_dir() + "/vae_decode.safetensors", out}); });
 }
 
 }  // namespace

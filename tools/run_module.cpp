@@ -1,4 +1,4 @@
-#include "diffusion/run_module.h"
+#include "run_module.h"
 
 #include <algorithm>
 #include <fstream>
@@ -12,7 +12,9 @@
 #include "diffusion/model.h"
 #include "diffusion/safetensors.h"
 
-namespace a3d::diffusion {
+namespace a3d::tools {
+
+using namespace a3d::diffusion;
 
 namespace {
 
@@ -213,4 +215,4 @@ void run_module(const RunModuleRequest& r) {
   spdlog::info("run-module {}: wrote {} tensors to {} in {:.2f} s", r.module, out.size(), r.outputs, clock.elapsed_s());
 }
 
-}  // namespace a3d::diffusion
+}  // namespace a3d::tools

@@ -10,7 +10,7 @@
 
 #include "diffusion/precision.h"
 
-namespace a3d::diffusion {
+namespace a3d::tools {
 
 struct RunModuleRequest {
   std::string model_dir;
@@ -21,7 +21,7 @@ struct RunModuleRequest {
   std::optional<double> guidance;    // ddim-sample: 7.5, ddim-invert: 1
   std::optional<double> eta;         // ddim-sample: 0
   uint64_t seed = 0;                 // ddim-sample noise when eta > 0
-  Precision precision = Precision::kF32;  // the goldens are f32; bf16/auto for speed
+  diffusion::Precision precision = diffusion::Precision::kF32;  // the goldens are f32; bf16/auto for speed
 };
 
 const std::vector<std::string>& run_module_names();
@@ -29,4 +29,4 @@ const std::vector<std::string>& run_module_names();
 // Throws a3d::Error naming the module, the file and the missing or malformed tensor.
 void run_module(const RunModuleRequest& request);
 
-}  // namespace a3d::diffusion
+}  // namespace a3d::tools
