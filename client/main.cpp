@@ -13,14 +13,14 @@
 #include <google/protobuf/util/json_util.h>
 #include <grpcpp/grpcpp.h>
 
-#include "args.h"
 #include "articulate3d/v1/articulate3d.grpc.pb.h"
 #include "articulate3d/v1/job_state.h"
 #include "core/error.h"
 #include "exit_codes.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "outputs.h"
-#include "progress_bar.h"
+#include "tools/args.h"
+#include "tools/progress_bar.h"
 
 namespace a3d::client {
 namespace {

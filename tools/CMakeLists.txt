@@ -1,6 +1,7 @@
 # Command-line helpers of the CLI and the tool: the option parser and the progress display.
 add_library(a3d_tool_args STATIC args.cpp progress_bar.cpp)
-target_include_directories(a3d_tool_args PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+# Included as "tools/args.h" from outside tools/ (the client, tests, benchmarks).
+target_include_directories(a3d_tool_args PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(a3d_tool_args PUBLIC a3d_core fmt::fmt)
 
 # run-module: one diffusion module on tensors from a file (parity with the goldens; the diffusion

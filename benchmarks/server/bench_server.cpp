@@ -15,7 +15,7 @@
 #include <functional>
 #include <thread>
 
-#include "args.h"
+#include "tools/args.h"
 #include "server_process.h"
 #include "surface_matches.h"
 

@@ -15,7 +15,7 @@
 #include <mutex>
 #include <thread>
 
-#include "args.h"
+#include "tools/args.h"
 #include "server/asset_store.h"
 #include "server_process.h"
 

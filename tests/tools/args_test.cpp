@@ -1,7 +1,7 @@
 // The tools' option parser: values, flags, typos and the clip@seconds form several commands take.
 #include <gtest/gtest.h>
 
-#include "args.h"
+#include "tools/args.h"
 #include "core/error.h"
 #include "support/expect_error.h"
 

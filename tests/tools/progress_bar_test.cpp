@@ -6,7 +6,7 @@
 
 #include <gtest/gtest.h>
 
-#include "progress_bar.h"
+#include "tools/progress_bar.h"
 
 namespace a3d::tools {
 namespace {

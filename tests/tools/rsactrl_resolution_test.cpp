@@ -8,7 +8,7 @@
 #include <gtest/gtest.h>
 
 #include "diffusion/rsactrl.h"
-#include "rsactrl_args.h"
+#include "tools/rsactrl_args.h"
 #include "server/stage_convert.h"
 
 namespace a3d {
