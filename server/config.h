@@ -18,7 +18,8 @@ struct ServerConfig {
   std::string port_file;                 // if set, the bound gRPC port is written here
   // Storage
   std::string data_dir = "a3d-data";     // job store (SQLite), results, uploaded assets
-  std::string model_dir;                 // model directory (design §3); "" = no diffusion model
+  // The model directory (docs/models.md, "The model directory"); "" = no diffusion model.
+  std::string model_dir;
   std::string model_precision = "auto";  // f32 | bf16 | auto (resolved at load, see GetServerInfo)
   // Scheduler
   int heavy_slots = 1;        // concurrent heavy jobs (diffusion, articulate)

@@ -1,8 +1,9 @@
-// The Generate stage: RSActrl posed target views (src/diffusion) on the resident MVDream model.
-// The asset's rest pose is rendered through the request's views (the resident renderer, grey
-// background as rsactrl-spec §11), inverted with the source prompt and re-denoised with the target
-// prompt. Every DDIM step is one progress event (phase inversion / articulation, step/total,
-// elapsed, ETA); previews ride on the step's event; a cancel stops it within one UNet call.
+// The Generate stage: RSActrl posed target views (src/diffusion) on the resident MVDream model. The
+// asset's rest pose is rendered through the request's views (the resident renderer, grey
+// background, docs/rsactrl.md "Background and outputs"), inverted with the source prompt and
+// re-denoised with the target prompt. Every DDIM step is one progress event (phase inversion /
+// articulation, step/total, elapsed, ETA); previews ride on the step's event; a cancel stops it
+// within one UNet call.
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -27,7 +28,8 @@
 namespace a3d::server {
 namespace {
 
-constexpr float kBackground = 0.5f;          // rsactrl-spec §11: uniform grey
+// Uniform grey (docs/rsactrl.md, "Background and outputs").
+constexpr float kBackground = 0.5f;
 constexpr const char* kPromptSuffix = ", 3d asset";
 constexpr int kPreviewSide = 64;             // previews are at most this many pixels per view
 

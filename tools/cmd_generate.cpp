@@ -33,7 +33,8 @@ namespace {
 namespace fs = std::filesystem;
 using namespace a3d::diffusion;
 
-constexpr float kBackground = 0.5f;  // rsactrl-spec §11: uniform grey, as the released targets
+// Uniform grey, as the released targets (docs/rsactrl.md, "Background and outputs").
+constexpr float kBackground = 0.5f;
 
 // RGB(A) 8-bit → [3, size, size] in [−1, 1]; alpha is composited on the grey background.
 at::Tensor to_tensor(const cv::Mat& image, int size, const std::string& where) {
@@ -57,7 +58,8 @@ at::Tensor to_tensor(const cv::Mat& image, int size, const std::string& where) {
   return (rgb * 2 - 1).permute({2, 0, 1}).contiguous();
 }
 
-// Files are RGB(A) PNG/JPEG in view order when sorted by name (rsactrl-spec §8).
+// Files are RGB(A) PNG/JPEG in view order when sorted by name (docs/rsactrl.md, "Background and
+// outputs").
 std::vector<at::Tensor> read_views(const std::string& dir, int size) {
   if (!fs::is_directory(dir)) not_found("--views: {} is not a directory", dir);
   std::vector<fs::path> files;
@@ -77,7 +79,8 @@ std::vector<at::Tensor> read_views(const std::string& dir, int size) {
   return views;
 }
 
-// rsactrl-spec §2.1: the multi-view model was trained on 4-view groups; the authors run 4, 8 or 12.
+// docs/rsactrl.md ("View count"): the multi-view model was trained on 4-view groups; the authors
+// run 4, 8 or 12.
 void check_view_count(int views, const std::string& where) {
   if (views != 4 && views != 8 && views != 12)
     invalid_argument("{}: {} views; RSActrl takes 4, 8 or 12", where, views);

@@ -5,8 +5,8 @@
                           [--config model.json] [--dtype f32|f16|bf16] [--drop-unused] [--force]
     convert_checkpoint.py --check PATH [--config model.json]
 
-The model directory (docs/design.md §3) holds model.json (the architecture, mirroring the params
-of MVDream's configs/sd-v2-base.yaml), weights.safetensors (every tensor under the checkpoint's own
+The model directory (docs/models.md, "The model directory") holds model.json (the architecture,
+mirroring the params of MVDream's configs/sd-v2-base.yaml), weights.safetensors (every tensor under the checkpoint's own
 key names) and the CLIP BPE vocabulary. Every key and shape is validated against the architecture
 that model.json describes before anything is written. --check lists the keys, shapes and dtypes of
 a model directory, a .safetensors file or a .pt checkpoint and names every missing, unexpected or
@@ -73,7 +73,7 @@ class ConversionError(Exception):
 
 
 # ---------------------------------------------------------------------------------------------
-# The architecture: every key and shape a model.json implies (mvdream-spec §2.11, §3, §4)
+# The architecture: every key and shape a model.json implies (docs/diffusion.md, "Checkpoint keys")
 
 def _add(keys, name, shape):
     keys[name] = tuple(int(s) for s in shape)
@@ -282,7 +282,7 @@ def expected_keys(config):
 
 
 def unused_at_inference(name, config):
-    """Keys mvdream-spec §1 lists as in the checkpoint but never read at inference."""
+    """Keys in the checkpoint that inference never reads (docs/diffusion.md, "Checkpoint keys")."""
     if name in SCHEDULE_BUFFERS:
         return True
     if name in (TEXT + "text_projection", TEXT + "logit_scale"):

@@ -115,7 +115,7 @@ def main():
 
     model = HrnetPose(timm) if args.arch == "hrnet_w32" else ResnetPose(timm)
     backbone, heads = split_state_dict(state, args.arch)
-    try:  # strict: fix key prefixes only, never shapes (keypoints-spec 1.8)
+    try:  # strict: fix key prefixes only, never shapes (docs/keypoints.md, "SuperAnimal keypoints")
         model.load_state_dict({**{"backbone." + k: v for k, v in backbone.items()}, **heads}, strict=True)
     except RuntimeError as e:
         raise SystemExit(f"the snapshot does not fit the {args.arch} architecture: {e}")

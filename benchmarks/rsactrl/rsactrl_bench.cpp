@@ -74,8 +74,8 @@ int main(int argc, char** argv) {
 
   if (!skip_attention) {
     // 1. The whole attn1 call (norm1 + to_q/to_k/to_v + core + to_out) of one articulation UNet
-    // call, level by level (mvdream-spec §2.12 layer counts at 32×32 latents), with the chunk size
-    // the UNet would pick.
+    // call, level by level (docs/diffusion.md "Self-attention call order" layer counts at 32×32
+    // latents), with the chunk size the UNet would pick.
     const std::vector<Level> levels = {{"32x32", 1024, 320, 6}, {"16x16", 256, 640, 5},
                                        {"8x8", 64, 1280, 4}, {"4x4", 16, 1280, 1}};
     Timing eff_total, ref_total, plain_total, core_eff_total, core_ref_total, core_src_total;

@@ -23,7 +23,8 @@ at::Tensor attention(const at::Tensor& q, const at::Tensor& k, const at::Tensor&
                      int64_t query_chunk);
 
 // Where a self-attention (attn1) call happens: MVDream's 16 attn1 modules in call order
-// (mvdream-spec §2.12: layer 0 = input_blocks.1.1 … layer 15 = output_blocks.11.1).
+// (docs/diffusion.md, "Self-attention call order": layer 0 = input_blocks.1.1 … layer 15 =
+// output_blocks.11.1).
 struct SelfAttentionSite {
   int layer = 0;             // 0..15
   int64_t num_frames = 1;    // F: views per group (the multi-view group size)

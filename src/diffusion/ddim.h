@@ -1,6 +1,7 @@
-// The noise schedule and the DDIM sampler of MVDream (mvdream-spec §5): "linear in sqrt(beta)"
-// betas, uniform DDIM timesteps with the +1 offset, the η-DDIM step with classifier-free guidance
-// in the reference's [uncond; cond] batch order, and deterministic DDIM inversion.
+// The noise schedule and the DDIM sampler of MVDream (docs/diffusion.md, "Noise schedule and
+// DDIM"): "linear in sqrt(beta)" betas, uniform DDIM timesteps with the +1 offset, the η-DDIM step
+// with classifier-free guidance in the reference's [uncond; cond] batch order, and deterministic
+// DDIM inversion.
 #pragma once
 
 #include <cstdint>

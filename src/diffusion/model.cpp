@@ -24,7 +24,8 @@ bool is_schedule_buffer(const std::string& key) {
 
 bool starts_with(const std::string& s, const std::string& p) { return s.rfind(p, 0) == 0; }
 
-// Keys a strict reference load has but inference never reads (mvdream-spec §1).
+// Keys a strict reference load has but inference never reads (docs/diffusion.md, "Checkpoint
+// keys").
 bool known_unused(const std::string& key, const ModelConfig& c, const ModelParts& parts) {
   if (is_schedule_buffer(key)) return true;
   const std::string text = "cond_stage_model.model.";

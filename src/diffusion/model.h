@@ -1,5 +1,6 @@
-// A model directory (design.md §3) loaded as one object: model.json, weights.safetensors under the
-// checkpoint's key names, and the BPE vocabulary. Components can be left out to save memory.
+// A model directory (docs/models.md, "The model directory") loaded as one object: model.json,
+// weights.safetensors under the checkpoint's key names, and the BPE vocabulary. Components can be
+// left out to save memory.
 #pragma once
 
 #include <cstdint>

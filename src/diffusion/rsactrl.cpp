@@ -270,8 +270,8 @@ double mean_squared(const at::Tensor& a, const at::Tensor& b) {
   return (a - b).pow(2).mean().item<double>();
 }
 
-// rsactrl-spec §9.2 for one candidate: δ curves of the articulated intermediates against the
-// source frames' final x̂0.
+// The depth search of docs/rsactrl.md ("Choosing the depth") for one candidate: δ curves of the
+// articulated intermediates against the source frames' final x̂0.
 DepthScore score_candidate(const RsactrlModel& model, const ArticulationResult& run,
                            SearchSpace space) {
   auto view = [&](const at::Tensor& z) {

@@ -1,12 +1,12 @@
-// RSActrl posed-target generation (rsactrl-spec §1): V source views → DDIM inversion with the
+// RSActrl posed-target generation (docs/rsactrl.md): V source views → DDIM inversion with the
 // source prompt → time-shifted full-length denoising from depth d with the target prompt, rewired
 // self-attention and source anchoring → V posed target views plus source reconstructions.
 //
 // Cost note: during the inversion both frames of a view carry the same latent and the same prompt,
 // so the rewired attention gives the articulation frame exactly the source frame's output
-// (rsactrl-spec §5.5). The inversion therefore runs on the V source frames alone (plain MVDream
-// multi-view attention over V views, num_frames = V) — half the UNet work of the doubled batch,
-// the same trajectory.
+// (docs/rsactrl.md, "Rewired self-attention"). The inversion therefore runs on the V source frames
+// alone (plain MVDream multi-view attention over V views, num_frames = V) — half the UNet work of
+// the doubled batch, the same trajectory.
 #pragma once
 
 #include <array>

@@ -1,7 +1,8 @@
-// RSActrl's rewired cross-frame self-attention (rsactrl-spec §5) as a SelfAttentionHook.
+// RSActrl's rewired cross-frame self-attention (docs/rsactrl.md, "Rewired self-attention") as a
+// SelfAttentionHook.
 //
-// Frame layout (rsactrl-spec §4): one UNet group holds all N = 2V frames of one guidance branch,
-// frame index 2v + f (f = 0 source, f = 1 articulation), so attn1's q, k, v are
+// Frame layout (docs/rsactrl.md, "Frame layout"): one UNet group holds all N = 2V frames of one
+// guidance branch, frame index 2v + f (f = 0 source, f = 1 articulation), so attn1's q, k, v are
 // [G·heads, N·L, D] with token (2v + f)·L + l. For every (group, head) row independently:
 //   source frame v        attends to [S_0 … S_{V−1}]                       (vanilla MVDream)
 //   articulation frame v  attends to [A_0 … A_{v−1}, S_v, A_{v+1} … A_{V−1}] (rewiring on)
@@ -27,8 +28,9 @@ enum class RewireForm {
   kStraightforward,
 };
 
-// Which attn1 layers (call order, mvdream-spec §2.12) and which articulation DDIM steps (0-based,
-// in sampling order) rewire. Half-open ranges; the defaults select everything, as the authors ran.
+// Which attn1 layers (call order, docs/diffusion.md "Self-attention call order") and which
+// articulation DDIM steps (0-based, in sampling order) rewire. Half-open ranges; the defaults
+// select everything, as the authors ran.
 struct RewireSchedule {
   int layer_begin = 0, layer_end = INT_MAX;
   // When non-empty, exactly these layers rewire (the layer range is ignored): ablations such as

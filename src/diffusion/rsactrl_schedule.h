@@ -1,9 +1,10 @@
-// The noise-level bookkeeping of RSActrl (rsactrl-spec §6–7): which (from, to) alpha pair each
-// DDIM inversion step uses in either coefficient mode, which alpha pair each sampling step uses,
-// and what noise level an inversion depth d starts the time-shifted denoising from.
+// The noise-level bookkeeping of RSActrl (docs/rsactrl.md, "Inversion" and "Depth and time shift"):
+// which (from, to) alpha pair each DDIM inversion step uses in either coefficient mode, which alpha
+// pair each sampling step uses, and what noise level an inversion depth d starts the time-shifted
+// denoising from.
 //
-// Inputs are the 1000-entry ā table and the ascending DDIM timestep list τ (mvdream-spec §5.1–5.2),
-// so this module does not depend on how the schedule is built.
+// Inputs are the 1000-entry ā table and the ascending DDIM timestep list τ (docs/diffusion.md,
+// "Noise schedule and DDIM"), so this module does not depend on how the schedule is built.
 #pragma once
 
 #include <cstdint>
@@ -20,9 +21,9 @@ enum class InversionMode {
   kStandard,
 };
 
-// "uniform" DDIM timesteps (mvdream-spec §5.2): c = T / S, τ = 1, c + 1, 2c + 1, … (< T before
-// +1), without a last τ that reaches T (the ā table has no entry there). The one definition of τ:
-// DdimSchedule::make uses it too.
+// "uniform" DDIM timesteps (docs/diffusion.md, "Noise schedule and DDIM"): c = T / S, τ = 1, c + 1,
+// 2c + 1, … (< T before +1), without a last τ that reaches T (the ā table has no entry there). The
+// one definition of τ: DdimSchedule::make uses it too.
 std::vector<int64_t> uniform_ddim_timesteps(int64_t train_timesteps, int steps);
 
 std::string to_string(InversionMode mode);
@@ -73,8 +74,9 @@ StartLevel start_level(const std::vector<double>& alphas_cumprod,
 int64_t equivalent_timestep(const std::vector<double>& alphas_cumprod, double signal,
                             double noise);
 
-// How the automatic depth (paper's criterion, rsactrl-spec §9.3) turns the per-inversion-step
-// noise differences D_k = ‖ε_c − ε_u‖ into a depth. D_k is measured on x_k at inversion step k.
+// How the automatic depth (the paper's criterion, docs/rsactrl.md "Choosing the depth") turns the
+// per-inversion-step noise differences D_k = ‖ε_c − ε_u‖ into a depth. D_k is measured on x_k at
+// inversion step k.
 struct NoiseDifferenceRule {
   // The documented rule: the text starts to steer the prediction where D_k first reaches the mean
   // of D over the whole inversion; the inversion has to go at least that deep for the target
@@ -94,7 +96,8 @@ struct DepthChoice {
 DepthChoice choose_depth(const std::vector<double>& noise_differences,
                          const NoiseDifferenceRule& rule);
 
-// The code-backed search (rsactrl-spec §9.2): score(d) from the per-intermediate MSE curves.
+// The code-backed search (docs/rsactrl.md, "Choosing the depth"): score(d) from the
+// per-intermediate MSE curves.
 struct DepthScore {
   int depth = 0;
   double mean = 0, std = 0, final = 0;

@@ -1,6 +1,6 @@
-// The OpenCLIP text tower as MVDream uses it (mvdream-spec §4): token + positional embedding, the
-// causal transformer up to the configured layer ("penultimate" skips the last), then ln_final.
-// Keys under `cond_stage_model.model.`.
+// The OpenCLIP text tower as MVDream uses it (docs/diffusion.md, "Text encoder"): token +
+// positional embedding, the causal transformer up to the configured layer ("penultimate" skips the
+// last), then ln_final. Keys under `cond_stage_model.model.`.
 #pragma once
 
 #include <memory>

@@ -266,7 +266,7 @@ MultiViewUNet::MultiViewUNet(const UNetConfig& c, Weights& w, const std::string&
     return SpatialTransformer3D(w, prefix, ch, c.context_dim, c.heads_for(ch), c.transformer_depth);
   };
 
-  // The generic construction rule of mvdream-spec §2.4.
+  // The generic construction rule (docs/diffusion.md, "UNet blocks").
   std::vector<int64_t> skip_channels{mc};
   {
     Block b;

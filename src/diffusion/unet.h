@@ -1,6 +1,6 @@
-// MVDream's MultiViewUNetModel (mvdream-spec §2): ResBlocks, SpatialTransformer3D blocks whose
-// self-attention spans all views of a group, time + camera embedding. Built from any UNetConfig
-// with the reference's key names under `model.diffusion_model.`.
+// MVDream's MultiViewUNetModel (docs/diffusion.md, "UNet"): ResBlocks, SpatialTransformer3D blocks
+// whose self-attention spans all views of a group, time + camera embedding. Built from any
+// UNetConfig with the reference's key names under `model.diffusion_model.`.
 #pragma once
 
 #include <cstdint>
@@ -25,7 +25,8 @@ struct AttentionOptions {
   int64_t query_chunk = 0;
 };
 
-// cos half first, then sin; freq_i = exp(−ln(max_period)·i/half) (mvdream-spec §2.3). [N] → [N, dim].
+// cos half first, then sin; freq_i = exp(−ln(max_period)·i/half) (docs/diffusion.md, "Timestep and
+// camera embeddings"). [N] → [N, dim].
 at::Tensor timestep_embedding(const at::Tensor& timesteps, int64_t dim, double max_period = 10000.0);
 
 class MultiViewUNet {
@@ -51,7 +52,7 @@ class MultiViewUNet {
   // output_blocks[feature_blocks[i]] (after its upsample, if it has one), f32 NCHW
   // [N, C_k, H_k, W_k]. eps is the same as forward()'s. Indices must lie in
   // [0, num_output_blocks()); kInvalidArgument names a bad one. (The keypoints room's diffusion
-  // features, keypoints-spec.md, without an attention hook.)
+  // features, docs/keypoints.md "Dense features", without an attention hook.)
   at::Tensor forward_features(const at::Tensor& x, const at::Tensor& timesteps, const at::Tensor& context,
                               const std::optional<at::Tensor>& camera, int64_t num_frames,
                               const std::vector<int>& feature_blocks, std::vector<at::Tensor>& features,

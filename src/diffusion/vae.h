@@ -1,5 +1,5 @@
-// AutoencoderKL (mvdream-spec §3): the encoder to a diagonal Gaussian posterior and the decoder,
-// under the reference's `first_stage_model.` keys, for any VaeConfig.
+// AutoencoderKL (docs/diffusion.md, "VAE"): the encoder to a diagonal Gaussian posterior and the
+// decoder, under the reference's `first_stage_model.` keys, for any VaeConfig.
 #pragma once
 
 #include <memory>

@@ -40,7 +40,7 @@ std::vector<SourceView> source_views(const std::vector<render::ViewImages>& rend
 // The geometry the source views were rendered from, in the space the cameras look at (rest-pose
 // skinned vertices after the unit-cube framing). Optional: with it, lifting refines barycentrics
 // by casting the ray through the exact sub-pixel keypoint and rejects degenerate anchors
-// (keypoints-spec §4.2 steps 2 and 4); without it the id buffer's pixel-centre values are used.
+// (docs/keypoints.md, "Lifting"); without it the id buffer's pixel-centre values are used.
 struct SourceGeometry {
   std::vector<Eigen::Vector3f> vertices;
   std::vector<uint32_t> indices;  // 3 per triangle, indexed like SurfacePoint::triangle

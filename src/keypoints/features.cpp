@@ -12,8 +12,8 @@
 namespace a3d::keypoints {
 namespace {
 
-// Cells whose centre lies in the mask: the only candidates (spec §3.6 step 2, and §5 on the
-// confident-but-meaningless matches of flat backgrounds).
+// Cells whose centre lies in the mask: the only candidates (docs/keypoints.md, "Matching"), which
+// also keeps out the confident-but-meaningless matches of flat backgrounds.
 std::vector<int> cells_in_mask(const FeatureMap& f, const cv::Mat& mask) {
   std::vector<int> cells;
   for (int r = 0; r < f.height; ++r) {

@@ -1,7 +1,8 @@
-// Dense-feature correspondences (keypoints-spec §3.6, §4.6), the torch-free half: feature maps as
-// plain arrays, farthest-point sampling of query points on the render's foreground, cosine
-// matching restricted to the target foreground with a mutual (cycle) check and a similarity floor.
-// features_torch.h fills FeatureMaps from the MVDream UNet (and optional DINOv2).
+// Dense-feature correspondences (docs/keypoints.md, "Dense features" and "Matching"), the
+// torch-free half: feature maps as plain arrays, farthest-point sampling of query points on the
+// render's foreground, cosine matching restricted to the target foreground with a mutual (cycle)
+// check and a similarity floor. features_torch.h fills FeatureMaps from the MVDream UNet (and
+// optional DINOv2).
 #pragma once
 
 #include <string>
@@ -29,8 +30,9 @@ struct FeatureMap {
   void validate(const char* what) const;  // sizes consistent, throws kInvalidArgument
 };
 
-// Fusion (spec §3.5): L2-normalise each map's descriptors, concatenate, scale by 1/√2 so the
-// result is unit-norm and its cosine is the equal-weight mean of the two cosines. Grids must match.
+// Fusion (docs/keypoints.md): L2-normalise each map's descriptors, concatenate, scale by 1/√2 so
+// the result is unit-norm and its cosine is the equal-weight mean of the two cosines. Grids must
+// match.
 FeatureMap fuse_features(const FeatureMap& a, const FeatureMap& b);
 
 // Farthest-point sampling over the foreground pixels of `mask` (CV_8UC1), deterministic: starts
@@ -39,10 +41,11 @@ std::vector<Eigen::Vector2f> farthest_point_samples(const cv::Mat& mask, int cou
 
 struct FeatureMatchOptions {
   int query_count = 50;          // FPS queries per view (the authors use 25–110)
-  float min_similarity = 0.3f;   // cosine floor (spec §3.6 step 5)
-  bool mutual = true;            // cycle check (spec §3.6 step 4)
+  float min_similarity = 0.3f;   // cosine floor (docs/keypoints.md, "Matching")
+  bool mutual = true;            // cycle check (docs/keypoints.md, "Matching")
   int cycle_tolerance_cells = 1; // the round trip must land within this many cells of the query
-  // Confidence = (sim − confidence_floor) / (1 − confidence_floor), clipped (spec §4.6).
+  // Confidence = (sim − confidence_floor) / (1 − confidence_floor), clipped (docs/keypoints.md,
+  // "Matching").
   float confidence_floor = 0.3f;
   LiftOptions lift;
 };

@@ -1,6 +1,6 @@
-// Dense features from networks (keypoints-spec §3): the resident MVDream UNet (no extra network)
-// and an optional DINOv2 TorchScript file, fused as §3.5 describes. The matching itself is in
-// features.h; these classes only turn images into FeatureMaps.
+// Dense features from networks (docs/keypoints.md, "Dense features"): the resident MVDream UNet (no
+// extra network) and an optional DINOv2 TorchScript file, fused as §3.5 describes. The matching
+// itself is in features.h; these classes only turn images into FeatureMaps.
 #pragma once
 
 #include <cstdint>
@@ -19,14 +19,14 @@ namespace a3d::keypoints {
 
 struct DiffusionFeatureOptions {
   int input_size = 256;      // images are resized to input_size² before the VAE
-  int64_t timestep = 261;    // DIFT's t (spec §3.4); sd-dino uses 100
-  // Decoder blocks whose outputs are the features (spec §3.4): output_blocks[k] after its
-  // upsample, read through MultiViewUNet::forward_features. 5 is DIFT's block (stride 16 after
-  // its upsample at 256 px); sd-dino uses 4 and 7.
-  // The pass stops after the last of them (MultiViewUNet::decoder_features).
+  int64_t timestep = 261;    // DIFT's t (docs/keypoints.md); sd-dino uses 100
+  // Decoder blocks whose outputs are the features (docs/keypoints.md, "Dense features"):
+  // output_blocks[k] after its upsample, read through MultiViewUNet::forward_features. 5 is DIFT's
+  // block (stride 16 after its upsample at 256 px); sd-dino uses 4 and 7. The pass stops after the
+  // last of them (MultiViewUNet::decoder_features).
   std::vector<int> output_blocks{5};
   int grid = 64;             // features are upsampled bilinearly to grid × grid, then normalised
-  uint64_t noise_seed = 42;  // one fixed noise tensor, so results are reproducible (spec §5)
+  uint64_t noise_seed = 42;  // one fixed noise tensor, so results are reproducible
   int64_t num_frames = 0;    // views per multi-view attention group; 0 = all images of a call
   bool random_weights = false;  // the UNet/VAE have seeded random weights (FeatureExtractor::trained)
 };
@@ -57,9 +57,9 @@ class DiffusionFeatureExtractor : public FeatureExtractor {
   DiffusionFeatureOptions options_;
 };
 
-// DINOv2 ViT-B/14 exported to TorchScript (spec §3.8): forward([N, 3, S, S] ImageNet-normalised)
-// → block-11 tokens without CLS [N, (S/14)², C]. S is read from the file's manifest
-// (<file>.json "input_size") and defaults to 840.
+// DINOv2 ViT-B/14 exported to TorchScript (docs/keypoints.md, "Dense features"): forward([N, 3, S,
+// S] ImageNet-normalised) → block-11 tokens without CLS [N, (S/14)², C]. S is read from the file's
+// manifest (<file>.json "input_size") and defaults to 840.
 class DinoFeatureExtractor : public FeatureExtractor {
  public:
   static std::shared_ptr<DinoFeatureExtractor> load(const std::string& path, int input_size = 840, int grid = 60);
@@ -74,7 +74,8 @@ class DinoFeatureExtractor : public FeatureExtractor {
   std::unique_ptr<Impl> impl_;
 };
 
-// Equal-weight fusion of two extractors (spec §3.5); the second map is resampled to the first's grid.
+// Equal-weight fusion of two extractors (docs/keypoints.md, "Fusion"); the second map is resampled
+// to the first's grid.
 class FusedFeatureExtractor : public FeatureExtractor {
  public:
   FusedFeatureExtractor(std::shared_ptr<const FeatureExtractor> first, std::shared_ptr<const FeatureExtractor> second);

@@ -110,7 +110,7 @@ std::optional<LiftedPoint> lift_to_surface(const SourceView& view, const SourceG
   const Eigen::Vector3f& v1 = geometry.vertices[geometry.indices[3 * tri + 1]];
   const Eigen::Vector3f& v2 = geometry.vertices[geometry.indices[3 * tri + 2]];
 
-  // Degenerate anchors move erratically under small pose changes (spec §4.2 step 4).
+  // Degenerate anchors move erratically under small pose changes (docs/keypoints.md, "Lifting").
   const Eigen::Vector2f p0 = view.camera.project(v0), p1 = view.camera.project(v1),
                         p2 = view.camera.project(v2);
   const float area = 0.5f * std::abs((p1 - p0).x() * (p2 - p0).y() - (p1 - p0).y() * (p2 - p0).x());

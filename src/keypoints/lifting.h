@@ -1,4 +1,4 @@
-// Render keypoint → surface anchor (keypoints-spec §4.2): the pixel under a 2D point of a
+// Render keypoint → surface anchor (docs/keypoints.md, "Lifting"): the pixel under a 2D point of a
 // rest-pose render names a triangle and barycentrics; that anchor is what the solver skins.
 #pragma once
 

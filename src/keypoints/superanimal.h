@@ -1,7 +1,8 @@
 // SuperAnimal-Quadruped (DeepLabCut model zoo, top-down HRNet-W32 or ResNet-50) as a TorchScript
-// file the deployer exports with tools/export_superanimal.py (keypoints-spec §1). This header is
-// torch-free: pre-processing (crop with context, normalisation), heatmap decoding and the pairing
-// of render and target keypoints are plain functions; the network lives behind SuperAnimalDetector.
+// file the deployer exports with tools/export_superanimal.py (docs/keypoints.md, "SuperAnimal
+// keypoints"). This header is torch-free: pre-processing (crop with context, normalisation),
+// heatmap decoding and the pairing of render and target keypoints are plain functions; the network
+// lives behind SuperAnimalDetector.
 //
 // Licence: the SuperAnimal weights are for research / non-commercial use only (docs/keypoints.md).
 // The service never bundles them; the deployer supplies the exported file.
@@ -23,15 +24,18 @@ namespace a3d::keypoints {
 
 inline constexpr int kSuperAnimalKeypoints = 39;
 
-// The 39 names in output-channel order (spec §1.2, the dataset's own spelling "thai" = thigh).
+// The 39 names in output-channel order (docs/keypoints.md "SuperAnimal keypoints"; the dataset's
+// own spelling "thai" = thigh).
 const std::array<std::string_view, kSuperAnimalKeypoints>& superanimal_keypoint_names();
-// Left/right partner of keypoint k (spec §1.2 "pair"), −1 for midline points.
+// Left/right partner of keypoint k (the "pair" column), −1 for midline points.
 int superanimal_partner(int k);
-// Articulate3D's group of keypoint k: jaw, face, neck, body, front_left_leg, ... (spec §1.2).
+// Articulate3D's group of keypoint k: jaw, face, neck, body, front_left_leg, ...
+// (docs/keypoints.md, "SuperAnimal keypoints").
 std::string_view superanimal_group(int k);
 int superanimal_index(std::string_view name);  // −1 if unknown
 
-// The square crop around a box, and the map back: image = crop · scale + offset (spec §1.3).
+// The square crop around a box, and the map back: image = crop · scale + offset (the top-down crop
+// of docs/keypoints.md, "SuperAnimal keypoints").
 struct CropBox {
   int x1 = 0, y1 = 0;  // top-left corner of the square in image pixels (before clipping)
   int side = 0;        // square side in image pixels
@@ -122,11 +126,11 @@ class SuperAnimalDetector {
 };
 
 struct SuperAnimalPairingOptions {
-  float min_score = 0.4f;          // both render and target scores must reach it (spec §1.6)
+  float min_score = 0.4f;          // both render and target scores must reach it
   int target_mask_dilate_px = 3;   // target keypoints must lie in the dilated target mask
   // Views within this many degrees of head-on or tail-on get their weights multiplied by
-  // head_on_weight (side-view training bias, spec §4.5 step 5). `forward` = the asset's facing
-  // direction in the world frame the cameras see (+Z for glTF animals).
+  // head_on_weight (side-view training bias, docs/keypoints.md "SuperAnimal pairs"). `forward` =
+  // the asset's facing direction in the world frame the cameras see (+Z for glTF animals).
   float head_on_deg = 30.0f;
   float head_on_weight = 0.5f;
   Eigen::Vector3f forward{0, 0, 1};
@@ -141,8 +145,9 @@ struct SuperAnimalPairingOptions {
 // Symmetric groups for left/right handling: each is a list of (left, right) keypoint index pairs.
 const std::vector<std::vector<std::pair<int, int>>>& superanimal_symmetric_groups();
 
-// Pairs keypoint k of render v with keypoint k of target v (spec §4.5), lifting the render side.
-// `source_sets` and `target_sets` are the detections of the source and target views, in order.
+// Pairs keypoint k of render v with keypoint k of target v (docs/keypoints.md, "SuperAnimal
+// pairs"), lifting the render side. `source_sets` and `target_sets` are the detections of the
+// source and target views, in order.
 std::vector<ViewCorrespondences> pair_superanimal(const std::vector<SourceView>& sources,
                                                   const std::vector<TargetView>& targets,
                                                   const SourceGeometry& geometry,

@@ -436,8 +436,8 @@ std::shared_ptr<const keypoints::FeatureExtractor> resident_feature_extractor(co
   keypoints::DiffusionFeatureOptions o;
   o.input_size = model_image_size(model);
   o.grid = std::max(8, o.input_size / 4);
-  // DIFT's tap (keypoints-spec §3.4): the output of output_blocks[5]; a smaller config with fewer
-  // decoder blocks reads its last one. decoder_features stops the pass there.
+  // DIFT's tap (docs/keypoints.md, "Dense features"): the output of output_blocks[5]; a smaller
+  // config with fewer decoder blocks reads its last one. decoder_features stops the pass there.
   constexpr int kDiftBlock = 5;
   o.output_blocks = {std::min(kDiftBlock, model.unet().num_output_blocks() - 1)};
   o.random_weights = model.config().random_weights;

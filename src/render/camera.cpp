@@ -72,7 +72,7 @@ Eigen::Vector2f Camera::project(const Eigen::Vector3f& world) const {
 std::array<float, 16> mvdream_camera_vector(float elevation_deg, float azimuth_deg) {
   const double a = radians(azimuth_deg), e = radians(elevation_deg);
   const double ca = std::cos(a), sa = std::sin(a), ce = std::cos(e), se = std::sin(e);
-  // Closed form of mvdream-spec §6 (Blender world, unit translation).
+  // Closed form of docs/cameras.md, "MVDream camera vector" (Blender world, unit translation).
   const double m[16] = {ca, -sa * se, ce * sa, ce * sa, sa, ca * se, -ce * ca, -ce * ca,
                         0,  ce,       se,      se,      0,  0,       0,        1};
   std::array<float, 16> out;

@@ -1,10 +1,11 @@
 // Cameras: the one source of truth for the view/projection used by the rasteriser and the solver
 // and for the 16-float camera vector the MVDream UNet is conditioned on.
 //
-// World frame: glTF's, Y up. Camera frame: OpenGL (x right, y up, looking down −z).
-// Pixels: continuous coordinates with (0,0) at the top-left corner of the top-left pixel and rows
-// growing downwards; pixel (i, j) covers [i, i+1) × [j, j+1), its centre is (i + 0.5, j + 0.5).
-// This is articulation-spec §3.3's u = (x_ndc + 1)·W/2, v = (y_ndc + 1)·H/2 with a y-down NDC.
+// World frame: glTF's, Y up. Camera frame: OpenGL (x right, y up, looking down −z). Pixels:
+// continuous coordinates with (0,0) at the top-left corner of the top-left pixel and rows growing
+// downwards; pixel (i, j) covers [i, i+1) × [j, j+1), its centre is (i + 0.5, j + 0.5). This is
+// docs/cameras.md's ("Projection and pixels") u = (x_ndc + 1)·W/2, v = (y_ndc + 1)·H/2 with a
+// y-down NDC.
 #pragma once
 
 #include <array>
@@ -22,8 +23,8 @@ namespace a3d::render {
 inline constexpr float kReferenceDistance = 2.5f;
 inline constexpr float kReferenceFovYDeg = 28.84f;
 
-// The similarity that puts an asset into the unit cube the cameras look at (articulation-spec §2):
-// s = 1 / longest bounding-box side of the rest pose, centre moved to the origin.
+// The similarity that puts an asset into the unit cube the cameras look at (docs/cameras.md,
+// "Framing"): s = 1 / longest bounding-box side of the rest pose, centre moved to the origin.
 struct Framing {
   float scale = 1.0f;
   Eigen::Vector3f offset = Eigen::Vector3f::Zero();  // applied after scaling
@@ -41,13 +42,15 @@ struct Camera {
   float fov_y_deg = kReferenceFovYDeg;  // vertical field of view
   float near_plane = 0.1f, far_plane = 1000.0f;
   int width = 256, height = 256;
-  // The MVDream conditioning vector for this view (mvdream-spec §6). Set by the view-set builder:
-  // by default from this camera's own pose, or from the reference's mirrored pairing.
+  // The MVDream conditioning vector for this view (docs/cameras.md, "MVDream camera vector"). Set
+  // by the view-set builder: by default from this camera's own pose, or from the reference's
+  // mirrored pairing.
   std::array<float, 16> conditioning{};
 
   Eigen::Vector3f position() const;
   Eigen::Vector3f to_camera(const Eigen::Vector3f& world) const;
-  // Perspective projection with a y-down NDC (articulation-spec §3.3): clip = P · camera.
+  // Perspective projection with a y-down NDC (docs/cameras.md, "Projection and pixels"): clip = P ·
+  // camera.
   Eigen::Matrix4f projection() const;
   // Pixel coordinates of a world point (see the header comment for the convention).
   Eigen::Vector2f project(const Eigen::Vector3f& world) const;
@@ -85,9 +88,9 @@ struct OrbitSpec {
 // each camera's conditioning vector is its own pose's.
 std::vector<Camera> orbit_cameras(const OrbitSpec& spec, int max_size = 4096);
 
-// The reference's view set for V views (rsactrl-spec §2.2): MVDream azimuths az_v = 135 + 360·v/V
-// at elevation 15° condition the UNet; the solve/render camera of view v sits at azimuth
-// φ_v = (180 − az_v) mod 360, elevation 0°, kReferenceDistance, kReferenceFovYDeg.
+// The reference's view set for V views (docs/cameras.md, "Reference view set"): MVDream azimuths
+// az_v = 135 + 360·v/V at elevation 15° condition the UNet; the solve/render camera of view v sits
+// at azimuth φ_v = (180 − az_v) mod 360, elevation 0°, kReferenceDistance, kReferenceFovYDeg.
 std::vector<Camera> reference_views(int views, int size);
 
 }  // namespace a3d::render

@@ -70,10 +70,10 @@ enum RenderBuffer : unsigned {
 };
 
 struct RenderOptions {
-  // Display (sRGB-encoded) RGBA in [0, 1]. White, as mvdream-spec §7 / rsactrl-spec recommend.
+  // Display (sRGB-encoded) RGBA in [0, 1]. White (docs/cameras.md, "Backgrounds and shading").
   Eigen::Vector4f background{1.0f, 1.0f, 1.0f, 1.0f};
   // Simple two-sided headlight: albedo · (ambient + (1 − ambient)·|n·v|). Off = pure albedo
-  // (what the reference solve renders, articulation-spec §3.4).
+  // (what the reference solve renders, docs/cameras.md "Backgrounds and shading").
   bool lighting = true;
   float ambient = 0.55f;
   unsigned buffers = kAllBuffers;

@@ -1,7 +1,7 @@
-// The reference's optimiser, kept for comparison (articulation-spec §6–7): Adam on the mean squared
-// pixel reprojection error through the same skinning, one raw quaternion (w, x, y, z) per free
-// joint normalised in the forward pass, identity start, constant learning rate, libtorch autograd.
-// No robust loss, no prior, no per-view rotation, like the reference.
+// The reference's optimiser, kept for comparison (docs/solve.md, "The reference optimiser"): Adam
+// on the mean squared pixel reprojection error through the same skinning, one raw quaternion (w, x,
+// y, z) per free joint normalised in the forward pass, identity start, constant learning rate,
+// libtorch autograd. No robust loss, no prior, no per-view rotation, like the reference.
 #pragma once
 
 #include <string>

@@ -1,7 +1,7 @@
 // The multi-view keypoint pose solve: per-joint rotations (shared by all views) that make surface
 // points of the skinned mesh project onto their 2D targets in every view, solved with Ceres.
 //
-// Model (articulation-spec §5, §11): a free joint's local transform becomes T·(R_rest·Q)·S with Q
+// Model (docs/solve.md, "Model"): a free joint's local transform becomes T·(R_rest·Q)·S with Q
 // a unit quaternion on Ceres' EigenQuaternionManifold (identity = rest rotation); the point is
 // skinned by LBS through FK, optionally moved by per-root translations, put into the unit cube by
 // the Framing, optionally rotated by the view's own root rotation about the cube centre (the

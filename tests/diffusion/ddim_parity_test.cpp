@@ -31,7 +31,7 @@ TEST(Schedule, MatchesReferenceTables) {
     SCOPED_TRACE(name);
     EXPECT_TRUE(close_to_golden(t, g.tensor(name), kTable));
   }
-  // The spec's spot values.
+  // Spot values of the reference schedule (docs/diffusion.md, "Noise schedule and DDIM").
   EXPECT_NEAR(s.alphas_cumprod[0].item<float>(), 0.99915f, 1e-6);
   EXPECT_NEAR(s.alphas_cumprod[500].item<float>(), 0.2763326838f, 1e-6);
   EXPECT_NEAR(s.alphas_cumprod[999].item<float>(), 0.0046600985f, 1e-6);
@@ -139,8 +139,8 @@ TEST_F(DdimParity, InversionMatchesReference) {
 }
 
 TEST_F(DdimParity, InversionIsTheInverseOfSamplingForAFixedEps) {
-  // With the same eps in both directions the two updates are exact inverses (mvdream-spec §5.5):
-  // a hook-free check on the equations, independent of the UNet.
+  // With the same eps in both directions the two updates are exact inverses (docs/diffusion.md,
+  // "DDIM inversion"): a hook-free check on the equations, independent of the UNet.
   const NoiseSchedule& s = model_->schedule();
   const DdimSchedule d = DdimSchedule::make(s, 10);
   const at::Tensor x = at::randn({2, 4, 4, 4}), e = at::randn({2, 4, 4, 4});

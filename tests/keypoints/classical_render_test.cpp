@@ -263,8 +263,8 @@ TEST_F(ClassicalOnRenders, BadViewsAreRejectedWithTheProblemNamed) {
 
 TEST_F(ClassicalOnRenders, AkazeMatchesThatDoNotLiftAreTheSpecsDegenerateAnchors) {
   // Why about one AKAZE match in ten does not lift (the SIFT pin above): no keypoint falls off the
-  // silhouette; the ones dropped sit on triangles the spec rejects as anchors (§4.2 step 4: under
-  // 0.5 px² on screen or seen grazing), which AKAZE's small-scale detections near folds hit more.
+  // silhouette; the ones dropped sit on triangles the lifting rejects as anchors (docs/keypoints.md,
+  // "Lifting": under 0.5 px² on screen or seen grazing), which AKAZE's small-scale detections near folds hit more.
   const auto p = pair(asset::make_sample_asset(), "walk", 0.25f);
   LiftOptions accept_degenerate;
   accept_degenerate.min_screen_area_px2 = 0;

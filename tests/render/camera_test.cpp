@@ -1,5 +1,5 @@
 // One camera, three consumers: the rasteriser's matrices, the solver's projection and the UNet's
-// 16-float vector. Checked against the reference get_camera goldens and mvdream-spec §6.
+// 16-float vector. Checked against the reference get_camera goldens and docs/cameras.md.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -77,7 +77,7 @@ TEST(Camera, VectorsEqualTheReferenceGetCamera) {
 }
 
 TEST(Camera, VectorsEqualTheSpecTable) {
-  // mvdream-spec §6, get_camera(4, 15, 0).
+  // docs/cameras.md ("MVDream camera vector"), get_camera(4, 15, 0).
   const float s = 0.258819f, c = 0.965926f;
   const float rows[4][16] = {{1, 0, 0, 0, 0, s, -c, -c, 0, c, s, s, 0, 0, 0, 1},
                              {0, -s, c, c, 1, 0, 0, 0, 0, c, s, s, 0, 0, 0, 1},
@@ -90,7 +90,8 @@ TEST(Camera, VectorsEqualTheSpecTable) {
 }
 
 TEST(Camera, ReferenceViewsPairMirroredConditioning) {
-  // rsactrl-spec §2.2: view v renders at φ = (180 − az_v) mod 360 and is conditioned on az_v.
+  // docs/cameras.md ("Reference view set"): view v renders at φ = (180 − az_v) mod 360 and is
+  // conditioned on az_v.
   const std::vector<Camera> cams = render::reference_views(8, 256);
   const float phis[8] = {45, 0, 315, 270, 225, 180, 135, 90};
   for (int v = 0; v < 8; ++v) {
@@ -103,7 +104,8 @@ TEST(Camera, ReferenceViewsPairMirroredConditioning) {
 }
 
 TEST(Camera, ProjectionMatrixAndPixelMappingAgree) {
-  // articulation-spec §3.3: u = (x_ndc + 1)·W/2, v = (y_ndc + 1)·H/2 with the y-down matrix.
+  // docs/cameras.md ("Projection and pixels"): u = (x_ndc + 1)·W/2, v = (y_ndc + 1)·H/2 with the
+  // y-down matrix.
   const Camera cam = render::orbit_camera(20.0f, 75.0f, 2.5f, 28.84f, 320, 240);
   const Eigen::Matrix4f P = cam.projection();
   EXPECT_NEAR(P(0, 0) * static_cast<float>(std::tan(28.84 * M_PI / 360.0)) * 320.0f / 240.0f, 1.0f, 1e-5);

@@ -1,4 +1,5 @@
-// The rewired self-attention equals an explicit per-frame construction of rsactrl-spec §5.3.
+// The rewired self-attention equals an explicit per-frame construction (docs/rsactrl.md, "Rewired
+// self-attention").
 #include <cmath>
 #include <vector>
 
@@ -15,7 +16,7 @@ namespace {
 using a3d::test::RandomAttn1;
 
 // Key frames (indices 2v + f inside one group) that frame (view, frame) attends to, written out
-// from the spec's sentences rather than from the implementation's block swapping.
+// from docs/rsactrl.md's sentences rather than from the implementation's block swapping.
 std::vector<int64_t> key_frames(int64_t views, int64_t view, int64_t frame, bool rewire) {
   std::vector<int64_t> frames;
   for (int64_t i = 0; i < views; ++i) {

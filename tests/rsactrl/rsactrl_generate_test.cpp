@@ -64,8 +64,9 @@ TEST_F(RsactrlGenerate, SamePromptKeepsArticulationFramesEqualToSourceFrames) {
   // Target prompt = source prompt, anchoring off (anchoring moves only the source frames, so it
   // separates them by design). Both frames of a view start from the same inverted latent, so they
   // stay equal through every step only if the whole frame layout is right: per-frame text contexts
-  // and duplicated cameras (AABB…), the uncond/cond halves, and a rewired attention in which
-  // A_v = S_v makes every articulated view's key set equal its source view's (rsactrl-spec §5.5).
+  // and duplicated cameras (AABB…), the uncond/cond halves, and a rewired attention in which A_v =
+  // S_v makes every articulated view's key set equal its source view's (docs/rsactrl.md, "Rewired
+  // self-attention").
   const RsactrlInputs in = inputs("a tiger standing still, 3d asset", "a tiger standing still, 3d asset");
   const RsactrlModel model = rsactrl_model(*model_);
   RsactrlOptions o = options();

@@ -1,5 +1,6 @@
-// Inversion coefficient pairs and the (depth → start noise level) table of rsactrl-spec §6–7.2,
-// from the reference's own ā table (goldens/common/schedule.safetensors).
+// Inversion coefficient pairs and the (depth → start noise level) table (docs/rsactrl.md,
+// "Inversion" and "Depth and time shift"), from the reference's own ā table
+// (goldens/common/schedule.safetensors).
 #include <cmath>
 #include <vector>
 
@@ -48,7 +49,8 @@ TEST(RsactrlSchedule, AuthorsInversionUsesNegativeIndexPairs) {
   const ReferenceSchedule s = reference_schedule();
   const auto steps = inversion_steps(s.alphas_cumprod, s.timesteps, InversionMode::kAuthors);
   ASSERT_EQ(steps.size(), 50u);
-  // rsactrl-spec §6: (ā(1), ā(21)), (ā(981), ā(999)), (ā(961), ā(981)), …, (ā(21), ā(41)).
+  // docs/rsactrl.md ("Inversion"): (ā(1), ā(21)), (ā(981), ā(999)), (ā(961), ā(981)), …, (ā(21),
+  // ā(41)).
   EXPECT_EQ(steps[0].timestep, 1);
   EXPECT_NEAR(steps[0].a, 0.9982960278, 1e-7);
   EXPECT_NEAR(steps[0].b, 0.9803807481, 1e-7);
@@ -116,7 +118,7 @@ TEST(RsactrlSchedule, DepthTableMatchesTheSpec) {
     double s_auth, n_auth;
     int64_t t_auth;
   };
-  // rsactrl-spec §7.2 (values printed to 3 decimals).
+  // docs/rsactrl.md ("Depth and time shift") (values printed to 3 decimals).
   const std::vector<Row> table = {
       {5, 0.118, 0.988, 900, 0.073, 1.220, 999},  {15, 0.286, 0.946, 698, 0.091, 1.046, 959},
       {25, 0.525, 0.830, 493, 0.136, 0.924, 860}, {30, 0.651, 0.733, 390, 0.180, 0.861, 785},
