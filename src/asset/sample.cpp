@@ -84,8 +84,11 @@ void add_tube(MeshData& mesh, const std::vector<JointSpec>& skel, const std::vec
     mesh.positions.insert(mesh.positions.end(), {p.x(), p.y(), p.z()});
     mesh.normals.insert(mesh.normals.end(), {0, 0, 0});
     mesh.uvs.insert(mesh.uvs.end(), {uv.x(), uv.y()});
+    // Only joints that really pull: a zero weight on a joint index is what glTF validators flag
+    // (ACCESSOR_JOINTS_USED_ZERO_WEIGHT); unused slots are joint 0 with weight 0.
     std::vector<std::pair<float, int>> top;
-    for (auto [j, x] : w) top.push_back({x, j});
+    for (auto [j, x] : w)
+      if (x > 0) top.push_back({x, j});
     std::sort(top.rbegin(), top.rend());
     top.resize(std::min<size_t>(top.size(), 4));
     float sum = 0;

@@ -57,6 +57,27 @@ TEST_F(Sample, StandsOnTheGroundFacingPlusZWithAModerateTriangleCount) {
   EXPECT_EQ(a().materials[0].base_color_texture, 0);
 }
 
+// No joint is named with a zero weight (what the Khronos validator reports as
+// ACCESSOR_JOINTS_USED_ZERO_WEIGHT, 34 times before): unused slots are joint 0, weight 0, and a
+// joint appears at most once per vertex.
+TEST_F(Sample, WritesNoZeroWeightJointInfluences) {
+  const SkinnedMesh& m = a().mesh;
+  ASSERT_EQ(m.joints.size(), m.vertex_count());
+  size_t zero_slots = 0;
+  for (size_t v = 0; v < m.vertex_count(); ++v) {
+    std::set<uint16_t> used;
+    for (int k = 0; k < m.influences; ++k) {
+      if (m.weights[v][k] == 0.0f) {
+        EXPECT_EQ(m.joints[v][k], 0) << "vertex " << v << " slot " << k;
+        ++zero_slots;
+      } else {
+        EXPECT_TRUE(used.insert(m.joints[v][k]).second) << "vertex " << v << " names a joint twice";
+      }
+    }
+  }
+  EXPECT_GT(zero_slots, 0u);  // most vertices have fewer than four influences: the padding is there
+}
+
 TEST_F(Sample, EveryJointMovesSomeVertices) {
   std::vector<float> influence(a().skeleton.joints.size(), 0.0f);
   for (size_t v = 0; v < a().mesh.vertex_count(); ++v)
