@@ -229,6 +229,21 @@ struct Builder {
           break;
         }
     }
+    // glTF asks skin.skeleton to be a common root of the joints (the node or an ancestor of every
+    // one). Exporters often name another node; nothing here uses it, so the asset is accepted and
+    // the warning says what a glTF validator will report about it.
+    if (skin.skeleton >= 0) {
+      size_t outside = 0;
+      for (const auto& joint : joints) {
+        bool under = false;
+        for (int p = joint.node; p >= 0 && !under; p = asset.tree.nodes[p].parent) under = p == skin.skeleton;
+        outside += !under;
+      }
+      if (outside > 0)
+        warn(fmt::format("skin {}: its skeleton ({}) is not a common root of its joints ({} of {} are not "
+                         "under it; the Khronos validator reports SKIN_SKELETON_INVALID); it is not used",
+                         s, node_label(m, skin.skeleton), outside, joints.size()));
+    }
     if (skin.inverseBindMatrices < 0) {
       warn(fmt::format("skin {} has no inverse bind matrices; using identity", s));
       return;

@@ -68,6 +68,18 @@ TEST_P(SharedAsset, LoadsWithTheDocumentedCounts) {
   for (int k = 0; k < 3; ++k) EXPECT_NEAR(b.size()[k], e.bbox_size[k], 0.002f * e.bbox_size.maxCoeff()) << k;
 }
 
+// What the Khronos validator reports as an error in inputs we accept is a warning here:
+// quaternius' rigs name a skin.skeleton that 8 of the Horse's 50 joints are not under.
+TEST(SharedAssetWarnings, QuaterniusSkeletonNodeIsReportedNotRefused) {
+  const Asset horse = load_asset_file(test::shared_path("assets/quaternius/Horse.glb"));
+  bool reported = false;
+  for (const std::string& w : horse.warnings)
+    reported |= w.find("SKIN_SKELETON_INVALID") != std::string::npos && w.find("8 of 50") != std::string::npos;
+  EXPECT_TRUE(reported);
+  for (const std::string& w : load_asset_file(test::shared_path("assets/khronos/Fox.glb")).warnings)
+    EXPECT_EQ(w.find("SKIN_SKELETON_INVALID"), std::string::npos) << w;
+}
+
 TEST_P(SharedAsset, SkinnedVerticesMatchTheIndependentReference) {
   const Expected& e = GetParam();
   const std::string path = test::shared_path(std::string("assets/") + e.path);

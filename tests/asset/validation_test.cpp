@@ -167,6 +167,21 @@ TEST(Validation, NoSkinnedMesh) {
   expect_bytes_error(no_mesh.glb(), "Articulate3D poses rigged meshes");
 }
 
+// A skin.skeleton that is not a common root of the joints (what the Khronos validator reports as
+// SKIN_SKELETON_INVALID, e.g. in the quaternius files) is accepted with a warning saying so; a
+// proper root gives none.
+TEST(Validation, ASkeletonNodeThatIsNotACommonRootIsAWarning) {
+  Crafted c;
+  c.j["skins"][0]["skeleton"] = 2;  // bone_b: bone_a, the other joint, is its parent, not under it
+  const Asset a = load_asset_bytes(c.glb(), "quad.glb");
+  ASSERT_EQ(a.warnings.size(), 1u);
+  EXPECT_NE(a.warnings[0].find("SKIN_SKELETON_INVALID"), std::string::npos) << a.warnings[0];
+  EXPECT_NE(a.warnings[0].find("1 of 2 are not under it"), std::string::npos) << a.warnings[0];
+  Crafted rooted;
+  rooted.j["skins"][0]["skeleton"] = 1;
+  EXPECT_TRUE(load_asset_bytes(rooted.glb(), "quad.glb").warnings.empty());
+}
+
 TEST(Validation, SeveralSkinsSayWhichIsUsed) {
   Crafted c;
   c.j["skins"].push_back(c.j["skins"][0]);
