@@ -18,12 +18,34 @@ const GltfDocument& document_of(const Asset& asset) {
   return *asset.document;
 }
 
-// A copy of the document that serialises as a self-contained GLB: every buffer embedded (the
-// first as the BIN chunk) and every image stored in a buffer view with its original bytes.
+// A GLB has one BIN chunk, and a writer puts every other buffer into the JSON as a base64 data
+// URI (a converted .gltf has several): all buffers become buffer 0, each 4-byte aligned, and
+// every buffer view is moved with its bytes.
+void merge_buffers(tinygltf::Model& model) {
+  if (model.buffers.size() <= 1) return;
+  std::vector<size_t> offset(model.buffers.size(), 0);
+  std::vector<unsigned char>& bin = model.buffers[0].data;
+  for (size_t b = 1; b < model.buffers.size(); ++b) {
+    bin.resize((bin.size() + 3) / 4 * 4, 0);
+    offset[b] = bin.size();
+    bin.insert(bin.end(), model.buffers[b].data.begin(), model.buffers[b].data.end());
+  }
+  for (tinygltf::BufferView& view : model.bufferViews) {
+    if (view.buffer < 0 || size_t(view.buffer) >= offset.size())
+      invalid_argument("buffer view names buffer {}, which does not exist", view.buffer);
+    view.byteOffset += offset[size_t(view.buffer)];
+    view.buffer = 0;
+  }
+  model.buffers.resize(1);
+}
+
+// A copy of the document that serialises as a self-contained GLB: every buffer in the BIN chunk
+// and every image stored in a buffer view with its original bytes.
 tinygltf::Model self_contained_copy(const GltfDocument& doc) {
   tinygltf::Model model = doc.model;
   if (model.buffers.empty()) model.buffers.emplace_back();
   for (auto& b : model.buffers) b.uri.clear();
+  merge_buffers(model);
   for (size_t i = 0; i < model.images.size(); ++i) {
     auto& im = model.images[i];
     im.image.clear();

@@ -1,5 +1,8 @@
 // load → save → load keeps everything; a posed save, reloaded, reproduces the posed vertices.
+#include <cstring>
+
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "asset/animation.h"
 #include "asset/gltf_io.h"
@@ -118,6 +121,27 @@ INSTANTIATE_TEST_SUITE_P(Assets, RoundTrip,
                              if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
                            return n;
                          });
+
+// A .gltf with data-URI buffers (SimpleSkin has four) becomes a GLB whose buffers are all in the
+// binary chunk: one buffer, no base64 left in the JSON.
+TEST(Save, GltfWithDataUrisBecomesAGlbWithOneBinaryChunk) {
+  const Asset a = load_asset_file(test::shared_path("assets/khronos/SimpleSkin.gltf"));
+  const std::vector<uint8_t> glb = save_glb(a);
+  ASSERT_GE(glb.size(), 28u);
+  ASSERT_EQ(std::string(glb.begin(), glb.begin() + 4), "glTF");
+  uint32_t json_length = 0;
+  std::memcpy(&json_length, glb.data() + 12, 4);
+  const std::string json_text(glb.begin() + 20, glb.begin() + 20 + json_length);
+  const auto doc = nlohmann::json::parse(json_text);
+  ASSERT_EQ(doc["buffers"].size(), 1u) << json_text;
+  EXPECT_FALSE(doc["buffers"][0].contains("uri"));
+  EXPECT_EQ(json_text.find("data:"), std::string::npos);
+  uint32_t bin_type = 0;
+  std::memcpy(&bin_type, glb.data() + 20 + json_length + 4, 4);
+  EXPECT_EQ(bin_type, 0x004E4942u);  // "BIN\0"
+  // And it is the same asset.
+  expect_same_content(a, load_asset_bytes(glb, "copy.glb"));
+}
 
 // A solve can turn a joint by a fraction of a milliradian; that rotation must be written, not
 // taken for rest (a lever of half the diagonal turns 1e-4 rad into 5e-5 of the diagonal).
