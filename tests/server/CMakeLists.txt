@@ -27,6 +27,12 @@ if(TARGET a3d_python_stubs)
     "PYTHONPATH=${CMAKE_BINARY_DIR}/python:${PROJECT_SOURCE_DIR}/client/python;A3D_SERVER_BINARY=$<TARGET_FILE:articulate3d-server>;PYTHONDONTWRITEBYTECODE=1")
 endif()
 
+# The Python client as a package: a wheel built from client/python alone carries the stubs.
+add_test(NAME server_python_package
+  COMMAND ${A3D_SYSTEM_PYTHON} -m unittest -v test_python_package
+  WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+set_tests_properties(server_python_package PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
+
 # Deploy manifests: YAML lint, then the schema-level and cross-reference check.
 find_program(A3D_YAMLLINT yamllint REQUIRED)
 add_test(NAME server_deploy_yamllint

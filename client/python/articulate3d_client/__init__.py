@@ -5,10 +5,12 @@
         result = client.pose("fox.glb", "a fox sitting", on_progress=print)
         open("fox_sitting.glb", "wb").write(result.posed_glb)
 
-The generated stubs (articulate3d/v1/*_pb2*.py) are built by CMake into <build>/python; put that
-directory and client/python on PYTHONPATH.
+Install it with `pip install client/python` (the gRPC stubs are generated while the package is
+built); in a build tree, <build>/python holds the same stubs for PYTHONPATH use.
 """
 
-from .client import (Client, JobFailed, JobHandle, Progress, ServerError, JobState)
+from .client import (Client, JobFailed, JobHandle, Progress, ServerError, JobState, png_bytes,
+                     save_preview)
 
-__all__ = ["Client", "JobFailed", "JobHandle", "Progress", "ServerError", "JobState"]
+__all__ = ["Client", "JobFailed", "JobHandle", "Progress", "ServerError", "JobState", "png_bytes",
+           "save_preview"]

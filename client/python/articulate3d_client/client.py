@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import hashlib
 import os
+import struct
 import time
+import zlib
 from dataclasses import dataclass, field
 from typing import Callable, Dict, Iterator, List, Optional, Sequence, Union
 
@@ -64,6 +66,41 @@ class Progress:
 ProgressCallback = Callable[[Progress], None]
 
 
+def png_bytes(image: pb.Image) -> bytes:
+    """An 8-bit image (1, 3 or 4 channels) or an already encoded PNG as PNG bytes (stdlib only);
+    b"" for other formats (float buffers stay in the result)."""
+    if image.format == pb.Image.FORMAT_PNG:
+        return image.data
+    color_type = {1: 0, 3: 2, 4: 6}.get(image.channels)
+    row = image.width * image.channels
+    if image.format != pb.Image.FORMAT_U8 or color_type is None or len(image.data) != row * image.height:
+        return b""
+    raw = b"".join(b"\x00" + image.data[y * row:(y + 1) * row] for y in range(image.height))
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+    header = struct.pack(">IIBBBBB", image.width, image.height, 8, color_type, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b"")
+
+
+def save_preview(event: pb.JobEvent, directory: str) -> Optional[str]:
+    """Writes a progress event's preview as DIR/STAGE_step_SSS.png, the name the CLI's --out
+    uses under previews/; returns the path, or None when the event has no preview."""
+    if not event.HasField("progress") or not event.progress.HasField("preview"):
+        return None
+    p = event.progress
+    data = png_bytes(p.preview)
+    if not data:
+        return None
+    os.makedirs(directory, exist_ok=True)
+    stage = f"{p.stage}_{p.phase}" if p.phase else p.stage
+    path = os.path.join(directory, f"{stage}_step_{p.step:03d}.png")
+    with open(path, "wb") as f:
+        f.write(data)
+    return path
+
+
 def _progress(event: pb.JobEvent) -> Progress:
     p = event.progress
     return Progress(event.job_id, p.stage, p.phase, p.step, p.total, p.elapsed_s, p.eta_s,
@@ -114,10 +151,15 @@ class JobHandle:
                     continue
                 raise ServerError(error) from None
 
-    def wait(self, on_progress: Optional[ProgressCallback] = None) -> pb.JobResult:
+    def wait(self, on_progress: Optional[ProgressCallback] = None,
+             previews_dir: Optional[str] = None) -> pb.JobResult:
+        """The job's result once it succeeds. `previews_dir`: every preview the job sends is saved
+        there as it arrives (save_preview), as the CLI's --out does."""
         for event in self.events():
             if on_progress and event.HasField("progress"):
                 on_progress(_progress(event))
+            if previews_dir:
+                save_preview(event, previews_dir)
         if self.state != pb.JOB_STATE_SUCCEEDED:
             raise RuntimeError(f"job {self.job_id} ended in state {pb.JobState.Name(self.state)}")
         if self._result is None:
@@ -239,19 +281,22 @@ class Client:
              on_progress: Optional[ProgressCallback] = None, job_id: str = "", steps: int = 0,
              seed: int = 0, priority: int = 0, more_prompts: Sequence[str] = (),
              target_clip: str = "", target_time: float = 0.0,
-             keypoint_method: str = "") -> pb.ArticulateResult:
+             keypoint_method: str = "", preview_every: int = 0,
+             previews_dir: Optional[str] = None) -> pb.ArticulateResult:
         """Poses a rigged asset from a text prompt (the Articulate RPC) and returns the posed GLB,
         per-joint rotations, target views and metrics. `asset` is a path, GLB bytes, or the
         sha256 of an uploaded asset. `more_prompts` pose the same asset again in the same job
         (results in `.more`, the source inversion reused); `target_clip`/`target_time` pose it to
-        a frame of its own animation instead of a prompt (a run with a known answer)."""
+        a frame of its own animation instead of a prompt (a run with a known answer);
+        `preview_every`/`previews_dir` ask for previews and save them."""
         request = pb.ArticulateRequest(prompt=prompt, steps=steps, seed=seed,
                                        more_prompts=list(more_prompts), target_clip=target_clip,
-                                       target_time=target_time, keypoint_method=keypoint_method)
+                                       target_time=target_time, keypoint_method=keypoint_method,
+                                       preview_every=preview_every)
         request.options.job_id = job_id
         request.options.priority = priority
         _set_asset(request.asset, asset)
-        return self.submit(request).wait(on_progress).articulate
+        return self.submit(request).wait(on_progress, previews_dir).articulate
 
 
 def _asset_bytes(asset: Union[str, bytes, os.PathLike]) -> bytes:
