@@ -70,9 +70,18 @@ Asset load_param(const char* which) {
   return load_asset_file(test::shared_path(std::string("assets/") + which));
 }
 
+std::string stem(const char* which) {
+  std::string n = which;
+  for (char& c : n)
+    if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
+  return n;
+}
+
 TEST_P(RoundTrip, SaveThenLoadKeepsEverything) {
   const Asset a = load_param(GetParam());
-  const Asset b = load_asset_bytes(save_glb(a), "copy.glb");
+  const std::vector<uint8_t> saved = save_glb(a);
+  test::keep_glb(saved, "saved_" + stem(GetParam()));
+  const Asset b = load_asset_bytes(saved, "copy.glb");
   expect_same_content(a, b);
   ASSERT_EQ(a.clips.size(), b.clips.size());
   for (size_t i = 0; i < a.clips.size(); ++i) expect_same_clip(a.clips[i], b.clips[i]);
@@ -92,7 +101,9 @@ TEST_P(RoundTrip, PosedSaveReproducesThePosedVertices) {
   const auto expected = posed_vertices(a, pose);
   const float tol = 1e-5f * bounds(expected).diagonal();
 
-  const Asset b = load_asset_bytes(save_posed_glb(a, pose), "posed.glb");
+  const std::vector<uint8_t> posed = save_posed_glb(a, pose);
+  test::keep_glb(posed, "posed_" + stem(GetParam()));
+  const Asset b = load_asset_bytes(posed, "posed.glb");
   expect_same_content(a, b);  // same mesh, skin, materials, textures
   // The nodes now hold the pose: the reloaded rest pose is the posed shape.
   const auto at_rest = posed_vertices(b, rest_pose(b.tree));

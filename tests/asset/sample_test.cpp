@@ -8,6 +8,7 @@
 #include "asset/gltf_io.h"
 #include "asset/pose.h"
 #include "asset/sample.h"
+#include "support/test_support.h"
 
 namespace a3d::asset {
 namespace {
@@ -148,6 +149,7 @@ TEST_F(Sample, TextureIsRichAndDoesNotRepeat) {
 
 TEST_F(Sample, IsDeterministicAndSeeded) {
   EXPECT_EQ(make_sample_glb(), make_sample_glb());
+  test::keep_glb(make_sample_glb(), "sample");  // for the glTF validator (scripts/test)
   SampleOptions other;
   other.seed = 2;
   EXPECT_NE(make_sample_glb(other), make_sample_glb());

@@ -7,6 +7,7 @@
 #include <mutex>
 #include <random>
 #include <stdexcept>
+#include <unistd.h>
 
 namespace a3d::test {
 
@@ -20,12 +21,37 @@ std::string source_dir() { return A3D_SOURCE_DIR; }
 std::string binary_dir() { return A3D_BINARY_DIR; }
 
 namespace {
+namespace fs = std::filesystem;
+
+// Where GLBs written by the tests are kept for the glTF validator (scripts/test sets it), or "".
+std::string keep_glbs_dir() {
+  const char* env = std::getenv("A3D_KEEP_GLBS_DIR");
+  return env && *env ? env : "";
+}
+
+// A name no other test process picks: the test program's pid and a counter.
+fs::path kept_name(const std::string& stem) {
+  static std::mutex mu;
+  static int counter = 0;
+  std::lock_guard lock(mu);
+  return fs::path(keep_glbs_dir()) / (std::to_string(::getpid()) + "-" + std::to_string(counter++) + "-" + stem);
+}
+
 struct TempDirs {
   std::mutex mu;
-  std::vector<std::filesystem::path> dirs;
+  std::vector<fs::path> dirs;
   ~TempDirs() {
     std::error_code ec;
-    for (auto& d : dirs) std::filesystem::remove_all(d, ec);
+    for (auto& d : dirs) {
+      if (!keep_glbs_dir().empty()) {
+        fs::create_directories(keep_glbs_dir(), ec);
+        for (auto it = fs::recursive_directory_iterator(d, ec); !ec && it != fs::recursive_directory_iterator();
+             it.increment(ec))
+          if (it->is_regular_file(ec) && it->path().extension() == ".glb")
+            fs::copy_file(it->path(), kept_name(it->path().filename().string()), ec);
+      }
+      fs::remove_all(d, ec);
+    }
   }
 };
 TempDirs& temp_dirs() {
@@ -52,6 +78,14 @@ std::vector<unsigned char> read_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) throw std::runtime_error("cannot open " + path);
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+void keep_glb(const std::vector<uint8_t>& bytes, const std::string& name) {
+  if (keep_glbs_dir().empty()) return;
+  std::error_code ec;
+  fs::create_directories(keep_glbs_dir(), ec);
+  std::ofstream out(kept_name(name + ".glb"), std::ios::binary);
+  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
 }
 
 }  // namespace a3d::test
