@@ -3,6 +3,7 @@
 #include <cmath>
 #include <filesystem>
 #include <map>
+#include <set>
 
 #include <spdlog/spdlog.h>
 
@@ -52,6 +53,7 @@ struct Builder {
   const LoadLimits& limits;
   std::vector<std::string>& warnings;
   Asset& asset;
+  std::map<int, int> rigid_carrier_ = {};  // unskinned mesh node → the joint node it rides on
 
   void warn(std::string message) {
     spdlog::warn("{}: {}", name, message);
@@ -191,11 +193,27 @@ struct Builder {
     if (m.skins.size() > 1)
       warn(fmt::format("{} skins; using skin {} '{}' ({} joints); meshes bound to other skins are ignored",
                        m.skins.size(), chosen, skin.name, skin.joints.size()));
-    for (int n : unskinned)
-      warn(fmt::format("{} has a mesh without a skin; it is not part of the posed mesh", node_label(m, n)));
+    // A mesh without a skin under one of the joints (horns, eyes, a hat) is a rigid prop: it moves
+    // with its nearest joint ancestor, so it is rendered, matched and posed as part of the mesh.
+    // Any other unskinned mesh stays out (nothing would move it).
+    std::set<int> joint_nodes(skin.joints.begin(), skin.joints.end());
+    for (int n : unskinned) {
+      int carrier = -1;
+      for (int p = asset.tree.nodes[n].parent; p >= 0 && carrier < 0; p = asset.tree.nodes[p].parent)
+        if (joint_nodes.count(p)) carrier = p;
+      if (carrier < 0) {
+        warn(fmt::format("{} has a mesh without a skin and no joint above it; it is not part of the posed mesh",
+                         node_label(m, n)));
+        continue;
+      }
+      rigid_carrier_[n] = carrier;
+      spdlog::info("{}: {} is a rigid part of joint node {}", name, node_label(m, n), node_label(m, carrier));
+    }
     std::vector<int> instances;
     for (int n : asset.tree.order)
-      if (reach[n] && asset.tree.nodes[n].mesh >= 0 && asset.tree.nodes[n].skin == chosen) instances.push_back(n);
+      if (reach[n] && asset.tree.nodes[n].mesh >= 0 &&
+          (asset.tree.nodes[n].skin == chosen || rigid_carrier_.count(n)))
+        instances.push_back(n);
     asset.skeleton.skin = chosen;
     return instances;
   }
@@ -285,8 +303,9 @@ struct Builder {
           auto it = prim.attributes.find(key);
           return it == prim.attributes.end() ? -1 : it->second;
         };
+        const auto rigid = rigid_carrier_.find(node);
         if (attr("POSITION") < 0) invalid_argument("{} has no POSITION", what);
-        if (attr("JOINTS_0") < 0 || attr("WEIGHTS_0") < 0)
+        if (rigid == rigid_carrier_.end() && (attr("JOINTS_0") < 0 || attr("WEIGHTS_0") < 0))
           invalid_argument("{} is bound to a skin but has no JOINTS_0/WEIGHTS_0", what);
         const size_t remaining = limits.max_vertices - mesh.positions.size();
         const auto pos = read_float_accessor(m, attr("POSITION"), {TINYGLTF_TYPE_VEC3}, what + " POSITION",
@@ -294,8 +313,14 @@ struct Builder {
         if (pos.count > remaining)
           over_limit("{}: more than {} vertices, the limit", name, limits.max_vertices);
         const size_t base = mesh.positions.size(), count = pos.count;
-        for (size_t v = 0; v < count; ++v)
-          mesh.positions.emplace_back(pos.values[3 * v], pos.values[3 * v + 1], pos.values[3 * v + 2]);
+        // A rigid prop's vertices go to the bind space of its carrier joint j: skinning computes
+        // G_j · IBM_j · v, which must be G_node · p at rest, so v = (G_j · IBM_j)⁻¹ · G_node · p.
+        Eigen::Matrix4f to_bind = Eigen::Matrix4f::Identity();
+        if (rigid != rigid_carrier_.end()) to_bind = rigid_bind_transform(node, rigid->second);
+        for (size_t v = 0; v < count; ++v) {
+          const Eigen::Vector4f p(pos.values[3 * v], pos.values[3 * v + 1], pos.values[3 * v + 2], 1.0f);
+          mesh.positions.emplace_back((to_bind * p).head<3>());
+        }
 
         // Indices → a triangle list.
         std::vector<uint32_t> idx;
@@ -345,7 +370,14 @@ struct Builder {
           mesh.joints[v].fill(0);
           mesh.weights[v].fill(0.0f);
         }
-        for (int set = 0; set < 2; ++set) {
+        if (rigid != rigid_carrier_.end()) {
+          const uint16_t j = uint16_t(joint_index_of_node(rigid->second));
+          for (size_t v = base; v < base + count; ++v) {
+            mesh.joints[v][0] = j;
+            mesh.weights[v][0] = 1.0f;
+          }
+        }
+        for (int set = 0; set < 2 && rigid == rigid_carrier_.end(); ++set) {
           const int ja = attr(set ? "JOINTS_1" : "JOINTS_0"), wa = attr(set ? "WEIGHTS_1" : "WEIGHTS_0");
           if (ja < 0 && wa < 0) continue;
           if (ja < 0 || wa < 0) invalid_argument("{}: JOINTS_{} and WEIGHTS_{} must come together", what, set, set);
@@ -385,8 +417,9 @@ struct Builder {
         if (part.normal) {
           const auto nd = read_float_accessor(m, attr("NORMAL"), {TINYGLTF_TYPE_VEC3}, what + " NORMAL", count);
           if (nd.count != count) invalid_argument("{}: NORMAL has {} elements for {} vertices", what, nd.count, count);
+          const Eigen::Matrix3f normal_to_bind = to_bind.topLeftCorner<3, 3>().inverse().transpose();
           for (size_t v = 0; v < count; ++v) {
-            Eigen::Vector3f nrm(nd.values[3 * v], nd.values[3 * v + 1], nd.values[3 * v + 2]);
+            Eigen::Vector3f nrm = normal_to_bind * Eigen::Vector3f(nd.values[3 * v], nd.values[3 * v + 1], nd.values[3 * v + 2]);
             mesh.normals[base + v] = nrm.norm() > 0 ? nrm.normalized() : Eigen::Vector3f::UnitY();
           }
         } else {
@@ -429,6 +462,30 @@ struct Builder {
         }
       }
     }
+  }
+
+  // The node's rest transform in the scene (every ancestor's rest TRS).
+  Eigen::Matrix4f rest_global(int node) const {
+    Eigen::Matrix4f g = Eigen::Matrix4f::Identity();
+    for (int n = node; n >= 0; n = asset.tree.nodes[n].parent) g = asset.tree.nodes[n].rest.matrix() * g;
+    return g;
+  }
+
+  int joint_index_of_node(int node) const {
+    const auto& joints = asset.skeleton.joints;
+    for (size_t j = 0; j < joints.size(); ++j)
+      if (joints[j].node == node) return int(j);
+    internal_error("{}: joint node {} is not in the skin", name, node);
+  }
+
+  // (G_j · IBM_j)⁻¹ · G_node at rest, for a rigid prop on node `node` carried by joint node `carrier`.
+  Eigen::Matrix4f rigid_bind_transform(int node, int carrier) const {
+    const Eigen::Matrix4f joint_skin = rest_global(carrier) * asset.skeleton.joints[joint_index_of_node(carrier)].inverse_bind;
+    const Eigen::Matrix4f to_bind = joint_skin.inverse() * rest_global(node);
+    if (!to_bind.allFinite())
+      invalid_argument("{}: {} rides on joint node {}, whose skinning matrix cannot be inverted", name,
+                       node_label(m, node), carrier);
+    return to_bind;
   }
 
   // Area-weighted vertex normals of one primitive (the cross product's length is twice the area).

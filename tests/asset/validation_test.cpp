@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "asset/gltf_io.h"
+#include "asset/pose.h"
 #include "asset/sample.h"
 #include "core/error.h"
 #include "support/test_support.h"
@@ -180,6 +181,46 @@ TEST(Validation, ASkeletonNodeThatIsNotACommonRootIsAWarning) {
   Crafted rooted;
   rooted.j["skins"][0]["skeleton"] = 1;
   EXPECT_TRUE(load_asset_bytes(rooted.glb(), "quad.glb").warnings.empty());
+}
+
+// A mesh without a skin under a joint (a horn, an eye, a hat) is a rigid part of that joint:
+// rendered, matched and posed with it (its vertices ride on the joint with weight 1). One that no
+// joint carries stays out, with a warning.
+TEST(Validation, UnskinnedMeshUnderAJointIsARigidPartOfIt) {
+  Crafted c;
+  c.j["meshes"].push_back({{"primitives", json::array({{{"attributes", {{"POSITION", 0}}}, {"indices", 1}}})}});
+  c.j["nodes"].push_back({{"name", "horn"}, {"mesh", 1}, {"translation", {0, 0.25, 0}}});
+  c.j["nodes"][2]["children"] = {3};  // under bone_b, which sits at y = 0.5
+  const Asset a = load_asset_bytes(c.glb(), "horned.glb");
+  EXPECT_TRUE(a.warnings.empty()) << a.warnings[0];
+  ASSERT_EQ(a.mesh.vertex_count(), 8u);
+  ASSERT_EQ(a.mesh.triangle_count(), 4u);
+  const int bone_b = a.skeleton.find("bone_b");
+  ASSERT_GE(bone_b, 0);
+  for (size_t v = 4; v < 8; ++v) {
+    EXPECT_EQ(a.mesh.joints[v][0], bone_b);
+    EXPECT_FLOAT_EQ(a.mesh.weights[v][0], 1.0f);
+  }
+  // At rest the prop sits where the scene puts it: its own points moved up by 0.5 + 0.25.
+  const auto rest = posed_vertices(a, rest_pose(a.tree));
+  for (size_t v = 0; v < 4; ++v) EXPECT_LT((rest[4 + v] - (rest[v] + Eigen::Vector3f(0, 0.75f, 0))).norm(), 1e-5f) << v;
+  // Turning bone_b turns the prop about bone_b's position, as the viewer of the glTF shows it.
+  Pose bent = rest_pose(a.tree);
+  const Eigen::Quaternionf turn(Eigen::AngleAxisf(float(M_PI / 2), Eigen::Vector3f::UnitZ()));
+  bent.local[a.skeleton.joints[bone_b].node].rotation = turn;
+  const auto posed = posed_vertices(a, bent);
+  const Eigen::Vector3f pivot(0, 0.5f, 0);
+  for (size_t v = 4; v < 8; ++v) EXPECT_LT((posed[v] - (pivot + turn * (rest[v] - pivot))).norm(), 1e-5f) << v;
+
+  // The same mesh at the scene root: nothing would move it, so it stays out and says so.
+  Crafted loose;
+  loose.j["meshes"].push_back({{"primitives", json::array({{{"attributes", {{"POSITION", 0}}}, {"indices", 1}}})}});
+  loose.j["nodes"].push_back({{"name", "rock"}, {"mesh", 1}});
+  loose.j["scenes"][0]["nodes"].push_back(3);
+  const Asset b = load_asset_bytes(loose.glb(), "rock.glb");
+  EXPECT_EQ(b.mesh.vertex_count(), 4u);
+  ASSERT_EQ(b.warnings.size(), 1u);
+  EXPECT_NE(b.warnings[0].find("no joint above it"), std::string::npos) << b.warnings[0];
 }
 
 TEST(Validation, SeveralSkinsSayWhichIsUsed) {
