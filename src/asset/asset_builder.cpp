@@ -589,6 +589,19 @@ struct Builder {
       }
       if (clip.start > clip.end) clip.start = clip.end = 0;
       asset.clips.push_back(std::move(clip));
+      // glTF forbids a byte stride on animation accessors' buffer views; the reader copes (it
+      // honours the stride), so it is a warning, naming what a glTF validator reports.
+      size_t strided = 0;
+      for (const auto& smp : anim.samplers)
+        for (int acc : {smp.input, smp.output}) {
+          if (acc < 0 || size_t(acc) >= m.accessors.size()) continue;
+          const int view = m.accessors[acc].bufferView;
+          strided += view >= 0 && size_t(view) < m.bufferViews.size() && m.bufferViews[view].byteStride > 0;
+        }
+      if (strided > 0)
+        warn(fmt::format("animation {} '{}': {} sampler accessors sit in buffer views with a byte stride (the "
+                         "Khronos validator reports ANIMATION_SAMPLER_ACCESSOR_WITH_BYTESTRIDE); read as strided",
+                         a, anim.name, strided));
     }
   }
 };

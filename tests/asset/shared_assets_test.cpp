@@ -70,7 +70,7 @@ TEST_P(SharedAsset, LoadsWithTheDocumentedCounts) {
 
 // What the Khronos validator reports as an error in inputs we accept is a warning here:
 // quaternius' rigs name a skin.skeleton that 8 of the Horse's 50 joints are not under.
-TEST(SharedAssetWarnings, QuaterniusSkeletonNodeIsReportedNotRefused) {
+TEST(SharedAssetWarnings, ValidatorErrorsOfAcceptedInputsAreReportedNotRefused) {
   const Asset horse = load_asset_file(test::shared_path("assets/quaternius/Horse.glb"));
   bool reported = false;
   for (const std::string& w : horse.warnings)
@@ -78,6 +78,11 @@ TEST(SharedAssetWarnings, QuaterniusSkeletonNodeIsReportedNotRefused) {
   EXPECT_TRUE(reported);
   for (const std::string& w : load_asset_file(test::shared_path("assets/khronos/Fox.glb")).warnings)
     EXPECT_EQ(w.find("SKIN_SKELETON_INVALID"), std::string::npos) << w;
+  // The phoenix's animation accessors carry a byte stride (ANIMATION_SAMPLER_ACCESSOR_WITH_BYTESTRIDE).
+  bool strided = false;
+  for (const std::string& w : load_asset_file(test::shared_path("assets/sketchfab/phoenix_bird.glb")).warnings)
+    strided |= w.find("ANIMATION_SAMPLER_ACCESSOR_WITH_BYTESTRIDE") != std::string::npos;
+  EXPECT_TRUE(strided);
 }
 
 TEST_P(SharedAsset, SkinnedVerticesMatchTheIndependentReference) {
