@@ -13,26 +13,28 @@
 #include <google/protobuf/util/json_util.h>
 #include <grpcpp/grpcpp.h>
 
-#include "args.h"
 #include "articulate3d/v1/articulate3d.grpc.pb.h"
 #include "articulate3d/v1/job_state.h"
 #include "core/error.h"
 #include "exit_codes.h"
 #include "grpc/health/v1/health.grpc.pb.h"
-#include "progress_bar.h"
+#include "outputs.h"
+#include "tools/args.h"
+#include "tools/progress_bar.h"
 
 namespace a3d::client {
 namespace {
 
 namespace pb = articulate3d::v1;
 using tools::Args;
+using tools::ProgressBar;
 
 constexpr int kMaxMessageBytes = 256 << 20;  // the client accepts whatever the server may send
 constexpr int kUploadChunkBytes = 1 << 20;
 
-const std::set<std::string> kFlags = {"json", "depth", "surface", "detach", "heavy", "fail", "help"};
+const std::set<std::string> kFlags = {"json", "depth", "surface", "detach", "heavy", "fail"};
 const std::set<std::string> kConnectionOptions = {"server", "token", "tls-ca", "tls-cert", "tls-key",
-                                                  "tls-name", "json", "timeout", "help"};
+                                                  "tls-name", "json", "timeout"};
 const std::set<std::string> kJobOptions = {"job-id", "priority", "job-timeout", "detach", "out",
                                            "request", "resume-retries"};
 
@@ -40,12 +42,6 @@ std::string read_file(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) invalid_argument("cannot read '{}'", path);
   return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-void write_file(const std::string& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary);
-  if (!out || !out.write(bytes.data(), static_cast<std::streamsize>(bytes.size())))
-    fail(ErrorCode::kInternal, "cannot write '{}'", path);
 }
 
 std::string to_json(const google::protobuf::Message& m) {
@@ -57,11 +53,16 @@ std::string to_json(const google::protobuf::Message& m) {
 }
 
 struct Connection {
+  std::string address;
   std::shared_ptr<grpc::Channel> channel;
   std::unique_ptr<pb::Articulate3D::Stub> stub;
   std::string token;
   double timeout_s = 0;
   bool json = false;
+
+  // Whether the channel is connected now (a server whose stage is not serving also answers
+  // UNAVAILABLE, over a working connection).
+  bool channel_reached() const { return channel->GetState(false) == GRPC_CHANNEL_READY; }
 
   void prepare(grpc::ClientContext& context) const {
     if (!token.empty()) context.AddMetadata("authorization", "Bearer " + token);
@@ -79,6 +80,7 @@ std::string env_or(const char* name, const std::string& fallback) {
 Connection connect(const Args& args) {
   Connection c;
   const std::string server = args.get("server", env_or("A3D_SERVER", "127.0.0.1:50051"));
+  c.address = server;
   c.token = args.get("token", env_or("A3D_TOKEN", ""));
   c.timeout_s = args.get_double("timeout", 0);
   c.json = args.has("json");
@@ -128,10 +130,13 @@ struct Watched {
   int64_t result_bytes = 0;
   pb::JobState state = pb::JOB_STATE_UNSPECIFIED;
   std::vector<pb::RenderedView> views;
+  bool heard = false;  // any event came: the server was reached at least once
+  std::vector<pb::Progress> previews;  // progress events that carry a preview image
 };
 
 // Shows one event (progress bar or NDJSON) and records what the caller needs.
 void show(const pb::JobEvent& e, const Connection& c, ProgressBar& bar, Watched& w) {
+  w.heard = true;
   w.job_id = e.job_id();
   w.last_sequence = e.sequence();
   if (e.has_view()) w.views.push_back(e.view());
@@ -156,6 +161,7 @@ void show(const pb::JobEvent& e, const Connection& c, ProgressBar& bar, Watched&
     std::fflush(stdout);
     return;
   }
+  if (e.has_progress() && e.progress().has_preview()) w.previews.push_back(e.progress());
   if (e.has_progress()) {
     const pb::Progress& p = e.progress();
     bar.update(p.phase().empty() ? p.stage() : p.stage() + "/" + p.phase(), p.step(), p.total(),
@@ -183,6 +189,15 @@ grpc::Status follow(const Connection& c, Start&& start, int retries, Watched& w)
     pb::JobEvent event;
     while (reader->Read(&event)) show(event, c, bar, w);
     status = reader->Finish();
+  }
+  // Nothing heard: the server is down, elsewhere, or said no (a stage not serving). One clear
+  // message and no resume attempts; resuming is for a connection lost in the middle of a job.
+  if (status.error_code() == grpc::StatusCode::UNAVAILABLE && !w.heard) {
+    bar.finish();
+    if (!c.channel_reached())
+      return grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                          fmt::format("cannot connect to the server at {}: {}", c.address, status.error_message()));
+    return status;
   }
   for (int attempt = 1; status.error_code() == grpc::StatusCode::UNAVAILABLE && !w.job_id.empty() &&
                         w.state != pb::JOB_STATE_INTERRUPTED && attempt <= retries;
@@ -220,53 +235,28 @@ grpc::Status fetch_result(const Connection& c, const std::string& id, std::strin
   return reader->Finish();
 }
 
-// Writes a PNM image (PPM for colour over white, PGM for one channel) of an 8-bit image.
-void write_pnm(const std::string& path, const pb::Image& image) {
-  if (image.format() != pb::Image::FORMAT_U8 || image.data().empty()) return;
-  const int w = image.width(), h = image.height(), ch = image.channels();
-  std::string out = fmt::format("{}\n{} {}\n255\n", ch == 1 ? "P5" : "P6", w, h);
-  const auto* d = reinterpret_cast<const unsigned char*>(image.data().data());
-  for (int i = 0; i < w * h; ++i) {
-    if (ch == 1) { out += static_cast<char>(d[i]); continue; }
-    for (int k = 0; k < 3; ++k) out += static_cast<char>(d[i * ch + k]);
-  }
-  write_file(path, out);
-}
-
-// Saves a finished job's outputs under `out` (a directory; or a file for a posed GLB).
-void save_outputs(const pb::JobResult& result, const std::string& out) {
-  if (out.empty()) return;
-  if (result.has_articulate() && out.size() > 4 && out.substr(out.size() - 4) == ".glb") {
-    write_file(out, result.articulate().posed_glb());
-    return;
-  }
-  std::filesystem::create_directories(out);
-  write_file(out + "/result.pb", result.SerializeAsString());
-  for (const pb::RenderedView& v : result.render().views()) {
-    write_pnm(fmt::format("{}/view_{:02d}_color.ppm", out, v.index()), v.color());
-    write_pnm(fmt::format("{}/view_{:02d}_mask.pgm", out, v.index()), v.mask());
-  }
-  for (int i = 0; i < result.generate().target_views_size(); ++i)
-    write_pnm(fmt::format("{}/target_{:02d}.ppm", out, i), result.generate().target_views(i));
-  if (result.has_articulate()) {
-    write_file(out + "/posed.glb", result.articulate().posed_glb());
-    for (int i = 0; i < result.articulate().target_views_size(); ++i)
-      write_pnm(fmt::format("{}/target_{:02d}.ppm", out, i), result.articulate().target_views(i));
-  }
-}
-
-int finish_job(const Connection& c, const grpc::Status& status, const Watched& w, const Args& args) {
+// `explain`: the job chose a keypoint method (articulate, keypoints); its result is fetched even
+// without --out so that the choice and its reason are printed.
+int finish_job(const Connection& c, const grpc::Status& status, const Watched& w, const Args& args,
+               bool explain = false) {
   if (!status.ok()) return report(status, "job");
   const std::string out = args.get("out", "");
   pb::JobResult result = w.result;
-  if (!w.has_result && !out.empty()) {
+  if (!w.has_result && (!out.empty() || (explain && !c.json))) {
     std::string bytes;
     grpc::Status s = fetch_result(c, w.job_id, &bytes);
     if (!s.ok()) return report(s, "result");
     if (!result.ParseFromString(bytes))
       return report(grpc::Status(grpc::StatusCode::DATA_LOSS, "the result does not parse"), "result");
   }
-  save_outputs(result, out);
+  // Which keypoint method ran and why (auto may pass over a model's features), in the output.
+  const auto say_method = [&](const std::string& method, const std::string& reason) {
+    if (!c.json && !method.empty()) std::fprintf(stderr, "keypoints: %s (%s)\n", method.c_str(), reason.c_str());
+  };
+  if (result.has_articulate()) say_method(result.articulate().keypoint_method(), result.articulate().keypoint_reason());
+  if (result.has_keypoints()) say_method(result.keypoints().method(), result.keypoints().reason());
+  const std::vector<std::string> files = save_outputs(result, w.previews, out);
+  if (!c.json && !files.empty()) std::fprintf(stderr, "wrote %zu files under %s\n", files.size(), out.c_str());
   if (!c.json) std::fprintf(stderr, "job %s succeeded%s\n", w.job_id.c_str(), out.empty() ? "" : (" → " + out).c_str());
   return kOk;
 }
@@ -381,13 +371,13 @@ int cmd_upload(const Args& args) {
 }
 
 template <typename Request, typename Call>
-int run_stage(const Args& args, Request request, Call call) {
+int run_stage(const Args& args, Request request, Call call, bool explain = false) {
   Connection c = connect(args);
   Watched w;
   const grpc::Status s = follow(
       c, [&](grpc::ClientContext& context) { return call(*c.stub, context, request); },
       args.get_int("resume-retries", 3), w);
-  return finish_job(c, s, w, args);
+  return finish_job(c, s, w, args, explain);
 }
 
 int cmd_render(const Args& args) {
@@ -427,7 +417,8 @@ int cmd_keypoints(const Args& args) {
     image->set_data(read_file(path));
   }
   if (args.has("method")) r.set_method(args.get("method", ""));
-  return run_stage(args, r, [](auto& stub, auto& ctx, const auto& req) { return stub.DetectKeypoints(&ctx, req); });
+  return run_stage(args, r, [](auto& stub, auto& ctx, const auto& req) { return stub.DetectKeypoints(&ctx, req); },
+                   /*explain=*/true);
 }
 
 int cmd_solve(const Args& args) {
@@ -461,7 +452,8 @@ int cmd_articulate(const Args& args) {
   if (args.has("guidance")) r.set_guidance_scale(static_cast<float>(args.get_double("guidance", 0)));
   if (args.has("seed")) r.set_seed(args.get_int("seed", 0));
   if (args.has("preview-every")) r.set_preview_every(args.get_int("preview-every", 0));
-  return run_stage(args, r, [](auto& stub, auto& ctx, const auto& req) { return stub.Articulate(&ctx, req); });
+  return run_stage(args, r, [](auto& stub, auto& ctx, const auto& req) { return stub.Articulate(&ctx, req); },
+                   /*explain=*/true);
 }
 
 int cmd_diagnose(const Args& args) {
@@ -489,7 +481,11 @@ int print_job(const Connection& c, const pb::Job& job) {
 
 int cmd_job(const Args& args) {
   const auto& pos = args.positional();
-  if (pos.empty()) invalid_argument("usage: articulate3d job get|watch|cancel|list|result ...");
+  if (pos.empty()) {
+    // `job --help`: the options of every verb.
+    args.allow_only(known({"after", "out", "resume-retries", "state", "limit"}, false));
+    invalid_argument("usage: articulate3d job get|watch|cancel|list|result ...");
+  }
   const std::string verb = pos[0];
   Connection c = connect(args);
   auto need_id = [&]() -> std::string {
@@ -556,7 +552,7 @@ int cmd_job(const Args& args) {
     pb::JobResult result;
     if (!result.ParseFromString(bytes))
       return report(grpc::Status(grpc::StatusCode::DATA_LOSS, "the result does not parse"), "result");
-    if (args.has("out")) save_outputs(result, args.get("out", ""));
+    if (args.has("out")) save_outputs(result, {}, args.get("out", ""));
     else if (c.json) std::printf("%s\n", to_json(result).c_str());
     else std::printf("%zu result bytes (use --out DIR to save them)\n", bytes.size());
     return kOk;
@@ -595,7 +591,8 @@ void usage() {
                "            --tls-ca PEM [--tls-cert PEM --tls-key PEM] [--tls-name NAME] --timeout SECONDS --json\n"
                "jobs:       --job-id ID (re-attach) --priority N --job-timeout S --detach --out DIR|FILE.glb\n"
                "            --request FILE.json (the request as protobuf JSON) --resume-retries N\n"
-               "exit codes: 0 ok, 1 failed, 2 invalid argument, 3 not found, 4 unavailable/interrupted,\n"
+               "exit codes: 0 ok, 1 failed, 2 invalid argument, 3 not found, 4 unavailable/interrupted\n"
+               "            (server unreachable, stage not serving, job interrupted),\n"
                "            5 out of capacity: queue full, disk full or data quota (retry later),\n"
                "            6 deadline exceeded, 7 cancelled, 8 auth, 9 precondition\n");
 }
@@ -615,6 +612,10 @@ int main(int argc, char** argv) {
     try {
       a3d::tools::Args args(std::vector<std::string>(argv + 2, argv + argc), kFlags);
       return c.run(args);
+    } catch (const a3d::tools::HelpRequested& help) {
+      std::fputs(a3d::tools::help_text(std::string("articulate3d ") + c.name + " [options]", c.summary, help).c_str(),
+                 stdout);
+      return kOk;
     } catch (const a3d::Error& e) {
       std::fprintf(stderr, "articulate3d %s: %s\n", c.name, e.what());
       return e.code() == a3d::ErrorCode::kInvalidArgument ? kUsage : kFailed;

@@ -26,7 +26,8 @@ struct ServerConfig {
   // Shared store: a running job's lease, renewed every lease_s / 3; a replica silent for longer
   // loses its jobs to the others (requeued or INTERRUPTED by interrupted_policy).
   double lease_s = 10;
-  std::string model_dir;                 // model directory (design §3); "" = no diffusion model
+  // The model directory (docs/models.md, "The model directory"); "" = no diffusion model.
+  std::string model_dir;
   std::string model_precision = "auto";  // f32 | bf16 | auto (resolved at load, see GetServerInfo)
   // Scheduler
   int heavy_slots = 1;        // concurrent heavy jobs (diffusion, articulate)

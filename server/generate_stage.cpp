@@ -1,8 +1,9 @@
-// The Generate stage: RSActrl posed target views (src/diffusion) on the resident MVDream model.
-// The asset's rest pose is rendered through the request's views (the resident renderer, grey
-// background as rsactrl-spec §11), inverted with the source prompt and re-denoised with the target
-// prompt. Every DDIM step is one progress event (phase inversion / articulation, step/total,
-// elapsed, ETA); previews ride on the step's event; a cancel stops it within one UNet call.
+// The Generate stage: RSActrl posed target views (src/diffusion) on the resident MVDream model. The
+// asset's rest pose is rendered through the request's views (the resident renderer, grey
+// background, docs/rsactrl.md "Background and outputs"), inverted with the source prompt and
+// re-denoised with the target prompt. Every DDIM step is one progress event (phase inversion /
+// articulation, step/total, elapsed, ETA); previews ride on the step's event; a cancel stops it
+// within one UNet call.
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -21,15 +22,16 @@
 #include "render/renderer.h"
 #include "server/image_codec.h"
 #include "server/model_stages.h"
+#include "server/stage_convert.h"
 #include "server/stage_views.h"
 
 namespace a3d::server {
 namespace {
 
-constexpr float kBackground = 0.5f;          // rsactrl-spec §11: uniform grey
+// Uniform grey (docs/rsactrl.md, "Background and outputs").
+constexpr float kBackground = 0.5f;
 constexpr const char* kPromptSuffix = ", 3d asset";
 constexpr int kPreviewSide = 64;             // previews are at most this many pixels per view
-constexpr double kDepthFraction = 0.7;       // the default 35 of 50 steps, kept for other counts
 
 // [V, 3, H, W] in [−1, 1] → one RGB8 Image per view.
 std::vector<pb::Image> to_images(const at::Tensor& images) {
@@ -111,7 +113,7 @@ class GenerateStage final : public Stage {
     render_options.background = {kBackground, kBackground, kBackground, 1.0f};
     render_options.buffers = render::kColor;
     const std::vector<render::ViewImages> renders = resident_->renderer->render(
-        *loaded, asset::rest_pose(loaded->tree), rest_framing(*loaded), views, render_options);
+        *loaded, asset::rest_pose(loaded->tree), render::rest_framing(*loaded), views, render_options);
 
     diffusion::RsactrlInputs inputs;
     std::vector<at::Tensor> images, rows;
@@ -183,12 +185,7 @@ class GenerateStage final : public Stage {
   }
 
   static diffusion::RsactrlOptions options(const pb::GenerateRequest& r) {
-    diffusion::RsactrlOptions o;
-    if (r.steps() > 0) {
-      o.steps = r.steps();
-      o.depth = std::clamp(static_cast<int>(std::lround(kDepthFraction * o.steps)), 1, o.steps);
-    }
-    if (r.guidance_scale() > 0) o.guidance = o.inversion_guidance = r.guidance_scale();
+    diffusion::RsactrlOptions o = rsactrl_options(r.steps(), r.guidance_scale());
     o.preview_every = r.preview_every();
     return o;
   }

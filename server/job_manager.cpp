@@ -81,7 +81,10 @@ class JobManager::Context final : public JobContext {
     p->set_step(e.step);
     p->set_total(e.total);
     p->set_elapsed_s(e.elapsed_s);
-    p->set_eta_s(e.eta_s);
+    // A stage that plans the whole job (Articulate) reports the job's ETA as a metric; that is the
+    // number a client waits on, so it is the event's eta_s.
+    const auto job_eta = e.metrics.find("job_eta_s");
+    p->set_eta_s(job_eta != e.metrics.end() ? job_eta->second : e.eta_s);
     p->set_message(e.message);
     for (const auto& [k, v] : e.metrics) (*p->mutable_metrics())[k] = v;
     if (preview) *p->mutable_preview() = *preview;
@@ -223,9 +226,9 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     if (auto existing = find_any(options.job_id())) {
       // Another client's id: taken, without saying whose or what it runs.
       if (!caller.sees(existing->owner()))
-        fail(ErrorCode::kFailedPrecondition, "job id '{}' is taken; choose another id", options.job_id());
+        fail(ErrorCode::kAlreadyExists, "job id '{}' is taken; choose another id", options.job_id());
       if (existing->digest() != digest)
-        fail(ErrorCode::kFailedPrecondition,
+        fail(ErrorCode::kAlreadyExists,
              "job id '{}' already names a different request; choose another id",
              options.job_id());
       if (existing->snapshot().state() == pb::JOB_STATE_INTERRUPTED) {
@@ -282,9 +285,9 @@ Submission JobManager::submit(const pb::JobRequest& request, const pb::JobOption
     if (jobs_.count(job->id())) {
       auto existing = jobs_[job->id()];
       if (!caller.sees(existing->owner()))
-        fail(ErrorCode::kFailedPrecondition, "job id '{}' is taken; choose another id", job->id());
+        fail(ErrorCode::kAlreadyExists, "job id '{}' is taken; choose another id", job->id());
       if (existing->digest() != digest)
-        fail(ErrorCode::kFailedPrecondition, "job id '{}' already names a different request",
+        fail(ErrorCode::kAlreadyExists, "job id '{}' already names a different request; choose another id",
              job->id());
       return {existing, true};
     }
@@ -595,17 +598,32 @@ void JobManager::forget_locked(const std::shared_ptr<Job>& job) {
   if (auto it = jobs_.find(job->id()); it != jobs_.end() && it->second == job) jobs_.erase(it);
 }
 
+pb::Job JobManager::snapshot_locked(const Job& job) const {
+  pb::Job info = job.snapshot();
+  if (info.state() != pb::JOB_STATE_QUEUED) return info;
+  // The queue is ordered as the workers take it (priority, then arrival): 1 = next in its pool.
+  int position = 0;
+  for (const auto& [key, queued] : job.heavy() ? heavy_queue_ : light_queue_) {
+    ++position;
+    if (queued.get() == &job) {
+      info.set_queue_position(position);
+      break;
+    }
+  }
+  return info;
+}
+
 std::optional<pb::Job> JobManager::info(const std::string& id, const Caller& caller) {
   {
     std::lock_guard lock(mu_);
     if (auto it = jobs_.find(id); it != jobs_.end())
-      return caller.sees(it->second->owner()) ? std::optional(it->second->snapshot()) : std::nullopt;
+      return caller.sees(it->second->owner()) ? std::optional(snapshot_locked(*it->second)) : std::nullopt;
   }
   auto stored = store_.load(id);
   if (!stored || !caller.sees(stored->owner)) return std::nullopt;
   {
     std::lock_guard lock(mu_);
-    if (auto it = jobs_.find(id); it != jobs_.end()) return it->second->snapshot();
+    if (auto it = jobs_.find(id); it != jobs_.end()) return snapshot_locked(*it->second);
   }
   check_result_file(&stored->info);
   return stored->info;
@@ -651,7 +669,7 @@ std::vector<pb::Job> JobManager::list(const std::vector<pb::JobState>& states, i
                                           caller.admin ? std::nullopt : std::optional(caller.principal));
   std::lock_guard lock(mu_);
   for (pb::Job& j : jobs)
-    if (auto it = jobs_.find(j.id()); it != jobs_.end() && !it->second->remote_) j = it->second->snapshot();
+    if (auto it = jobs_.find(j.id()); it != jobs_.end() && !it->second->remote_) j = snapshot_locked(*it->second);
   return jobs;
 }
 

@@ -24,6 +24,8 @@
 #include "diffusion/torch_threads.h"
 #include "render/camera.h"
 #include "render/renderer.h"
+#include "progress_bar.h"
+#include "rsactrl_args.h"
 
 namespace a3d::tools {
 namespace {
@@ -31,7 +33,8 @@ namespace {
 namespace fs = std::filesystem;
 using namespace a3d::diffusion;
 
-constexpr float kBackground = 0.5f;  // rsactrl-spec §11: uniform grey, as the released targets
+// Uniform grey, as the released targets (docs/rsactrl.md, "Background and outputs").
+constexpr float kBackground = 0.5f;
 
 // RGB(A) 8-bit → [3, size, size] in [−1, 1]; alpha is composited on the grey background.
 at::Tensor to_tensor(const cv::Mat& image, int size, const std::string& where) {
@@ -55,7 +58,8 @@ at::Tensor to_tensor(const cv::Mat& image, int size, const std::string& where) {
   return (rgb * 2 - 1).permute({2, 0, 1}).contiguous();
 }
 
-// Files are RGB(A) PNG/JPEG in view order when sorted by name (rsactrl-spec §8).
+// Files are RGB(A) PNG/JPEG in view order when sorted by name (docs/rsactrl.md, "Background and
+// outputs").
 std::vector<at::Tensor> read_views(const std::string& dir, int size) {
   if (!fs::is_directory(dir)) not_found("--views: {} is not a directory", dir);
   std::vector<fs::path> files;
@@ -75,7 +79,8 @@ std::vector<at::Tensor> read_views(const std::string& dir, int size) {
   return views;
 }
 
-// rsactrl-spec §2.1: the multi-view model was trained on 4-view groups; the authors run 4, 8 or 12.
+// docs/rsactrl.md ("View count"): the multi-view model was trained on 4-view groups; the authors
+// run 4, 8 or 12.
 void check_view_count(int views, const std::string& where) {
   if (views != 4 && views != 8 && views != 12)
     invalid_argument("{}: {} views; RSActrl takes 4, 8 or 12", where, views);
@@ -88,7 +93,7 @@ std::vector<at::Tensor> render_views(const asset::Asset& a, const std::vector<re
   options.background = {kBackground, kBackground, kBackground, 1.0f};
   options.buffers = render::kColor;
   const asset::Pose rest = asset::rest_pose(a.tree);
-  const render::Framing framing = render::Framing::unit_cube(asset::bounds(asset::posed_vertices(a, rest)));
+  const render::Framing framing = render::rest_framing(a);
   std::vector<at::Tensor> views;
   for (const render::ViewImages& v : renderer->render(a, rest, framing, cams, options))
     views.push_back(to_tensor(v.color, cams.front().width, name));
@@ -120,18 +125,6 @@ std::pair<int, int> parse_range(const std::string& text, const char* option) {
   } catch (const std::exception&) {
     invalid_argument("--{}: '{}' is not N or A-B", option, text);
   }
-}
-
-void progress_bar(const ProgressEvent& e) {
-  const int width = 30;
-  const int filled = e.total > 0 ? width * e.step / e.total : 0;
-  std::string bar(filled, '#');
-  bar.resize(width, '-');
-  const std::string eta = e.eta_s >= 0 ? fmt::format("{:.0f}s", e.eta_s) : "?";
-  std::fprintf(stderr, "\r%-12s [%s] %3d/%-3d  elapsed %6.1fs  ETA %6s  UNet %4.0f", e.phase.c_str(), bar.c_str(),
-               e.step, e.total, e.elapsed_s, eta.c_str(), e.metrics.count("unet_evals") ? e.metrics.at("unet_evals") : 0.0);
-  if (e.step == e.total) std::fprintf(stderr, "\n");
-  std::fflush(stderr);
 }
 
 }  // namespace
@@ -173,14 +166,7 @@ int cmd_generate(const std::vector<std::string>& argv) {
   for (const render::Camera& c : cams)
     cam_rows.push_back(at::tensor(std::vector<float>(c.conditioning.begin(), c.conditioning.end())));
 
-  RsactrlOptions options;
-  options.steps = args.get_int("steps", options.steps);
-  options.guidance = args.get_double("guidance", options.guidance);
-  options.inversion_guidance = args.get_double("inversion-guidance", options.inversion_guidance);
-  options.inversion_mode = parse_inversion_mode(args.get("inversion-mode", "authors"));
-  options.depth = args.get_int("depth", options.depth);
-  options.depth_mode = parse_depth_mode(args.get("depth-mode", "fixed"));
-  options.anchor_weight = args.get_double("anchor-weight", options.anchor_weight);
+  RsactrlOptions options = rsactrl_options(args);
   options.time_shift = !args.has("no-time-shift");
   options.rewire.enabled = !args.has("no-rewire");
   if (args.has("rewire-layers"))
@@ -203,7 +189,9 @@ int cmd_generate(const std::vector<std::string>& argv) {
   std::vector<std::string> names;
   for (size_t v = 0; v < cams.size(); ++v) names.push_back(fmt::format("{}", v));
   RsactrlCallbacks callbacks;
-  if (!args.has("quiet")) callbacks.progress = progress_bar;
+  ProgressBar bar;
+  if (!args.has("quiet"))
+    callbacks.progress = [&](const ProgressEvent& e) { bar.update(e.phase, e.step, e.total, e.elapsed_s, e.eta_s); };
   callbacks.preview = [&](const Preview& p) { write_images(p.images, fmt::format("{}/previews/step{:03d}", out, p.step), names); };
 
   const RsactrlModel rsactrl = rsactrl_model(model);

@@ -26,6 +26,8 @@
 #include "pipeline/target_mode.h"
 #include "pipeline/evaluation.h"
 #include "pipeline/text_mode.h"
+#include "progress_bar.h"
+#include "rsactrl_args.h"
 
 namespace a3d::tools {
 namespace {
@@ -50,13 +52,10 @@ std::vector<keypoints::TargetView> read_targets(const std::string& dir, int view
   return targets;
 }
 
-void progress_line(const ProgressEvent& e, int& last_percent) {
+// The job's progress as one bar of percent (the job fraction covers every stage of the plan).
+void show_progress(ProgressBar& bar, const ProgressEvent& e) {
   const int percent = static_cast<int>(100 * e.metrics.at("job_fraction"));
-  if (percent == last_percent && e.message.empty()) return;
-  last_percent = percent;
-  const double eta = e.metrics.at("job_eta_s");
-  std::fprintf(stderr, "\r[%3d%%] ETA %5.0fs %-12s %-50.50s", percent, eta < 0 ? 0.0 : eta, e.stage.c_str(),
-               e.message.c_str());
+  bar.update(e.stage, percent, 100, e.elapsed_s, e.metrics.at("job_eta_s"));
 }
 
 // posed.glb, contact_sheet.png and the per-view images of one job in `dir`; its summary as JSON.
@@ -81,6 +80,7 @@ nlohmann::json write_job(const std::string& dir, const asset::Asset& asset, cons
   summary["asset"] = asset.name;
   summary["views"] = result.cameras.size();
   summary["method"] = keypoints::to_string(result.correspondences.method);
+  summary["method_reason"] = result.correspondences.reason;
   summary["method_reason"] = result.correspondences.reason;
   summary["correspondences"] = result.correspondences.total_pairs();
   summary["reprojection_px"] = {{"before_mean", result.solve.before.mean_px},
@@ -133,24 +133,18 @@ int articulate_text(const Args& args, const asset::Asset& asset, render::Rendere
   text.source_prompt = args.get("source-prompt", "");
   text.negative_prompt = args.get("negative-prompt", "");
   text.prompt_suffix = args.get("suffix", text.prompt_suffix);
-  auto& r = text.rsactrl;
-  r.steps = args.get_int("steps", r.steps);
-  r.guidance = args.get_double("guidance", r.guidance);
-  r.inversion_guidance = args.get_double("inversion-guidance", r.inversion_guidance);
-  r.inversion_mode = diffusion::parse_inversion_mode(args.get("inversion-mode", "authors"));
-  r.depth_mode = diffusion::parse_depth_mode(args.get("depth-mode", "fixed"));
-  r.depth = args.get_int("depth", std::min(r.depth, r.steps));
-  r.anchor_weight = args.get_double("anchor-weight", r.anchor_weight);
+  text.rsactrl = rsactrl_options(args);
+  const auto& r = text.rsactrl;
   const std::vector<std::string> prompts = args.get_all("prompt");
   keypoints::KeypointModels keypoint_models;
   if (options.keypoints.method == keypoints::Method::kFeatures || options.keypoints.method == keypoints::Method::kAuto)
     keypoint_models.features = pipeline::resident_feature_extractor(model);
 
-  int last_percent = -1;
-  const auto progress = [&](const ProgressEvent& e) { progress_line(e, last_percent); };
+  ProgressBar bar;
+  const auto progress = [&](const ProgressEvent& e) { show_progress(bar, e); };
   const pipeline::MultiPromptResult result =
       pipeline::articulate_prompts(renderer, model, asset, prompts, options, text, nullptr, keypoint_models, {}, progress);
-  std::fprintf(stderr, "\n");
+  bar.finish();
 
   std::filesystem::create_directories(out);
   asset::write_file(out + "/posed.glb", result.glb);
@@ -173,9 +167,10 @@ int articulate_text(const Args& args, const asset::Asset& asset, render::Rendere
     j["unet_calls"] = p.text.unet_calls;
     std::ofstream(fmt::format("{}/prompt_{}/summary.json", out, i)) << j.dump(2) << "\n";
     summary["prompts"].push_back(j);
-    std::printf("articulate: \"%s\" (source \"%s\", depth %d%s): %zu correspondences, reprojection %.2f px → %.2f px in %.2f s\n",
+    std::printf("articulate: \"%s\" (source \"%s\", depth %d%s): %zu correspondences by %s (%s), reprojection %.2f px → %.2f px in %.2f s\n",
                 p.text.target_prompt.c_str(), p.text.source_prompt.c_str(), p.text.depth,
                 p.text.inversion_ran ? ", inverted" : ", inversion reused", p.job.correspondences.total_pairs(),
+                std::string(keypoints::to_string(p.job.correspondences.method)).c_str(), p.job.correspondences.reason.c_str(),
                 p.job.solve.before.mean_px, p.job.solve.after.mean_px, p.job.total_seconds());
   }
   std::ofstream(out + "/summary.json") << summary.dump(2) << "\n";
@@ -217,11 +212,11 @@ int cmd_articulate(const std::vector<std::string>& argv) {
     targets = read_targets(args.get("targets", ""), options.views, options.image_size);
   }
 
-  int last_percent = -1;
-  const auto progress = [&](const ProgressEvent& e) { progress_line(e, last_percent); };
+  ProgressBar bar;
+  const auto progress = [&](const ProgressEvent& e) { show_progress(bar, e); };
   const pipeline::ArticulateResult result =
       pipeline::articulate_to_targets(*renderer, asset, targets, options, {}, {}, progress);
-  std::fprintf(stderr, "\n");
+  bar.finish();
 
   nlohmann::json summary = write_job(out, asset, result, args.get_double("sheet-scale", 1.0));
   if (truth) {
@@ -242,8 +237,9 @@ int cmd_articulate(const std::vector<std::string>& argv) {
                                {"nearest_floor_mpjpe_percent", e.floor.mpjpe_percent}};
   }
   std::ofstream(out + "/summary.json") << summary.dump(2) << "\n";
-  std::printf("articulate: %zu correspondences (%s), reprojection %.2f px → %.2f px in %.2f s\n",
+  std::printf("articulate: %zu correspondences by %s (%s), reprojection %.2f px → %.2f px in %.2f s\n",
               result.correspondences.total_pairs(), summary["method"].get<std::string>().c_str(),
+              result.correspondences.reason.c_str(),
               result.solve.before.mean_px, result.solve.after.mean_px, result.total_seconds());
   if (truth)
     std::printf("articulate: vs the true pose: joint error %.2f %% of the bbox diagonal (rest pose: %.2f %%); "

@@ -15,15 +15,13 @@
 #include <functional>
 #include <thread>
 
-#include "args.h"
+#include "tools/args.h"
 #include "server_process.h"
 #include "surface_matches.h"
 
-#if A3D_BENCH_DIRECT_RENDER
 #include "asset/gltf_io.h"
 #include "asset/pose.h"
 #include "render/renderer.h"
-#endif
 
 namespace {
 
@@ -134,7 +132,6 @@ int main(int argc, char** argv) {
     std::ifstream in(shared_dir() + "/assets/khronos/Fox.glb", std::ios::binary);
     fox.assign(std::istreambuf_iterator<char>(in), {});
   }
-#if A3D_BENCH_DIRECT_RENDER
   if (render_serving && !fox.empty()) {
     // RPC and direct call alternate in one loop, so that machine load shifts both alike.
     auto renderer = a3d::render::Renderer::create();
@@ -150,8 +147,7 @@ int main(int argc, char** argv) {
         const auto asset = a3d::asset::load_asset_bytes(
             {reinterpret_cast<const uint8_t*>(fox.data()), fox.size()}, "Fox.glb");
         const auto pose = a3d::asset::rest_pose(asset.tree);
-        const auto framing = a3d::render::Framing::unit_cube(
-            a3d::asset::bounds(a3d::asset::posed_vertices(asset, pose)));
+        const auto framing = a3d::render::rest_framing(asset);
         const auto cameras = a3d::render::reference_views(views, size);
         a3d::render::RenderOptions options;
         options.buffers = a3d::render::kColor;
@@ -165,7 +161,6 @@ int main(int argc, char** argv) {
                   rpc.percentile(0.5) - direct.percentile(0.5));
     }
   }
-#endif
 
   // Load tests: N clients, a channel each, submitting jobs back to back for S seconds.
   std::atomic<int> errors{0};

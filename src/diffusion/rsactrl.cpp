@@ -3,12 +3,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <sstream>
 
 #include <spdlog/spdlog.h>
 
 #include "core/error.h"
 #include "diffusion/model.h"
+#include "diffusion/shape.h"
 #include "diffusion/unet.h"
 #include "diffusion/vae.h"
 
@@ -117,13 +117,6 @@ void check_model(const RsactrlModel& model) {
   if (model.unet == nullptr) fail(ErrorCode::kFailedPrecondition, "rsactrl: no UNet loaded");
   if (model.alphas_cumprod.empty())
     fail(ErrorCode::kFailedPrecondition, "rsactrl: no noise schedule");
-}
-
-std::string shape_of(const at::Tensor& t) {
-  if (!t.defined()) return "undefined";
-  std::ostringstream s;
-  s << t.sizes();
-  return s.str();
 }
 
 void check_context(const RsactrlModel& model, const at::Tensor& context, const char* name) {
@@ -277,8 +270,8 @@ double mean_squared(const at::Tensor& a, const at::Tensor& b) {
   return (a - b).pow(2).mean().item<double>();
 }
 
-// rsactrl-spec §9.2 for one candidate: δ curves of the articulated intermediates against the
-// source frames' final x̂0.
+// The depth search of docs/rsactrl.md ("Choosing the depth") for one candidate: δ curves of the
+// articulated intermediates against the source frames' final x̂0.
 DepthScore score_candidate(const RsactrlModel& model, const ArticulationResult& run,
                            SearchSpace space) {
   auto view = [&](const at::Tensor& z) {

@@ -248,8 +248,7 @@ std::vector<render::Camera> job_cameras(const ArticulateOptions& options) {
 }
 
 render::Framing job_framing(const asset::Asset& asset) {
-  return render::Framing::unit_cube(
-      asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))));
+  return render::rest_framing(asset);
 }
 
 solve::SolveResult solve_correspondences(const asset::Asset& asset, const render::Framing& framing,

@@ -8,6 +8,7 @@
 #include "asset/gltf_io.h"
 #include "asset/pose.h"
 #include "asset/sample.h"
+#include "support/test_support.h"
 
 namespace a3d::asset {
 namespace {
@@ -55,6 +56,27 @@ TEST_F(Sample, StandsOnTheGroundFacingPlusZWithAModerateTriangleCount) {
   ASSERT_EQ(a().mesh.uv0.size(), a().mesh.vertex_count());
   ASSERT_EQ(a().materials.size(), 1u);
   EXPECT_EQ(a().materials[0].base_color_texture, 0);
+}
+
+// No joint is named with a zero weight (what the Khronos validator reports as
+// ACCESSOR_JOINTS_USED_ZERO_WEIGHT, 34 times before): unused slots are joint 0, weight 0, and a
+// joint appears at most once per vertex.
+TEST_F(Sample, WritesNoZeroWeightJointInfluences) {
+  const SkinnedMesh& m = a().mesh;
+  ASSERT_EQ(m.joints.size(), m.vertex_count());
+  size_t zero_slots = 0;
+  for (size_t v = 0; v < m.vertex_count(); ++v) {
+    std::set<uint16_t> used;
+    for (int k = 0; k < m.influences; ++k) {
+      if (m.weights[v][k] == 0.0f) {
+        EXPECT_EQ(m.joints[v][k], 0) << "vertex " << v << " slot " << k;
+        ++zero_slots;
+      } else {
+        EXPECT_TRUE(used.insert(m.joints[v][k]).second) << "vertex " << v << " names a joint twice";
+      }
+    }
+  }
+  EXPECT_GT(zero_slots, 0u);  // most vertices have fewer than four influences: the padding is there
 }
 
 TEST_F(Sample, EveryJointMovesSomeVertices) {
@@ -127,6 +149,7 @@ TEST_F(Sample, TextureIsRichAndDoesNotRepeat) {
 
 TEST_F(Sample, IsDeterministicAndSeeded) {
   EXPECT_EQ(make_sample_glb(), make_sample_glb());
+  test::keep_glb(make_sample_glb(), "sample");  // for the glTF validator (scripts/test)
   SampleOptions other;
   other.seed = 2;
   EXPECT_NE(make_sample_glb(other), make_sample_glb());

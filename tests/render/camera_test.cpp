@@ -1,5 +1,5 @@
 // One camera, three consumers: the rasteriser's matrices, the solver's projection and the UNet's
-// 16-float vector. Checked against the reference get_camera goldens and mvdream-spec §6.
+// 16-float vector. Checked against the reference get_camera goldens and docs/cameras.md.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -7,6 +7,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "asset/pose.h"
+#include "asset/sample.h"
 #include "core/error.h"
 #include "render/camera.h"
 #include "support/test_support.h"
@@ -75,7 +77,7 @@ TEST(Camera, VectorsEqualTheReferenceGetCamera) {
 }
 
 TEST(Camera, VectorsEqualTheSpecTable) {
-  // mvdream-spec §6, get_camera(4, 15, 0).
+  // docs/cameras.md ("MVDream camera vector"), get_camera(4, 15, 0).
   const float s = 0.258819f, c = 0.965926f;
   const float rows[4][16] = {{1, 0, 0, 0, 0, s, -c, -c, 0, c, s, s, 0, 0, 0, 1},
                              {0, -s, c, c, 1, 0, 0, 0, 0, c, s, s, 0, 0, 0, 1},
@@ -88,7 +90,8 @@ TEST(Camera, VectorsEqualTheSpecTable) {
 }
 
 TEST(Camera, ReferenceViewsPairMirroredConditioning) {
-  // rsactrl-spec §2.2: view v renders at φ = (180 − az_v) mod 360 and is conditioned on az_v.
+  // docs/cameras.md ("Reference view set"): view v renders at φ = (180 − az_v) mod 360 and is
+  // conditioned on az_v.
   const std::vector<Camera> cams = render::reference_views(8, 256);
   const float phis[8] = {45, 0, 315, 270, 225, 180, 135, 90};
   for (int v = 0; v < 8; ++v) {
@@ -101,7 +104,8 @@ TEST(Camera, ReferenceViewsPairMirroredConditioning) {
 }
 
 TEST(Camera, ProjectionMatrixAndPixelMappingAgree) {
-  // articulation-spec §3.3: u = (x_ndc + 1)·W/2, v = (y_ndc + 1)·H/2 with the y-down matrix.
+  // docs/cameras.md ("Projection and pixels"): u = (x_ndc + 1)·W/2, v = (y_ndc + 1)·H/2 with the
+  // y-down matrix.
   const Camera cam = render::orbit_camera(20.0f, 75.0f, 2.5f, 28.84f, 320, 240);
   const Eigen::Matrix4f P = cam.projection();
   EXPECT_NEAR(P(0, 0) * static_cast<float>(std::tan(28.84 * M_PI / 360.0)) * 320.0f / 240.0f, 1.0f, 1e-5);
@@ -128,6 +132,29 @@ TEST(Camera, FramingPutsTheRestBoxInTheUnitCube) {
   EXPECT_TRUE((f.matrix() * Eigen::Vector4f(5, 2, 4, 1)).head<3>().isApprox(f.apply({5, 2, 4})));
   asset::Bounds empty;
   EXPECT_THROW(render::Framing::unit_cube(empty), Error);
+}
+
+// rest_framing is the framing every stage renders and solves under: the rest pose's bounding box,
+// scaled so its longest side is 1 and centred on the origin the reference cameras look at.
+TEST(Camera, RestFramingPutsTheRestPoseInTheUnitCube) {
+  const asset::Asset a = asset::make_sample_asset();
+  const render::Framing f = render::rest_framing(a);
+  asset::Bounds framed;
+  for (const Eigen::Vector3f& p : asset::posed_vertices(a, asset::rest_pose(a.tree))) framed.extend(f.apply(p));
+  EXPECT_NEAR(framed.size().maxCoeff(), 1.0f, 1e-5f);
+  EXPECT_LT(framed.center().norm(), 1e-5f);
+}
+
+// One reference lens: the default orbit spec and the reference view set use the same distance
+// and field of view.
+TEST(Camera, DefaultCamerasUseTheReferenceLens) {
+  EXPECT_EQ(render::OrbitSpec().distance, render::kReferenceDistance);
+  EXPECT_EQ(render::OrbitSpec().fov_y_deg, render::kReferenceFovYDeg);
+  EXPECT_EQ(Camera().fov_y_deg, render::kReferenceFovYDeg);
+  for (const Camera& c : render::reference_views(4, 64)) {
+    EXPECT_NEAR(c.position().norm(), render::kReferenceDistance, 1e-5f);
+    EXPECT_EQ(c.fov_y_deg, render::kReferenceFovYDeg);
+  }
 }
 
 TEST(Camera, OrbitSpecRejectsBadInput) {

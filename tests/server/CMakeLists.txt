@@ -1,6 +1,8 @@
 # Server room: unit tests of the parts (no process) and integration tests against a real
 # articulate3d-server process on 127.0.0.1.
 a3d_add_test(test_server_units SOURCES server_units_test.cpp LIBS a3d_server)
+# The CLI's --out layout, without a server.
+a3d_add_test(test_client_outputs SOURCES client_outputs_test.cpp LIBS a3d_client_outputs a3d_opencv nlohmann_json::nlohmann_json)
 
 # The job store contract against SQLite and a real PostgreSQL server (a throw-away cluster that
 # each test process starts from Debian's postgresql packages; see pg_cluster.h).
@@ -35,6 +37,12 @@ if(TARGET a3d_python_stubs)
   set_tests_properties(server_python_client PROPERTIES TIMEOUT 300 ENVIRONMENT
     "PYTHONPATH=${CMAKE_BINARY_DIR}/python:${PROJECT_SOURCE_DIR}/client/python;A3D_SERVER_BINARY=$<TARGET_FILE:articulate3d-server>;PYTHONDONTWRITEBYTECODE=1")
 endif()
+
+# The Python client as a package: a wheel built from client/python alone carries the stubs.
+add_test(NAME server_python_package
+  COMMAND ${A3D_SYSTEM_PYTHON} -m unittest -v test_python_package
+  WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+set_tests_properties(server_python_package PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
 
 # Deploy manifests: YAML lint, then the schema-level and cross-reference check.
 find_program(A3D_YAMLLINT yamllint REQUIRED)

@@ -372,7 +372,6 @@ TEST_F(Replicas, LosingTheDatabaseRefusesNewJobsUntilItIsBack) {
 
 // Assets live in the shared store: an asset sent inline to A, and one uploaded to A, are run by B
 // (A's only worker is busy, so B claims both jobs), which reads them from the database.
-#if A3D_SERVER_HAVE_RENDER
 TEST_F(Replicas, AssetsSentToOneReplicaAreUsedByAnother) {
   const std::vector<unsigned char> file = read_file(shared_path("assets/khronos/Fox.glb"));
   const std::string glb(file.begin(), file.end());
@@ -392,7 +391,7 @@ TEST_F(Replicas, AssetsSentToOneReplicaAreUsedByAnother) {
     const grpc::Status status = writer->Finish();
     ASSERT_TRUE(status.ok()) << status.error_message();
   }
-  EXPECT_EQ(ref.sha256(), server::sha256_hex(glb));
+  EXPECT_EQ(ref.sha256(), a3d::sha256_hex(glb));
   auto render = [&](ServerProcess& server, pb::RenderRequest request) {
     request.mutable_views()->set_views(1);
     request.mutable_views()->set_size(32);
@@ -423,7 +422,6 @@ TEST_F(Replicas, AssetsSentToOneReplicaAreUsedByAnother) {
   pb::Job job;
   EXPECT_TRUE(stub->CancelJob(&context, cancel, &job).ok());
 }
-#endif
 
 }  // namespace
 }  // namespace a3d::test

@@ -146,7 +146,7 @@ TEST_F(ServerTest, BigResultIsChunkedAndReassembles) {
   ASSERT_TRUE(reader->Finish().ok());
   EXPECT_GT(chunks, 48);
   EXPECT_EQ(static_cast<int64_t>(bytes.size()), last.result_bytes());
-  EXPECT_EQ(server::sha256_hex(bytes), digest);
+  EXPECT_EQ(a3d::sha256_hex(bytes), digest);
   pb::JobResult result;
   ASSERT_TRUE(result.ParseFromString(bytes));
   const std::string& payload = result.diagnostic().payload();
@@ -183,9 +183,11 @@ TEST_F(ServerTest, DisconnectThenWatchJobResumesWithoutLosingEvents) {
   EXPECT_EQ(again.events.size(), 23u);
   expect_gap_free(again.events, 1);
 
-  // The same id for different work is refused.
+  // The same id for different work is refused as the proto says: ALREADY_EXISTS, naming the id.
   StreamOutcome other = run_diagnostic(*stub, diagnostic(3, 1, "resume-me"));
-  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::ALREADY_EXISTS);
+  EXPECT_NE(other.status.error_message().find("'resume-me' already names a different request"), std::string::npos)
+      << other.status.error_message();
 }
 
 TEST_F(ServerTest, ClientDisconnectCancelsJobByDefault) {
@@ -258,7 +260,7 @@ TEST_F(ServerTest, QueueFullIsResourceExhaustedWithRetryHint) {
 TEST_F(ServerTest, PriorityDecidesWhichQueuedJobRunsFirst) {
   auto server = start({"--light-workers", "1"});
   auto stub = server->stub();
-  ASSERT_EQ(run_diagnostic(*stub, diagnostic(30, 10, "blocker", true), 1).events.size(), 1u);
+  ASSERT_EQ(run_diagnostic(*stub, diagnostic(150, 10, "blocker", true), 1).events.size(), 1u);
   ASSERT_TRUE(eventually([&] { return get_job(*stub, "blocker").state() == pb::JOB_STATE_RUNNING; }));
   pb::DiagnosticRequest low = diagnostic(1, 1, "low", true);
   low.mutable_options()->set_priority(-5);
@@ -266,7 +268,23 @@ TEST_F(ServerTest, PriorityDecidesWhichQueuedJobRunsFirst) {
   high.mutable_options()->set_priority(5);
   ASSERT_EQ(run_diagnostic(*stub, low, 1).events.size(), 1u);
   ASSERT_EQ(run_diagnostic(*stub, high, 1).events.size(), 1u);
+  // Job.queue_position: the place in the order the worker takes them (1 = next), 0 once running.
+  ASSERT_EQ(get_job(*stub, "blocker").state(), pb::JOB_STATE_RUNNING);  // 1.5 s of steps
+  EXPECT_EQ(get_job(*stub, "blocker").queue_position(), 0);
+  EXPECT_EQ(get_job(*stub, "high").queue_position(), 1);
+  EXPECT_EQ(get_job(*stub, "low").queue_position(), 2);
+  {
+    grpc::ClientContext context;
+    pb::ListJobsRequest request;
+    request.add_states(pb::JOB_STATE_QUEUED);
+    pb::ListJobsResponse listed;
+    ASSERT_TRUE(stub->ListJobs(&context, request, &listed).ok());
+    std::map<std::string, int> positions;
+    for (const pb::Job& j : listed.jobs()) positions[j.id()] = j.queue_position();
+    EXPECT_EQ(positions, (std::map<std::string, int>{{"high", 1}, {"low", 2}}));
+  }
   ASSERT_TRUE(eventually([&] { return get_job(*stub, "low").state() == pb::JOB_STATE_SUCCEEDED; }));
+  EXPECT_EQ(get_job(*stub, "low").queue_position(), 0);
   EXPECT_LT(get_job(*stub, "high").started_unix_ms(), get_job(*stub, "low").started_unix_ms());
 }
 
@@ -351,7 +369,7 @@ TEST_F(ServerTest, UploadAssetIsContentAddressed) {
     writer->WritesDone();
     return std::make_pair(writer->Finish(), ref);
   };
-  const std::string digest = server::sha256_hex(bytes);
+  const std::string digest = a3d::sha256_hex(bytes);
   auto [status, ref] = upload(digest);
   ASSERT_TRUE(status.ok()) << status.error_message();
   EXPECT_EQ(ref.sha256(), digest);
@@ -542,7 +560,7 @@ TEST_F(ServerTest, MetricsEndpointServesPrometheusText) {
   EXPECT_NE(response->body.find("a3d_stage_steps_total{stage=\"diagnostic\"} 2"), std::string::npos);
 }
 
-TEST_F(ServerTest, ReflectionListsTheService) {
+TEST_F(ServerTest, ReflectionListsAndDescribesEveryService) {
   auto server = start();
   grpc::GenericStub generic(server->channel());
   grpc::ClientContext context;
@@ -562,11 +580,35 @@ TEST_F(ServerTest, ReflectionListsTheService) {
   grpc::ByteBuffer response;
   call->Read(&response, reinterpret_cast<void*>(3));
   ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
-  std::vector<grpc::Slice> slices;
-  ASSERT_TRUE(response.Dump(&slices).ok());
-  std::string text;
-  for (const auto& s : slices) text.append(reinterpret_cast<const char*>(s.begin()), s.size());
-  EXPECT_NE(text.find("articulate3d.v1.Articulate3D"), std::string::npos);
+  const auto text_of = [](grpc::ByteBuffer& buffer) {
+    std::vector<grpc::Slice> slices;
+    EXPECT_TRUE(buffer.Dump(&slices).ok());
+    std::string text;
+    for (const auto& s : slices) text.append(reinterpret_cast<const char*>(s.begin()), s.size());
+    return text;
+  };
+  const std::string listed = text_of(response);
+  EXPECT_NE(listed.find("articulate3d.v1.Articulate3D"), std::string::npos);
+  EXPECT_NE(listed.find("grpc.health.v1.Health"), std::string::npos);
+  // Every listed service can be described (what grpcurl/grpcui do next): the file that defines
+  // it comes back, not an error_response (field 7) "Symbol not found".
+  for (const std::string symbol : {"articulate3d.v1.Articulate3D", "grpc.health.v1.Health"}) {
+    // ServerReflectionRequest{file_containing_symbol: symbol}: field 4, length-delimited.
+    std::string request_bytes = {0x22, static_cast<char>(symbol.size())};
+    request_bytes += symbol;
+    grpc::Slice request_slice(request_bytes.data(), request_bytes.size());
+    grpc::ByteBuffer request_buffer(&request_slice, 1);
+    call->Write(request_buffer, reinterpret_cast<void*>(5));
+    ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
+    grpc::ByteBuffer described;
+    call->Read(&described, reinterpret_cast<void*>(6));
+    ASSERT_TRUE(cq.Next(&tag, &ok) && ok);
+    const std::string text = text_of(described);
+    EXPECT_EQ(text.find("not found"), std::string::npos) << symbol;
+    const std::string file = symbol == "grpc.health.v1.Health" ? "grpc/health/v1/health.proto"
+                                                               : "articulate3d/v1/articulate3d.proto";
+    EXPECT_NE(text.find(file), std::string::npos) << symbol;
+  }
   context.TryCancel();
   grpc::Status finish_status;
   call->Finish(&finish_status, reinterpret_cast<void*>(4));
@@ -594,7 +636,6 @@ StreamOutcome run_render(pb::Articulate3D::Stub& stub, const pb::RenderRequest& 
   return drain_stream(context, reader);
 }
 
-#if A3D_SERVER_HAVE_RENDER
 TEST_F(ServerTest, RenderStreamsEachViewWithItsBuffers) {
   auto server = start();
   auto stub = server->stub();
@@ -631,7 +672,7 @@ TEST_F(ServerTest, RenderStreamsEachViewWithItsBuffers) {
 
   // An upload referenced by sha256 renders the same.
   pb::RenderRequest by_digest = render_request("assets/khronos/Fox.glb", 1, 32);
-  by_digest.mutable_asset()->set_sha256(server::sha256_hex(by_digest.asset().data()));
+  by_digest.mutable_asset()->set_sha256(a3d::sha256_hex(by_digest.asset().data()));
   StreamOutcome again = run_render(*stub, by_digest);
   ASSERT_TRUE(again.status.ok()) << again.status.error_message();
 
@@ -648,17 +689,7 @@ TEST_F(ServerTest, RenderStreamsEachViewWithItsBuffers) {
   unknown.mutable_asset()->set_sha256(std::string(64, 'e'));
   EXPECT_EQ(run_render(*stub, unknown).status.error_code(), grpc::StatusCode::NOT_FOUND);
 }
-#else
-TEST_F(ServerTest, RenderIsUnavailableWhenNotBuiltIn) {
-  auto server = start();
-  auto stub = server->stub();
-  StreamOutcome out = run_render(*stub, render_request("assets/khronos/Fox.glb", 2, 64));
-  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::UNAVAILABLE);
-  EXPECT_NE(out.status.error_message().find("render"), std::string::npos);
-}
-#endif
 
-#if A3D_SERVER_HAVE_SOLVE
 TEST_F(ServerTest, SolvePoseFromRenderedSurfacePointsKeepsTheRestPose) {
   auto server = start();
   auto stub = server->stub();
@@ -698,17 +729,6 @@ TEST_F(ServerTest, SolvePoseFromRenderedSurfacePointsKeepsTheRestPose) {
   EXPECT_NE(refused.status.error_message().find("correspondences[0].view 5"), std::string::npos)
       << refused.status.error_message();
 }
-#else
-TEST_F(ServerTest, SolvePoseIsUnavailableWhenNotBuiltIn) {
-  auto server = start();
-  auto stub = server->stub();
-  grpc::ClientContext context;
-  auto reader = stub->SolvePose(&context, pb::SolvePoseRequest());
-  StreamOutcome out = drain_stream(context, reader);
-  EXPECT_EQ(out.status.error_code(), grpc::StatusCode::UNAVAILABLE);
-  EXPECT_NE(out.status.error_message().find("solve"), std::string::npos);
-}
-#endif
 
 TEST(ServerStartup, BadConfigurationExitsWithAClearMessage) {
   const std::string dir = temp_dir("a3d-badconfig");

@@ -17,9 +17,7 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <sqlite3.h>
-#if A3D_SERVER_HAVE_RENDER
 #include <opencv2/imgcodecs.hpp>
-#endif
 
 #include "server/asset_store.h"
 #include "server_process.h"
@@ -162,7 +160,6 @@ TEST(StorageFaults, DataQuotaEvictsUnreferencedAssetsThenRefusesWork) {
                                    "--asset-grace-s", "0"});
   auto stub = server->stub();
   grpc::Status status;
-#if A3D_SERVER_HAVE_RENDER
   // An asset a stored job refers to is kept, however old.
   std::string fox_sha;
   {
@@ -175,9 +172,8 @@ TEST(StorageFaults, DataQuotaEvictsUnreferencedAssetsThenRefusesWork) {
     context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
     auto reader = stub->Render(&context, render);
     ASSERT_TRUE(drain_stream(context, reader).status.ok());
-    fox_sha = server::sha256_hex(std::string(fox.begin(), fox.end()));
+    fox_sha = a3d::sha256_hex(std::string(fox.begin(), fox.end()));
   }
-#endif
   std::vector<std::string> assets;
   for (char fill : {'a', 'b', 'c'}) {
     assets.push_back(upload_blob(*stub, 1500000, fill, &status));
@@ -187,9 +183,7 @@ TEST(StorageFaults, DataQuotaEvictsUnreferencedAssetsThenRefusesWork) {
   ASSERT_TRUE(run_diagnostic(*stub, diagnostic(1, 0, "after-uploads")).status.ok());
   for (const std::string& sha : assets)
     EXPECT_FALSE(std::filesystem::exists(dir + "/store/assets/" + sha)) << sha;
-#if A3D_SERVER_HAVE_RENDER
   EXPECT_TRUE(std::filesystem::exists(dir + "/store/assets/" + fox_sha));
-#endif
 
   // Results are the clients' until they expire: they are not evicted, so work is refused.
   grpc::Status refusal;
@@ -374,7 +368,7 @@ TEST(Integrity, CorruptOrMissingResultsAreReportedAndFailTheJob) {
   std::string chunk_digest;
   const std::string bytes = read_result(*stub, "intact", &status, &chunk_digest);
   ASSERT_TRUE(status.ok()) << status.error_message();
-  EXPECT_EQ(intact.result_sha256(), server::sha256_hex(bytes));
+  EXPECT_EQ(intact.result_sha256(), a3d::sha256_hex(bytes));
   EXPECT_EQ(chunk_digest, intact.result_sha256());
 
   const std::string results = dir + "/store/results/";
@@ -488,7 +482,7 @@ TEST(Codes, InterruptedJobRunsAgainUnderItsId) {
 
   // Different work under the id is still refused, naming the id.
   const StreamOutcome other = run_diagnostic(*stub, diagnostic(2, 0, "cut-short"));
-  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_EQ(other.status.error_code(), grpc::StatusCode::ALREADY_EXISTS);
   EXPECT_TRUE(contains(other.status.error_message(), "cut-short")) << other.status.error_message();
   // The same work (other per-call options are fine) runs from the start.
   pb::DiagnosticRequest again = request;
@@ -557,7 +551,6 @@ TEST(Codes, InvalidUtf8IsAnInvalidArgumentWithAMessage) {
   EXPECT_TRUE(run_diagnostic(*stub, diagnostic(1, 0, "fine")).status.ok());
 }
 
-#if A3D_SERVER_HAVE_RENDER
 // An asset over one of the loader's limits fails the same way every time: INVALID_ARGUMENT, not
 // the RESOURCE_EXHAUSTED of a full queue that tells a client to retry.
 TEST(Codes, AssetLimitsArePermanentRefusals) {
@@ -578,7 +571,6 @@ TEST(Codes, AssetLimitsArePermanentRefusals) {
   EXPECT_EQ(out.status.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << out.status.error_message();
   EXPECT_TRUE(contains(out.status.error_message(), "65 images")) << out.status.error_message();
 }
-#endif
 
 // A job belongs to the token that created it: another token sees NOT_FOUND for it (and cannot
 // cancel it, list it, or take its id) unless it holds the admin scope; this survives a restart.
@@ -657,7 +649,7 @@ TEST(Ownership, JobsBelongToTheTokenThatCreatedThem) {
     EXPECT_EQ(list_as("admin-token-3"), (std::set<std::string>{"alice-done", "alice-running", bob_job}));
     // Bob can neither take Alice's id nor re-attach to her job by re-sending her request.
     const StreamOutcome squat = run_as("bob-token-22", diagnostic(2, 0, "alice-done"));
-    EXPECT_EQ(squat.status.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+    EXPECT_EQ(squat.status.error_code(), grpc::StatusCode::ALREADY_EXISTS);
     EXPECT_TRUE(contains(squat.status.error_message(), "taken")) << squat.status.error_message();
     if (restart == 0) {
       EXPECT_EQ(cancel_as("bob-token-22", "alice-running").error_code(), grpc::StatusCode::NOT_FOUND);
@@ -779,7 +771,6 @@ TEST(Ownership, ServerJobIdsAreLongAndRandom) {
   EXPECT_EQ(ids.size(), 20u);
 }
 
-#if A3D_SERVER_HAVE_RENDER
 std::string base64(const std::vector<uchar>& bytes) {
   static const char* kAlphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
   std::string out;
@@ -820,7 +811,6 @@ TEST(DecodedSize, TexturePixelsAreSummedPerAsset) {
   EXPECT_TRUE(contains(out.status.error_message(), "image 2 (2048x2048) takes the decoded textures to 12582912 pixels, the limit is 8388608"))
       << out.status.error_message();
 }
-#endif
 
 }  // namespace
 }  // namespace a3d::test

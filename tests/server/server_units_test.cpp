@@ -11,10 +11,8 @@
 #include "server/auth.h"
 #include "server/config.h"
 #include "server/error_map.h"
-#if A3D_SERVER_HAVE_RENDER
 #include "server/image_codec.h"
 #include "server/resident.h"
-#endif
 #include "server/job_store_sqlite.h"
 #include "server/metrics.h"
 #include "server/stage.h"
@@ -43,6 +41,32 @@ TEST(Config, FileThenEnvironmentThenFlags) {
   EXPECT_EQ(c.log_format, "json"); // file over default
   EXPECT_TRUE(load_config({"--diagnostics"}, {}).diagnostics);
   EXPECT_FALSE(load_config({"--diagnostics=false"}, {}).diagnostics);
+}
+
+// A boolean setting is spelt as in the CLI and the tool: --name, --name=WORD, --name true|false
+// (two words), --no-name; the environment takes the same words.
+TEST(Config, BooleanFlagsTakeEverySpelling) {
+  for (const auto& [args, want] : std::vector<std::pair<std::vector<std::string>, bool>>{
+           {{"--diagnostics"}, true},
+           {{"--diagnostics", "true"}, true},
+           {{"--diagnostics", "false"}, false},
+           {{"--diagnostics=true"}, true},
+           {{"--diagnostics=no"}, false},
+           {{"--diagnostics", "--no-diagnostics"}, false},
+           {{"--no-diagnostics", "--diagnostics=on"}, true}}) {
+    std::string joined;
+    for (const std::string& a : args) joined += a + " ";
+    EXPECT_EQ(load_config(args, {}).diagnostics, want) << joined;
+  }
+  // Two words and a value setting after it: the boolean does not swallow the next flag.
+  const ServerConfig c = load_config({"--reflection", "false", "--max-queue", "3"}, {});
+  EXPECT_FALSE(c.reflection);
+  EXPECT_EQ(c.max_queue, 3);
+  EXPECT_TRUE(load_config({}, {{"A3D_DIAGNOSTICS", "yes"}}).diagnostics);
+  EXPECT_NE(error_of([] { load_config({"--diagnostics=maybe"}, {}); }).find("--diagnostics"), std::string::npos);
+  EXPECT_NE(error_of([] { load_config({"--no-diagnostics=true"}, {}); }).find("takes no value"), std::string::npos);
+  // --no- only negates booleans.
+  EXPECT_NE(error_of([] { load_config({"--no-max-queue"}, {}); }).find("unknown flag"), std::string::npos);
 }
 
 TEST(Config, ErrorsNameTheSetting) {
@@ -145,8 +169,9 @@ TEST(ErrorMap, EveryCodeHasAGrpcStatus) {
   EXPECT_EQ(to_grpc_code(ErrorCode::kInvalidArgument), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_EQ(to_grpc_code(ErrorCode::kResourceExhausted), grpc::StatusCode::RESOURCE_EXHAUSTED);
   EXPECT_EQ(to_grpc_code(ErrorCode::kUnavailable), grpc::StatusCode::UNAVAILABLE);
+  EXPECT_EQ(to_grpc_code(ErrorCode::kAlreadyExists), grpc::StatusCode::ALREADY_EXISTS);
   for (ErrorCode c : {ErrorCode::kInvalidArgument, ErrorCode::kNotFound, ErrorCode::kFailedPrecondition,
-                      ErrorCode::kResourceExhausted, ErrorCode::kCancelled, ErrorCode::kDeadlineExceeded,
+                      ErrorCode::kAlreadyExists, ErrorCode::kResourceExhausted, ErrorCode::kCancelled, ErrorCode::kDeadlineExceeded,
                       ErrorCode::kUnavailable, ErrorCode::kInternal})
     EXPECT_EQ(from_grpc_code(to_grpc_code(c)), c);
   const auto job_error = to_job_error(Error(ErrorCode::kNotFound, "joint 'x' missing"));
@@ -171,6 +196,37 @@ TEST(AssetStore, PutIsContentAddressedAndSkipsStoredBytes) {
   int files = 0;
   for (const auto& entry : std::filesystem::directory_iterator(dir)) files += entry.is_regular_file();
   EXPECT_EQ(files, 1);
+}
+
+// Every public stage is registered in every server, whatever it was built or started with; one
+// whose device or model is missing says why through its status. Only config can drop a stage.
+TEST(StageRegistry, EveryStageIsRegisteredAndOnlyDiagnosticsDependOnConfig) {
+  AssetStore store(test::temp_dir("a3d-registry"));
+  for (const bool diagnostics : {false, true}) {
+    ServerConfig config;
+    config.diagnostics = diagnostics;
+    StageEnvironment environment;
+    environment.config = &config;
+    environment.assets = &store;
+    environment.resident = std::make_shared<Resident>();  // no renderer, no model
+    environment.resident->renderer_detail = "no Vulkan device (test)";
+    environment.resident->mvdream_info.detail = "no model directory (test)";
+    const StageRegistry registry = make_stage_registry(environment);
+    for (const StageDescriptor& d : public_stages()) {
+      const Stage* stage = registry.find(d.kind);
+      if (d.kind == pb::JOB_KIND_DIAGNOSTIC) {
+        EXPECT_EQ(stage != nullptr, diagnostics);
+        EXPECT_FALSE(std::string(d.missing_detail).empty());
+        continue;
+      }
+      ASSERT_NE(stage, nullptr) << d.name;
+      EXPECT_EQ(stage->name(), d.name);
+      const StageStatus status = stage->status();
+      // Only the solver needs neither the renderer nor a model.
+      EXPECT_EQ(status.serving, d.kind == pb::JOB_KIND_SOLVE_POSE) << d.name;
+      EXPECT_FALSE(status.detail.empty()) << d.name;
+    }
+  }
 }
 
 TEST(Validation, MorePromptsAreCountedAndEachChecked) {
@@ -203,7 +259,6 @@ TEST(Validation, JobOptionsTimeoutAndIds) {
   EXPECT_LT(message.size(), 200u);
 }
 
-#if A3D_SERVER_HAVE_RENDER
 TEST(ImageCodec, ClientImagesAreCheckedAgainstTheirHeaders) {
   articulate3d::v1::Image image;
   image.set_format(articulate3d::v1::Image::FORMAT_U8);
@@ -277,7 +332,6 @@ TEST(ParsedAssetCache, IsBoundedInBytes) {
   EXPECT_EQ(tiny.entries(), 0u);
   EXPECT_EQ(tiny.bytes(), 0);
 }
-#endif
 
 }  // namespace
 }  // namespace a3d::server
