@@ -14,7 +14,7 @@
 #include <thread>
 #include <unistd.h>
 
-#include "args.h"
+#include "tools/args.h"
 #include "pg_cluster.h"
 #include "server_process.h"
 #include "surface_matches.h"
