@@ -55,7 +55,19 @@ async function main() {
     for (const m of errors(await validate(file))) if (!known.has(m.code)) known.set(m.code, file);
   }
   for (const [code, file] of known) console.log(`inputs already have ${code} (e.g. ${path.relative(inputs, file)})`);
-  const written = files(outputs, [".glb"]);
+  // Tests also write deliberately broken files named .glb (truncated, empty, not glTF at all) to
+  // check that they are refused; those are inputs, not outputs. The project's saver always starts
+  // a GLB with its magic, so a file without it is counted and left out, and every file with it is
+  // validated (a truncated output still has the magic and fails here).
+  const written = files(outputs, [".glb"]).filter((file) => {
+    const head = Buffer.alloc(4);
+    const fd = fs.openSync(file, "r");
+    const n = fs.readSync(fd, head, 0, 4, 0);
+    fs.closeSync(fd);
+    return n === 4 && head.toString("latin1") === "glTF";
+  });
+  const skipped = files(outputs, [".glb"]).length - written.length;
+  if (skipped) console.log(`left out ${skipped} files named .glb without the GLB magic (the tests' broken inputs)`);
   let failed = 0, warnings = 0;
   for (const file of written) {
     const report = await validate(file);
