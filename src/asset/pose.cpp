@@ -90,6 +90,24 @@ std::vector<Eigen::Vector3f> joint_positions(const Asset& asset, const Pose& pos
   return out;
 }
 
+Pose moved_rigidly(const Asset& asset, const Pose& pose, const Eigen::Isometry3f& motion) {
+  const Matrices globals = global_transforms(asset.tree, pose);
+  Pose out = pose;
+  for (const Skeleton::Joint& joint : asset.skeleton.joints) {
+    if (joint.parent >= 0) continue;
+    const int node = joint.node, parent = asset.tree.nodes.at(static_cast<size_t>(node)).parent;
+    const Eigen::Matrix4f parent_global = parent < 0 ? Eigen::Matrix4f::Identity() : globals[parent];
+    // The new local transform puts the node's global one at motion · global.
+    const Eigen::Affine3f local(parent_global.inverse() * motion.matrix() * globals[node]);
+    Eigen::Matrix3f rotation, scaling;
+    local.computeRotationScaling(&rotation, &scaling);
+    Transform& t = out.local[static_cast<size_t>(node)];
+    t.rotation = Eigen::Quaternionf(rotation).normalized();
+    t.translation = local.translation();
+  }
+  return out;
+}
+
 Bounds bounds(const std::vector<Eigen::Vector3f>& points) {
   Bounds b;
   for (const auto& p : points) b.extend(p);

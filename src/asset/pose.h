@@ -32,6 +32,11 @@ std::vector<Eigen::Vector3f> posed_vertices(const Asset& asset, const Pose& pose
 // World positions of the skin joints under `pose` (translation of each joint's global transform).
 std::vector<Eigen::Vector3f> joint_positions(const Asset& asset, const Pose& pose);
 
+// `pose` with the whole skeleton moved by the world-space rigid motion `motion` (rotation and
+// translation only): every skeleton root's local transform is changed, so the joints below each
+// follow, and rigs with several roots (IK controllers) move as one body. Scales are kept.
+Pose moved_rigidly(const Asset& asset, const Pose& pose, const Eigen::Isometry3f& motion);
+
 Bounds bounds(const std::vector<Eigen::Vector3f>& points);
 
 }  // namespace a3d::asset

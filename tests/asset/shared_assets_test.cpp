@@ -122,6 +122,32 @@ TEST_P(SharedAsset, SkinnedVerticesMatchTheIndependentReference) {
   }
 }
 
+// The refinement's rolled starts move a whole posed skeleton rigidly by its roots; rigs with
+// several roots (the quaternius IK controllers) must move as one body with it.
+TEST_P(SharedAsset, MovedRigidlyMovesEveryVertexByTheMotion) {
+  const Expected& e = GetParam();
+  const Asset a = load_asset_file(test::shared_path(std::string("assets/") + e.path));
+  const float diag = bounds(posed_vertices(a, rest_pose(a.tree))).diagonal();
+  const Pose pose = a.clips.empty() ? rest_pose(a.tree) : sample_clip(a, a.clips[0], a.clips[0].start + 0.37f * a.clips[0].duration());
+  const auto before = posed_vertices(a, pose);
+  Eigen::Isometry3f motion = Eigen::Isometry3f::Identity();
+  motion.translate(Eigen::Vector3f(0.1f, -0.2f, 0.3f) * diag)
+      .rotate(Eigen::AngleAxisf(1.2f, Eigen::Vector3f(1, 2, -0.5f).normalized()));
+  const Pose moved = moved_rigidly(a, pose, motion);
+  const auto after = posed_vertices(a, moved);
+  ASSERT_EQ(after.size(), before.size());
+  double worst = 0;
+  for (size_t i = 0; i < before.size(); ++i) worst = std::max(worst, double((after[i] - motion * before[i]).norm()));
+  EXPECT_LE(worst, 1e-4 * diag);
+  // Only the skeleton roots' local transforms change.
+  size_t changed = 0;
+  for (size_t n = 0; n < pose.local.size(); ++n) changed += !(pose.local[n] == moved.local[n]);
+  size_t roots = 0;
+  for (const auto& j : a.skeleton.joints) roots += j.parent < 0;
+  EXPECT_GE(changed, 1u);
+  EXPECT_LE(changed, roots);
+}
+
 INSTANTIATE_TEST_SUITE_P(Assets, SharedAsset, ::testing::ValuesIn(kAssets), [](const auto& info) {
   std::string n = info.param.path;
   for (char& c : n)
