@@ -60,6 +60,10 @@ struct ArticulateOptions {
   solve::SolveOptions solve = [] {
     solve::SolveOptions o;
     o.solve_translation = true;
+    // The root's rotation too: a body that turns, rears or lies down turns at its root, which
+    // the small per-view root rotations cannot follow (benchmarks/pipeline/REPORT.md: all 270
+    // frames, median 1.12 → 0.89 %).
+    o.free_joints = {"all"};
     return o;
   }();
   // Robust-loss scales of successive solve rounds (each from the previous pose, dropping pairs
@@ -87,7 +91,8 @@ struct ArticulateResult {
   std::vector<cv::Mat> targets;                    // RGBA8, as given
   std::vector<render::ViewImages> posed_renders;   // the solved pose, same cameras
   cv::Mat contact_sheet;                           // source | target | posed per view, RGB8
-  // The first solve (round 0) and each refinement round; `chosen_round` is the one whose pose,
+  // The first solve (round 0) and each refinement round, the main chain's then an alternative
+  // start's (RefineRound::start); `chosen_round` indexes this list: the round whose pose,
   // correspondences and solve the result holds (−1: the rest pose explained the matches best).
   std::vector<RefineRound> rounds;
   int chosen_round = 0;
