@@ -90,6 +90,7 @@ nlohmann::json write_job(const std::string& dir, const asset::Asset& asset, cons
   summary["refinement"]["chosen_round"] = result.chosen_round;
   for (const auto& r : result.rounds)
     summary["refinement"]["rounds"].push_back({{"round", r.round},
+                                               {"start", r.start},
                                                {"correspondences", r.correspondences},
                                                {"silhouette_iou", r.silhouette_iou},
                                                {"max_joint_change_percent", r.max_joint_change_percent},

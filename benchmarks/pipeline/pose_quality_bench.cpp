@@ -15,7 +15,7 @@
 //                      [--views 8] [--size 256] [--rounds N] [--limit N] [--out DIR]
 //                      [--stride K] [--single 0|1]
 //   variations of the refined job: [--translation 0|1] [--free-joints all|all_but_root|...]
-//                      [--accumulate 0|1] [--choice silhouette|evidence|image] [--silhouette 0|1]
+//                      [--rolled-starts 0|1] [--poor-overlap IOU] [--accumulate 0|1] [--choice silhouette|evidence|image] [--silhouette 0|1]
 //                      [--silhouette-confidence C]
 //                      [--margin IOU] [--loss-scales 8,3]
 //
@@ -79,6 +79,7 @@ struct Outcome {
   double raw_mpjpe = 0, raw_vertex = 0;          // against the raw clip frame
   double wall_s = 0;
   int rounds = 0, chosen_round = 0;
+  std::string chosen_start;  // the kept round's alternative start, "" = the main chain
   size_t correspondences = 0;
   cv::Mat sheet;
 };
@@ -107,6 +108,7 @@ Outcome run_job(render::Renderer& renderer, const asset::Asset& asset, const std
     o.raw_vertex = e.raw.vertex_percent;
     o.rounds = static_cast<int>(result.rounds.size());
     o.chosen_round = result.chosen_round;
+    if (result.chosen_round >= 0) o.chosen_start = result.rounds.at(static_cast<size_t>(result.chosen_round)).start;
     o.correspondences = result.correspondences.total_pairs();
     if (keep_sheet) o.sheet = result.contact_sheet;
   } catch (const Error& e) {
@@ -201,6 +203,10 @@ int main(int argc, char** argv) {
     if (!translation.empty()) refined.solve.solve_translation = translation == "1";
     const std::string free_joints = arg(argc, argv, "--free-joints", "");
     if (!free_joints.empty()) refined.solve.free_joints = split(free_joints);
+    const std::string rolled = arg(argc, argv, "--rolled-starts", "");
+    if (!rolled.empty()) refined.refine.rolled_starts = rolled == "1";
+    const std::string poor_overlap = arg(argc, argv, "--poor-overlap", "");
+    if (!poor_overlap.empty()) refined.refine.poor_overlap = std::stod(poor_overlap);
     const std::string accumulate = arg(argc, argv, "--accumulate", "");
     if (!accumulate.empty()) refined.refine.accumulate = accumulate == "1";
     const std::string choice = arg(argc, argv, "--choice", "");
@@ -305,7 +311,8 @@ int main(int argc, char** argv) {
                                 {"vertex_percent", o.vertex}, {"nearest_mpjpe_percent", o.nearest_mpjpe},
                                 {"nearest_vertex_percent", o.nearest_vertex}, {"raw_mpjpe_percent", o.raw_mpjpe},
                                 {"raw_vertex_percent", o.raw_vertex}, {"wall_s", o.wall_s}, {"rounds", o.rounds},
-                                {"chosen_round", o.chosen_round}, {"correspondences", o.correspondences}};
+                                {"chosen_round", o.chosen_round}, {"chosen_start", o.chosen_start},
+                                {"correspondences", o.correspondences}};
         };
         j.push_back({{"asset", f.asset}, {"clip", f.clip}, {"time", f.time}, {"rest_mpjpe_percent", f.rest},
                      {"raw_rest_mpjpe_percent", f.raw_rest}, {"nearest_rest_mpjpe_percent", f.nearest_rest},

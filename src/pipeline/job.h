@@ -114,6 +114,17 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
                          const std::function<void(double, const std::string&)>& progress,
                          ArticulateResult& result);
 
+// A pose the refinement may also start a chain of rounds from (RefineOptions::rolled_starts).
+struct AlternativeStart {
+  std::string name;  // for the rounds' records and the log
+  asset::Pose pose;
+};
+
+// The rest pose rolled by +90° and −90° about the longer horizontal axis of its bounding box
+// (about its centre), then lowered or raised to stand on the rest pose's floor: a body lying on
+// its side.
+std::vector<AlternativeStart> rolled_starts(const asset::Asset& asset);
+
 // Each target's foreground mask (given, or derived from its background; keypoints/masks.h).
 std::vector<cv::Mat> target_masks(const std::vector<keypoints::TargetView>& targets);
 

@@ -1,6 +1,7 @@
 #include "pipeline/refine.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
@@ -52,11 +53,6 @@ double evidence_cost(const asset::Asset& asset, const render::Framing& framing,
   }
   return cost;
 }
-
-struct Candidate {
-  solve::SolveResult solve;
-  keypoints::CorrespondenceResult correspondences;
-};
 
 // The rest pose as a solve result: what the job returns when no solved pose explains the matches
 // better than leaving the rig as it is.
@@ -113,6 +109,227 @@ double image_distance(const std::vector<render::ViewImages>& renders, const std:
   return sum / static_cast<double>(renders.size());
 }
 
+namespace {
+
+// The refinement's state: every candidate pose (a solved round of some chain), its round's record
+// in result.rounds, and every match found so far by any round of any chain.
+class Refinement {
+ public:
+  Refinement(render::Renderer& renderer, const asset::Asset& asset, const std::vector<keypoints::TargetView>& targets,
+             const ArticulateOptions& options, const keypoints::KeypointModels& models,
+             const CancellationToken& cancel, ArticulateResult& result)
+      : renderer_(renderer), asset_(asset), targets_(targets), options_(options), models_(models), cancel_(cancel),
+        result_(result), masks_(target_masks(targets)),
+        diagonal_(asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))).diagonal()) {}
+
+  const std::vector<cv::Mat>& masks() const { return masks_; }
+
+  // The first solve, round 0 of the main chain; returns its pose's render.
+  std::vector<render::ViewImages> add_first() {
+    std::vector<render::ViewImages> renders =
+        renderer_.render(asset_, result_.solve.pose, result_.framing, result_.cameras, options_.render);
+    RefineRound first;
+    first.correspondences = result_.correspondences.total_pairs();
+    first.silhouette_iou = silhouette_iou(renders, masks_);
+    first.image_distance = image_distance(renders, targets_, masks_);
+    first.max_joint_change_percent =
+        max_joint_change_percent(asset_, asset::rest_pose(asset_.tree), result_.solve.pose, diagonal_);
+    first.reprojection_px = result_.solve.after.mean_px;
+    result_.rounds = {first};
+    evidence_ = result_.correspondences.views;
+    candidates_.push_back({result_.solve, result_.correspondences, 0});
+    return renders;
+  }
+
+  double best_iou() const {
+    double best = 0;
+    for (const Candidate& c : candidates_) best = std::max(best, result_.rounds[c.round].silhouette_iou);
+    return best;
+  }
+
+  // Rounds of render → match → solve from `start` (whose render is `renders`), up to `rounds`,
+  // until the pose stops changing or a round cannot match or solve. `first_scales` anneal the
+  // chain's first solve (a chain from an alternative start needs the first pass's wide scales).
+  // `chain` names the chain in the rounds' records and the log.
+  void run_chain(asset::Pose start, std::vector<render::ViewImages> renders, int rounds,
+                 const std::vector<double>& first_scales, const std::string& chain,
+                 const std::function<void(int, const std::string&)>& progress) {
+    const RefineOptions& o = options_.refine;
+    for (int round = 1; round <= rounds; ++round) {
+      cancel_.throw_if_cancelled("articulate");
+      progress(round, fmt::format("refinement round {} of {}{}: matching the current pose's renders", round, rounds,
+                                  chain.empty() ? "" : " from " + chain));
+      Timer timer;
+      RefineRound r;
+      r.round = round;
+      r.start = chain;
+      const auto sources = keypoints::source_views(renders, result_.cameras);
+      const keypoints::SourceGeometry geometry = keypoints::source_geometry(asset_, start, result_.framing);
+      // A round that cannot match or solve ends its chain; the rounds before it stand.
+      const auto end_chain = [&](std::string why) {
+        r.note = std::move(why);
+        r.seconds = timer.seconds();
+        spdlog::warn("articulate: refinement round {}{}: {}", round, chain.empty() ? "" : " from " + chain, r.note);
+        result_.rounds.push_back(std::move(r));
+      };
+      const auto ends_the_job = [](const Error& e) {
+        return e.code() == ErrorCode::kCancelled || e.code() == ErrorCode::kDeadlineExceeded;
+      };
+      keypoints::CorrespondenceResult found;
+      try {
+        found = keypoints::find_correspondences(sources, targets_, geometry, options_.keypoints, models_);
+      } catch (const Error& e) {
+        if (ends_the_job(e)) throw;
+        end_chain(fmt::format("matching failed ({}); refinement ended", e.what()));
+        return;
+      }
+      r.correspondences = found.total_pairs();
+      if (r.correspondences < kMinAnnealedPairs) {
+        end_chain(fmt::format("found only {} correspondences against the current pose; refinement ended",
+                              r.correspondences));
+        return;
+      }
+      cancel_.throw_if_cancelled("articulate");
+      evidence_ = merged(found.views, evidence_);
+      // A chain from an alternative start solves over its own matches only: the other chains'
+      // were found on renders of another body orientation, whose wrong matches would pull it back.
+      chain_evidence_ = round == 1 ? found.views : merged(found.views, chain_evidence_);
+      const std::vector<keypoints::ViewCorrespondences> solved_over =
+          !o.accumulate ? found.views : chain.empty() ? evidence_ : chain_evidence_;
+      solve::SolveInput input = solve_input(
+          asset_, result_.framing, result_.cameras,
+          o.silhouette ? merged(solved_over, keypoints::silhouette_correspondences(sources, masks_, o.silhouette_pairs))
+                       : solved_over);
+      input.initial = &start;
+      solve::SolveResult solved;
+      try {
+        solved = solve_annealed(input, round == 1 ? first_scales : o.loss_scales_px, options_.solve, cancel_,
+                                [](double, const ProgressEvent&) {}, &r.note);
+      } catch (const Error& e) {
+        if (ends_the_job(e)) throw;
+        end_chain(fmt::format("solve failed ({}); refinement ended", e.what()));
+        return;
+      }
+      solved.after = solve::reprojection_stats(asset_, result_.framing, input.views, solved.pose);
+      renders = renderer_.render(asset_, solved.pose, result_.framing, result_.cameras, options_.render);
+      r.silhouette_iou = silhouette_iou(renders, masks_);
+      r.image_distance = image_distance(renders, targets_, masks_);
+      r.max_joint_change_percent = max_joint_change_percent(asset_, start, solved.pose, diagonal_);
+      r.reprojection_px = solved.after.mean_px;
+      r.seconds = timer.seconds();
+      spdlog::info("articulate: refinement round {}{}: {} correspondences ({} solved over), silhouette overlap "
+                   "{:.4f}, largest joint move {:.2f} %, reprojection {:.2f} px",
+                   round, chain.empty() ? "" : " from " + chain, r.correspondences,
+                   input.views.empty() ? 0 : solved.after.count, r.silhouette_iou, r.max_joint_change_percent,
+                   r.reprojection_px);
+      found.views = solved_over;
+      start = solved.pose;
+      const bool converged = r.max_joint_change_percent < o.min_joint_change_percent;
+      if (converged && r.note.empty())
+        r.note =
+            fmt::format("converged: no joint moved more than {:.3g} % of the diagonal", o.min_joint_change_percent);
+      candidates_.push_back({std::move(solved), std::move(found), result_.rounds.size()});
+      result_.rounds.push_back(std::move(r));
+      if (converged) return;
+    }
+  }
+
+  // The choice. Matches can be fitted by a wrong pose (a limb on the wrong side, a root slid along
+  // the viewing rays) but the silhouette cannot, so only the poses whose render overlaps the
+  // targets within `silhouette_margin` of the best overlap compete, and of those the one that
+  // explains every round's matches best is kept. The rest pose competes too (its render is the
+  // job's source render): a target at or near rest is not worth a pose fitted to wrong matches.
+  void choose(const std::function<void(double, const std::string&)>& progress) {
+    const RefineOptions& o = options_.refine;
+    for (const Candidate& c : candidates_)
+      result_.rounds[c.round].evidence_cost = evidence_cost(asset_, result_.framing, result_.cameras, evidence_,
+                                                            c.solve.pose, o.evidence_scale_px);
+    const double rest_iou = silhouette_iou(result_.source_renders, masks_);
+    const double rest_image = image_distance(result_.source_renders, targets_, masks_);
+    const double rest_cost = evidence_cost(asset_, result_.framing, result_.cameras, evidence_,
+                                           asset::rest_pose(asset_.tree), o.evidence_scale_px);
+    const double best = std::max(o.rest_candidate ? rest_iou : 0.0, best_iou());
+    Candidate* chosen = nullptr;
+    bool rest_chosen = false, any = false;
+    double chosen_score = 0;
+    const auto consider = [&](Candidate* which, double iou, double cost, double image) {
+      const bool eligible = o.choice == RefineOptions::Choice::kSilhouette || iou >= best - o.silhouette_margin;
+      const double score = o.choice == RefineOptions::Choice::kSilhouette ? -iou
+                           : o.choice == RefineOptions::Choice::kImage    ? image
+                                                                          : cost;
+      if (eligible && (!any || score < chosen_score)) {
+        any = true, chosen = which, rest_chosen = which == nullptr, chosen_score = score;
+      }
+    };
+    for (Candidate& c : candidates_) {
+      const RefineRound& r = result_.rounds[c.round];
+      consider(&c, r.silhouette_iou, r.evidence_cost, r.image_distance);
+    }
+    if (o.rest_candidate) consider(nullptr, rest_iou, rest_cost, rest_image);
+    if (rest_chosen) {
+      result_.chosen_round = -1;
+      // The correspondences reported are the last round's, over which the rest pose was judged.
+      spdlog::info("articulate: kept the rest pose (silhouette overlap {:.4f}, evidence {:.1f}): no solved round "
+                   "explains the targets better",
+                   rest_iou, rest_cost);
+      progress(1.0, "refinement kept the rest pose: no solved round explains the targets better");
+      result_.solve = rest_result(asset_, std::move(candidates_.back().solve));
+      result_.correspondences = std::move(candidates_.back().correspondences);
+      return;
+    }
+    Candidate& kept = *chosen;
+    const RefineRound& r = result_.rounds[kept.round];
+    result_.chosen_round = static_cast<int>(kept.round);
+    progress(1.0, fmt::format("refinement kept round {}{}", r.round, r.start.empty() ? "" : " from " + r.start));
+    result_.solve = std::move(kept.solve);
+    result_.correspondences = std::move(kept.correspondences);
+  }
+
+ private:
+  struct Candidate {
+    solve::SolveResult solve;
+    keypoints::CorrespondenceResult correspondences;
+    size_t round;  // its record in result.rounds
+  };
+
+  render::Renderer& renderer_;
+  const asset::Asset& asset_;
+  const std::vector<keypoints::TargetView>& targets_;
+  const ArticulateOptions& options_;
+  const keypoints::KeypointModels& models_;
+  const CancellationToken& cancel_;
+  ArticulateResult& result_;
+  const std::vector<cv::Mat> masks_;
+  const float diagonal_;
+  std::vector<Candidate> candidates_;
+  std::vector<keypoints::ViewCorrespondences> evidence_;        // every round of every chain
+  std::vector<keypoints::ViewCorrespondences> chain_evidence_;  // the current chain's rounds
+};
+
+}  // namespace
+
+std::vector<AlternativeStart> rolled_starts(const asset::Asset& asset) {
+  const asset::Pose rest = asset::rest_pose(asset.tree);
+  const asset::Bounds bounds = asset::bounds(asset::posed_vertices(asset, rest));
+  const Eigen::Vector3f size = bounds.size();
+  // glTF is y-up: the body's long axis is the longer horizontal extent.
+  const Eigen::Vector3f axis = size.x() >= size.z() ? Eigen::Vector3f::UnitX() : Eigen::Vector3f::UnitZ();
+  std::vector<AlternativeStart> starts;
+  for (const float degrees : {90.0f, -90.0f}) {
+    const Eigen::Vector3f centre = bounds.center();
+    Eigen::Isometry3f motion = Eigen::Isometry3f::Identity();
+    motion.translate(centre).rotate(Eigen::AngleAxisf(degrees * static_cast<float>(M_PI) / 180.0f, axis))
+        .translate(-centre);
+    asset::Pose rolled = asset::moved_rigidly(asset, rest, motion);
+    // On the floor, as the rest pose stands on it.
+    const float lowest = asset::bounds(asset::posed_vertices(asset, rolled)).min.y();
+    motion.pretranslate(Eigen::Vector3f(0, bounds.min.y() - lowest, 0));
+    starts.push_back({fmt::format("the rest pose rolled {:+.0f}° about {}", degrees, axis.x() > 0 ? "x" : "z"),
+                      asset::moved_rigidly(asset, rest, motion)});
+  }
+  return starts;
+}
+
 void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
                          const std::vector<keypoints::TargetView>& targets, const ArticulateOptions& options,
                          const keypoints::KeypointModels& models, const CancellationToken& cancel,
@@ -123,141 +340,49 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
   if (o.max_rounds > 0 && o.loss_scales_px.empty()) invalid_argument("refinement needs at least one robust loss scale");
   if (!(o.min_joint_change_percent >= 0)) invalid_argument("refinement: minimum joint change must be ≥ 0");
   if (!(o.evidence_scale_px > 0)) invalid_argument("refinement: evidence scale must be positive");
-  const float diagonal = asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))).diagonal();
-  const std::vector<cv::Mat> masks = target_masks(targets);
+  Refinement refinement(renderer, asset, targets, options, models, cancel, result);
+  std::vector<render::ViewImages> renders = refinement.add_first();
 
-  // The round being judged: its pose's render is both its silhouette score and the next round's source.
-  std::vector<render::ViewImages> renders =
-      renderer.render(asset, result.solve.pose, result.framing, result.cameras, options.render);
-  RefineRound first;
-  first.correspondences = result.correspondences.total_pairs();
-  first.silhouette_iou = silhouette_iou(renders, masks);
-  first.image_distance = image_distance(renders, targets, masks);
-  first.max_joint_change_percent =
-      max_joint_change_percent(asset, asset::rest_pose(asset.tree), result.solve.pose, diagonal);
-  first.reprojection_px = result.solve.after.mean_px;
-  result.rounds = {first};
-
-  // Every match found so far, over all rounds (the first solve's included).
-  std::vector<keypoints::ViewCorrespondences> evidence = result.correspondences.views;
-
-  std::vector<Candidate> candidates{{result.solve, result.correspondences}};
-  const solve::SolveResult* current = &candidates.back().solve;
-
-  for (int round = 1; round <= o.max_rounds; ++round) {
-    cancel.throw_if_cancelled("articulate");
-    progress(static_cast<double>(round - 1) / o.max_rounds,
-             fmt::format("refinement round {} of {}: matching the current pose's renders", round, o.max_rounds));
-    Timer timer;
-    RefineRound r;
-    r.round = round;
-    const auto sources = keypoints::source_views(renders, result.cameras);
-    const keypoints::SourceGeometry geometry = keypoints::source_geometry(asset, current->pose, result.framing);
-    // A round that cannot match or solve ends the refinement; the rounds before it stand.
-    const auto end_refinement = [&](std::string why) {
-      r.note = std::move(why);
-      r.seconds = timer.seconds();
-      spdlog::warn("articulate: refinement round {}: {}", round, r.note);
-      result.rounds.push_back(std::move(r));
-    };
-    const auto ends_the_job = [](const Error& e) {
-      return e.code() == ErrorCode::kCancelled || e.code() == ErrorCode::kDeadlineExceeded;
-    };
-    keypoints::CorrespondenceResult found;
-    try {
-      found = keypoints::find_correspondences(sources, targets, geometry, options.keypoints, models);
-    } catch (const Error& e) {
-      if (ends_the_job(e)) throw;
-      end_refinement(fmt::format("matching failed ({}); refinement ended", e.what()));
-      break;
-    }
-    r.correspondences = found.total_pairs();
-    if (r.correspondences < kMinAnnealedPairs) {
-      end_refinement(fmt::format("found only {} correspondences against the current pose; refinement ended",
-                                 r.correspondences));
-      break;
-    }
-    cancel.throw_if_cancelled("articulate");
-    const asset::Pose start = current->pose;
-    evidence = merged(found.views, evidence);
-    const std::vector<keypoints::ViewCorrespondences> solved_over = o.accumulate ? evidence : found.views;
-    solve::SolveInput input = solve_input(
-        asset, result.framing, result.cameras,
-        o.silhouette ? merged(solved_over, keypoints::silhouette_correspondences(sources, masks, o.silhouette_pairs))
-                     : solved_over);
-    input.initial = &start;
-    solve::SolveResult solved;
-    try {
-      solved = solve_annealed(input, o.loss_scales_px, options.solve, cancel, [](double, const ProgressEvent&) {},
-                              &r.note);
-    } catch (const Error& e) {
-      if (ends_the_job(e)) throw;
-      end_refinement(fmt::format("solve failed ({}); refinement ended", e.what()));
-      break;
-    }
-    solved.after = solve::reprojection_stats(asset, result.framing, input.views, solved.pose);
-    renders = renderer.render(asset, solved.pose, result.framing, result.cameras, options.render);
-    r.silhouette_iou = silhouette_iou(renders, masks);
-    r.image_distance = image_distance(renders, targets, masks);
-    r.max_joint_change_percent = max_joint_change_percent(asset, start, solved.pose, diagonal);
-    r.reprojection_px = solved.after.mean_px;
-    r.seconds = timer.seconds();
-    spdlog::info("articulate: refinement round {}: {} correspondences ({} solved over), silhouette overlap {:.4f}, "
-                 "largest joint move {:.2f} %, reprojection {:.2f} px",
-                 round, r.correspondences, input.views.empty() ? 0 : solved.after.count, r.silhouette_iou,
-                 r.max_joint_change_percent, r.reprojection_px);
-    found.views = solved_over;
-    candidates.push_back({std::move(solved), std::move(found)});
-    current = &candidates.back().solve;
-    const bool converged = r.max_joint_change_percent < o.min_joint_change_percent;
-    if (converged && r.note.empty())
-      r.note = fmt::format("converged: no joint moved more than {:.3g} % of the diagonal", o.min_joint_change_percent);
-    result.rounds.push_back(std::move(r));
-    if (converged) break;
-  }
-
-  // The choice. Matches can be fitted by a wrong pose (a limb on the wrong side, a root slid along
-  // the viewing rays) but the silhouette cannot, so only the poses whose render overlaps the
-  // targets within `silhouette_margin` of the best overlap compete, and of those the one that
-  // explains every round's matches best is kept. The rest pose competes too (its render is the
-  // job's source render): a target at or near rest is not worth a pose fitted to wrong matches.
-  // candidates[c] is round c: a round that found too few matches ends the loop without one.
-  for (size_t c = 0; c < candidates.size(); ++c)
-    result.rounds[c].evidence_cost = evidence_cost(asset, result.framing, result.cameras, evidence,
-                                                   candidates[c].solve.pose, o.evidence_scale_px);
-  const double rest_iou = silhouette_iou(result.source_renders, masks);
-  const double rest_image = image_distance(result.source_renders, targets, masks);
-  const double rest_cost = evidence_cost(asset, result.framing, result.cameras, evidence,
-                                         asset::rest_pose(asset.tree), o.evidence_scale_px);
-  double best_iou = o.rest_candidate ? rest_iou : 0.0;
-  for (size_t c = 0; c < candidates.size(); ++c) best_iou = std::max(best_iou, result.rounds[c].silhouette_iou);
-  int chosen = -2;  // −1 = rest
-  double chosen_score = 0;
-  const auto consider = [&](int which, double iou, double cost, double image) {
-    const bool eligible = o.choice == RefineOptions::Choice::kSilhouette || iou >= best_iou - o.silhouette_margin;
-    const double score = o.choice == RefineOptions::Choice::kSilhouette ? -iou
-                         : o.choice == RefineOptions::Choice::kImage    ? image
-                                                                        : cost;
-    if (eligible && (chosen == -2 || score < chosen_score)) chosen = which, chosen_score = score;
+  // Progress: the main chain takes the first 70 % where an alternative start may follow it.
+  const bool alternatives = o.max_rounds > 0 && o.rolled_starts;
+  double share_from = 0, share = alternatives ? 0.7 : 1.0;
+  const auto round_progress = [&](int round, const std::string& message) {
+    progress(share_from + share * static_cast<double>(round - 1) / std::max(1, o.max_rounds), message);
   };
-  for (size_t c = 0; c < candidates.size(); ++c)
-    consider(static_cast<int>(c), result.rounds[c].silhouette_iou, result.rounds[c].evidence_cost,
-             result.rounds[c].image_distance);
-  if (o.rest_candidate) consider(-1, rest_iou, rest_cost, rest_image);
-  result.chosen_round = chosen;
-  if (chosen == -1) {
-    // The correspondences reported are the last round's, over which the rest pose was judged.
-    spdlog::info("articulate: kept the rest pose (silhouette overlap {:.4f}, evidence {:.1f}): no solved round "
-                 "explains the targets better",
-                 rest_iou, rest_cost);
-    progress(1.0, "refinement kept the rest pose: no solved round explains the targets better");
-    result.solve = rest_result(asset, std::move(candidates.back().solve));
-    result.correspondences = std::move(candidates.back().correspondences);
-    return;
+  refinement.run_chain(result.solve.pose, std::move(renders), o.max_rounds, o.loss_scales_px, "", round_progress);
+
+  if (alternatives) {
+    // Screened by the silhouette alone: chains run from the rolled starts whose render overlaps the
+    // targets better than every round so far, or from all of them where every round overlaps
+    // poorly (a side view cannot tell a roll to the left from one to the right).
+    const double best = refinement.best_iou();
+    struct Scored {
+      AlternativeStart start;
+      std::vector<render::ViewImages> renders;
+      double iou;
+    };
+    std::vector<Scored> picks;
+    for (AlternativeStart& start : rolled_starts(asset)) {
+      cancel.throw_if_cancelled("articulate");
+      auto start_renders = renderer.render(asset, start.pose, result.framing, result.cameras, options.render);
+      const double iou = silhouette_iou(start_renders, refinement.masks());
+      spdlog::debug("articulate: alternative start {}: silhouette overlap {:.4f} (best so far {:.4f})", start.name,
+                    iou, best);
+      if (iou > best + o.start_margin || best < o.poor_overlap)
+        picks.push_back({std::move(start), std::move(start_renders), iou});
+    }
+    std::sort(picks.begin(), picks.end(), [](const Scored& a, const Scored& b) { return a.iou > b.iou; });
+    for (size_t k = 0; k < picks.size(); ++k) {
+      Scored& pick = picks[k];
+      spdlog::info("articulate: refining from {} too: silhouette overlap {:.4f}, the best round's {:.4f}",
+                   pick.start.name, pick.iou, best);
+      share = 0.3 / static_cast<double>(picks.size());
+      share_from = 0.7 + share * static_cast<double>(k);
+      refinement.run_chain(pick.start.pose, std::move(pick.renders), o.max_rounds, options.loss_scales_px,
+                           pick.start.name, round_progress);
+    }
   }
-  progress(1.0, fmt::format("refinement kept round {} of {}", chosen, candidates.size() - 1));
-  result.solve = std::move(candidates[static_cast<size_t>(chosen)].solve);
-  result.correspondences = std::move(candidates[static_cast<size_t>(chosen)].correspondences);
+  refinement.choose(progress);
 }
 
 }  // namespace a3d::pipeline::detail

@@ -43,11 +43,21 @@ struct RefineOptions {
   // they depend on the pose, so they never join the evidence that chooses the round.
   bool silhouette = true;
   keypoints::SilhouetteOptions silhouette_pairs;
+  // After the main chain of rounds, a second chain may start from the rest pose rolled ±90° onto
+  // its side (job.h, rolled_starts): a body that fell over shows surface that no render of an
+  // upright pose shows, so no round from upright finds its matches. The chain runs from the
+  // start whose render overlaps the target silhouettes best, where that overlap is more than
+  // `start_margin` above every round's so far, or every round's is below `poor_overlap`; its
+  // rounds then compete in the choice with the others.
+  bool rolled_starts = true;
+  double start_margin = 0.0;
+  double poor_overlap = 0.75;
 };
 
 // One solve of the tail, as reported in the result and the job's log.
 struct RefineRound {
   int round = 0;                       // 0 = the first solve, against the rest-pose renders
+  std::string start;                   // the alternative start of this round's chain; "" = the first solve
   size_t correspondences = 0;
   double silhouette_iou = 0;           // mean over views: the solved pose's render vs the target masks
   double max_joint_change_percent = 0; // the largest joint move of this round (% of the bbox diagonal)

@@ -17,7 +17,11 @@ std::vector<keypoints::TargetView> render_clip_targets(render::Renderer& rendere
                                                        const asset::Asset& asset,
                                                        const std::string& clip_name, float time,
                                                        const ArticulateOptions& options) {
-  const asset::Pose pose = clip_pose(asset, clip_name, time);
+  return render_pose_targets(renderer, asset, clip_pose(asset, clip_name, time), options);
+}
+
+std::vector<keypoints::TargetView> render_pose_targets(render::Renderer& renderer, const asset::Asset& asset,
+                                                       const asset::Pose& pose, const ArticulateOptions& options) {
   const auto renders = renderer.render(asset, pose, job_framing(asset), job_cameras(options), options.render);
   std::vector<keypoints::TargetView> targets;
   for (const auto& r : renders) targets.push_back({r.color, r.mask});

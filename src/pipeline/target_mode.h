@@ -20,8 +20,12 @@ ArticulateResult articulate_to_targets(render::Renderer& renderer, const asset::
                                        const CancellationToken& cancel = {},
                                        const ProgressFn& progress = {});
 
-// Ground-truth targets: the asset itself at `time` of clip `clip_name`, rendered through the job's
-// cameras (the target-image mode then has a known answer).
+// Ground-truth targets: the asset itself in `pose`, rendered through the job's cameras (the
+// target-image mode then has a known answer).
+std::vector<keypoints::TargetView> render_pose_targets(render::Renderer& renderer, const asset::Asset& asset,
+                                                       const asset::Pose& pose, const ArticulateOptions& options);
+
+// render_pose_targets of the frame at `time` of clip `clip_name`.
 std::vector<keypoints::TargetView> render_clip_targets(render::Renderer& renderer,
                                                        const asset::Asset& asset,
                                                        const std::string& clip_name, float time,

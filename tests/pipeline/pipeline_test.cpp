@@ -15,6 +15,7 @@
 #include "pipeline/evaluation.h"
 #include "pipeline/job.h"
 #include "support/expect_error.h"
+#include "support/test_support.h"
 
 namespace a3d::pipeline {
 namespace {
@@ -108,9 +109,12 @@ TEST_F(PipelineTest, RefinementRoundsAreReportedAndTheChosenOneIsHeld) {
   options.keypoints.method = keypoints::Method::kClassical;
   const auto result = articulate_walk_frame(*renderer_, *asset_, options);
   ASSERT_GE(result.rounds.size(), 2u) << "the first solve and at least one refinement round";
-  ASSERT_LE(result.rounds.size(), static_cast<size_t>(options.refine.max_rounds) + 1);
-  for (size_t i = 0; i < result.rounds.size(); ++i) {
-    EXPECT_EQ(result.rounds[i].round, static_cast<int>(i));
+  // The main chain, then those from the rolled starts (two at most), each numbered from its start.
+  ASSERT_LE(result.rounds.size(), 3 * static_cast<size_t>(options.refine.max_rounds) + 1);
+  EXPECT_TRUE(result.rounds[0].start.empty());
+  for (size_t i = 0, chain_from = 0; i < result.rounds.size(); ++i) {
+    if (i > 0 && result.rounds[i].start != result.rounds[i - 1].start) chain_from = i - 1;
+    EXPECT_EQ(result.rounds[i].round, static_cast<int>(i - chain_from));
     EXPECT_GT(result.rounds[i].silhouette_iou, 0.5);
     EXPECT_LE(result.rounds[i].silhouette_iou, 1.0);
   }
@@ -132,6 +136,60 @@ TEST_F(PipelineTest, RecoversTheSitFrameAllTheWay) {
   EXPECT_GT(rest_error.mpjpe_percent, 9.0);
   EXPECT_LT(error.mpjpe_percent, 1.0) << "rest pose was " << rest_error.mpjpe_percent << " %";
   EXPECT_LT(error.vertex_percent, 1.0);
+}
+
+// A body turned onto its side: the root's rotation is solved (the default free joints include
+// the root), so the rounds follow the turn. The target is the walk frame turned 80° about the
+// body's long axis and 20° about the vertical, lying on the floor.
+TEST_F(PipelineTest, RecoversABodyTurnedOntoItsSide) {
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  const asset::Pose walk = clip_pose(*asset_, "walk", 0.25f);
+  const asset::Bounds rest_bounds = asset::bounds(asset::posed_vertices(*asset_, asset::rest_pose(asset_->tree)));
+  const Eigen::Vector3f size = rest_bounds.size();
+  const Eigen::Vector3f long_axis = size.x() >= size.z() ? Eigen::Vector3f::UnitX() : Eigen::Vector3f::UnitZ();
+  Eigen::Isometry3f motion = Eigen::Isometry3f::Identity();
+  motion.translate(rest_bounds.center())
+      .rotate(Eigen::AngleAxisf(0.35f, Eigen::Vector3f::UnitY()) * Eigen::AngleAxisf(1.4f, long_axis))
+      .translate(-rest_bounds.center());
+  asset::Pose truth = asset::moved_rigidly(*asset_, walk, motion);
+  const float lowest = asset::bounds(asset::posed_vertices(*asset_, truth)).min.y();
+  motion.pretranslate(Eigen::Vector3f(0, rest_bounds.min.y() - lowest, 0));
+  truth = asset::moved_rigidly(*asset_, walk, motion);
+
+  const auto targets = render_pose_targets(*renderer_, *asset_, truth, options);
+  const PoseError rest_error = pose_error(*asset_, asset::rest_pose(asset_->tree), truth);
+  const auto result = articulate_to_targets(*renderer_, *asset_, targets, options);
+  EXPECT_GT(rest_error.mpjpe_percent, 19.0);
+  EXPECT_LT(pose_error(*asset_, result.pose, truth).mpjpe_percent, 3.0)
+      << "rest pose was " << rest_error.mpjpe_percent << " %";
+}
+
+// A quadruped that fell over (ShibaInu's Death at half its length, 34 % from rest): its renders
+// match the upright rest renders so poorly that no chain from upright gets its silhouette right,
+// and the refinement also starts from the rest pose rolled onto each side
+// (RefineOptions::rolled_starts); a round of such a chain is kept. The clip frame is only the
+// target, never a start.
+TEST_F(PipelineTest, AFallenBodyIsRecoveredFromARolledStart) {
+  const asset::Asset shiba = asset::load_asset_file(test::shared_path("assets/quaternius/ShibaInu.glb"));
+  ArticulateOptions options;
+  options.keypoints.method = keypoints::Method::kClassical;
+  const std::string clip = "AnimalArmature|Death";
+  const float time = 0.781f;
+  const auto targets = render_clip_targets(*renderer_, shiba, clip, time, options);
+  const ClipReferences references = clip_references(shiba, clip_pose(shiba, clip, time));
+  const auto result = articulate_to_targets(*renderer_, shiba, targets, options);
+  const ClipErrors errors = clip_errors(shiba, result.pose, references);
+  ASSERT_GE(result.chosen_round, 0);
+  const RefineRound& kept = result.rounds.at(static_cast<size_t>(result.chosen_round));
+  EXPECT_NE(kept.start.find("rolled"), std::string::npos) << "kept round " << kept.round << " of the main chain";
+  EXPECT_GT(errors.rest_nearest.mpjpe_percent, 30.0);
+  EXPECT_LT(errors.nearest.mpjpe_percent, 7.0);
+
+  options.refine.rolled_starts = false;
+  const auto upright = articulate_to_targets(*renderer_, shiba, targets, options);
+  EXPECT_GT(clip_errors(shiba, upright.pose, references).nearest.mpjpe_percent, 2.0 * errors.nearest.mpjpe_percent)
+      << "the rolled start is what recovers it";
 }
 
 TEST_F(PipelineTest, NoRefinementRoundsIsTheSinglePassTail) {
