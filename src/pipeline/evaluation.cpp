@@ -37,19 +37,24 @@ PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const
 }
 
 ClipReferences clip_references(const asset::Asset& asset, const asset::Pose& frame) {
-  return {frame, solve::representable_pose(asset, frame), solve::nearest_representable_pose(asset, frame)};
+  ClipReferences r{frame, solve::representable_pose(asset, frame), solve::nearest_representable_pose(asset, frame)};
+  const asset::Pose rest = asset::rest_pose(asset.tree);
+  r.rest_raw = pose_error(asset, rest, r.raw);
+  r.rest_representable = pose_error(asset, rest, r.representable);
+  r.rest_nearest = pose_error(asset, rest, r.nearest);
+  r.floor = pose_error(asset, r.nearest, r.raw);
+  return r;
 }
 
 ClipErrors clip_errors(const asset::Asset& asset, const asset::Pose& pose, const ClipReferences& references) {
-  const asset::Pose rest = asset::rest_pose(asset.tree);
   ClipErrors e;
   e.raw = pose_error(asset, pose, references.raw);
   e.representable = pose_error(asset, pose, references.representable);
   e.nearest = pose_error(asset, pose, references.nearest);
-  e.rest_raw = pose_error(asset, rest, references.raw);
-  e.rest_representable = pose_error(asset, rest, references.representable);
-  e.rest_nearest = pose_error(asset, rest, references.nearest);
-  e.floor = pose_error(asset, references.nearest, references.raw);
+  e.rest_raw = references.rest_raw;
+  e.rest_representable = references.rest_representable;
+  e.rest_nearest = references.rest_nearest;
+  e.floor = references.floor;
   return e;
 }
 

@@ -34,9 +34,12 @@ struct ClipErrors {
   PoseError floor;
 };
 
-// The references of one clip frame, computed once for any number of poses.
+// The references of one clip frame and the rest pose's errors against them, computed once for
+// any number of poses.
 struct ClipReferences {
   asset::Pose raw, representable, nearest;
+  PoseError rest_raw, rest_representable, rest_nearest;
+  PoseError floor;  // the nearest representable pose against the raw frame
 };
 ClipReferences clip_references(const asset::Asset& asset, const asset::Pose& frame);
 ClipErrors clip_errors(const asset::Asset& asset, const asset::Pose& pose, const ClipReferences& references);

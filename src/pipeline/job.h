@@ -131,10 +131,13 @@ std::vector<cv::Mat> target_masks(const std::vector<keypoints::TargetView>& targ
 // Mean over views of |render ∩ target| / |render ∪ target| of the foreground masks.
 double silhouette_iou(const std::vector<render::ViewImages>& renders, const std::vector<cv::Mat>& masks);
 
+// Each target's luminance, slightly blurred: image_distance's fixed side, computed once per job.
+std::vector<cv::Mat> blurred_luminance(const std::vector<keypoints::TargetView>& targets);
+
 // Mean over views of the mean absolute luminance difference (0..1) between the render and the
 // target, both slightly blurred, over the union of their foreground masks: how unlike the targets
 // the pose looks, where the silhouette overlap sees only the outline.
-double image_distance(const std::vector<render::ViewImages>& renders, const std::vector<keypoints::TargetView>& targets,
+double image_distance(const std::vector<render::ViewImages>& renders, const std::vector<cv::Mat>& blurred_targets,
                       const std::vector<cv::Mat>& masks);
 
 // Job-level checks shared by both modes (views, image size, triangles).

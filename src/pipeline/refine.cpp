@@ -88,16 +88,26 @@ double silhouette_iou(const std::vector<render::ViewImages>& renders, const std:
   return sum / static_cast<double>(renders.size());
 }
 
-double image_distance(const std::vector<render::ViewImages>& renders, const std::vector<keypoints::TargetView>& targets,
+std::vector<cv::Mat> blurred_luminance(const std::vector<keypoints::TargetView>& targets) {
+  std::vector<cv::Mat> out;
+  for (const auto& t : targets) {
+    cv::Mat gray;
+    cv::GaussianBlur(keypoints::to_gray(t.image), gray, cv::Size(0, 0), 1.5);
+    out.push_back(std::move(gray));
+  }
+  return out;
+}
+
+double image_distance(const std::vector<render::ViewImages>& renders, const std::vector<cv::Mat>& blurred_targets,
                       const std::vector<cv::Mat>& masks) {
-  if (renders.size() != targets.size() || renders.size() != masks.size() || renders.empty())
-    invalid_argument("image distance: {} renders for {} targets and {} masks", renders.size(), targets.size(),
+  if (renders.size() != blurred_targets.size() || renders.size() != masks.size() || renders.empty())
+    invalid_argument("image distance: {} renders for {} targets and {} masks", renders.size(), blurred_targets.size(),
                      masks.size());
   double sum = 0;
   for (size_t v = 0; v < renders.size(); ++v) {
-    cv::Mat a, b;
+    cv::Mat a;
     cv::GaussianBlur(keypoints::to_gray(renders[v].color), a, cv::Size(0, 0), 1.5);
-    cv::GaussianBlur(keypoints::to_gray(targets[v].image), b, cv::Size(0, 0), 1.5);
+    const cv::Mat& b = blurred_targets[v];
     if (a.size() != b.size() || a.size() != masks[v].size())
       invalid_argument("image distance: view {} render is {}x{}, its target {}x{}", v, a.cols, a.rows, b.cols, b.rows);
     cv::Mat diff;
@@ -119,7 +129,7 @@ class Refinement {
              const ArticulateOptions& options, const keypoints::KeypointModels& models,
              const CancellationToken& cancel, ArticulateResult& result)
       : renderer_(renderer), asset_(asset), targets_(targets), options_(options), models_(models), cancel_(cancel),
-        result_(result), masks_(target_masks(targets)),
+        result_(result), masks_(target_masks(targets)), blurred_targets_(blurred_luminance(targets)),
         diagonal_(asset::bounds(asset::posed_vertices(asset, asset::rest_pose(asset.tree))).diagonal()) {}
 
   const std::vector<cv::Mat>& masks() const { return masks_; }
@@ -131,7 +141,7 @@ class Refinement {
     RefineRound first;
     first.correspondences = result_.correspondences.total_pairs();
     first.silhouette_iou = silhouette_iou(renders, masks_);
-    first.image_distance = image_distance(renders, targets_, masks_);
+    first.image_distance = image_distance(renders, blurred_targets_, masks_);
     first.max_joint_change_percent =
         max_joint_change_percent(asset_, asset::rest_pose(asset_.tree), result_.solve.pose, diagonal_);
     first.reprojection_px = result_.solve.after.mean_px;
@@ -213,7 +223,7 @@ class Refinement {
       solved.after = solve::reprojection_stats(asset_, result_.framing, input.views, solved.pose);
       renders = renderer_.render(asset_, solved.pose, result_.framing, result_.cameras, options_.render);
       r.silhouette_iou = silhouette_iou(renders, masks_);
-      r.image_distance = image_distance(renders, targets_, masks_);
+      r.image_distance = image_distance(renders, blurred_targets_, masks_);
       r.max_joint_change_percent = max_joint_change_percent(asset_, start, solved.pose, diagonal_);
       r.reprojection_px = solved.after.mean_px;
       r.seconds = timer.seconds();
@@ -245,7 +255,7 @@ class Refinement {
       result_.rounds[c.round].evidence_cost = evidence_cost(asset_, result_.framing, result_.cameras, evidence_,
                                                             c.solve.pose, o.evidence_scale_px);
     const double rest_iou = silhouette_iou(result_.source_renders, masks_);
-    const double rest_image = image_distance(result_.source_renders, targets_, masks_);
+    const double rest_image = image_distance(result_.source_renders, blurred_targets_, masks_);
     const double rest_cost = evidence_cost(asset_, result_.framing, result_.cameras, evidence_,
                                            asset::rest_pose(asset_.tree), o.evidence_scale_px);
     const double best = std::max(o.rest_candidate ? rest_iou : 0.0, best_iou());
@@ -300,6 +310,7 @@ class Refinement {
   const CancellationToken& cancel_;
   ArticulateResult& result_;
   const std::vector<cv::Mat> masks_;
+  const std::vector<cv::Mat> blurred_targets_;  // image_distance's side of the targets, blurred once
   const float diagonal_;
   std::vector<Candidate> candidates_;
   std::vector<keypoints::ViewCorrespondences> evidence_;        // every round of every chain
