@@ -157,30 +157,43 @@ class Refinement {
     return best;
   }
 
-  // Rounds of render → match → solve from `start` (whose render is `renders`), up to `rounds`,
-  // until the pose stops changing or a round cannot match or solve. `first_scales` anneal the
-  // chain's first solve (a chain from an alternative start needs the first pass's wide scales).
-  // `chain` names the chain in the rounds' records and the log.
-  void run_chain(asset::Pose start, std::vector<render::ViewImages> renders, int rounds,
-                 const std::vector<double>& first_scales, const std::string& chain,
-                 const std::function<void(int, const std::string&)>& progress) {
+  // A chain of rounds: where it stands, and the matches its own rounds found.
+  struct Chain {
+    std::string name;                                       // "" = the main chain, from the first solve
+    asset::Pose pose;                                       // its latest pose
+    std::vector<render::ViewImages> renders;                // that pose's render
+    std::vector<keypoints::ViewCorrespondences> evidence;   // its rounds' matches
+    int rounds = 0;                                         // rounds run so far
+    size_t last_correspondences = 0;                        // found by its latest round
+    bool ended = false;                                     // converged, or a round could not match or solve
+  };
+
+  // Rounds of render → match → solve of `chain` until it has run `until` rounds, its pose stops
+  // changing or a round cannot match or solve. `first_scales` anneal the chain's first solve (a
+  // chain from an alternative start needs the first pass's wide scales).
+  void run_rounds(Chain& chain, int until, const std::vector<double>& first_scales,
+                  const std::function<void(int, const std::string&)>& progress) {
     const RefineOptions& o = options_.refine;
-    for (int round = 1; round <= rounds; ++round) {
+    const std::string from = chain.name.empty() ? "" : " from " + chain.name;
+    while (!chain.ended && chain.rounds < until) {
+      const int round = ++chain.rounds;
       cancel_.throw_if_cancelled("articulate");
-      progress(round, fmt::format("refinement round {} of {}{}: matching the current pose's renders", round, rounds,
-                                  chain.empty() ? "" : " from " + chain));
+      progress(round, fmt::format("refinement round {} of {}{}: matching the current pose's renders", round,
+                                  o.max_rounds, from));
       Timer timer;
       RefineRound r;
       r.round = round;
-      r.start = chain;
-      const auto sources = keypoints::source_views(renders, result_.cameras);
-      const keypoints::SourceGeometry geometry = keypoints::source_geometry(asset_, start, result_.framing);
+      r.start = chain.name;
+      const auto sources = keypoints::source_views(chain.renders, result_.cameras);
+      const keypoints::SourceGeometry geometry = keypoints::source_geometry(asset_, chain.pose, result_.framing);
       // A round that cannot match or solve ends its chain; the rounds before it stand.
       const auto end_chain = [&](std::string why) {
         r.note = std::move(why);
         r.seconds = timer.seconds();
-        spdlog::warn("articulate: refinement round {}{}: {}", round, chain.empty() ? "" : " from " + chain, r.note);
+        spdlog::warn("articulate: refinement round {}{}: {}", round, from, r.note);
         result_.rounds.push_back(std::move(r));
+        chain.ended = true;
+        chain.last_correspondences = 0;
       };
       const auto ends_the_job = [](const Error& e) {
         return e.code() == ErrorCode::kCancelled || e.code() == ErrorCode::kDeadlineExceeded;
@@ -203,14 +216,14 @@ class Refinement {
       evidence_ = merged(found.views, evidence_);
       // A chain from an alternative start solves over its own matches only: the other chains'
       // were found on renders of another body orientation, whose wrong matches would pull it back.
-      chain_evidence_ = round == 1 ? found.views : merged(found.views, chain_evidence_);
+      chain.evidence = merged(found.views, chain.evidence);
       const std::vector<keypoints::ViewCorrespondences> solved_over =
-          !o.accumulate ? found.views : chain.empty() ? evidence_ : chain_evidence_;
+          !o.accumulate ? found.views : chain.name.empty() ? evidence_ : chain.evidence;
       solve::SolveInput input = solve_input(
           asset_, result_.framing, result_.cameras,
           o.silhouette ? merged(solved_over, keypoints::silhouette_correspondences(sources, masks_, o.silhouette_pairs))
                        : solved_over);
-      input.initial = &start;
+      input.initial = &chain.pose;
       solve::SolveResult solved;
       try {
         solved = solve_annealed(input, round == 1 ? first_scales : o.loss_scales_px, options_.solve, cancel_,
@@ -221,26 +234,25 @@ class Refinement {
         return;
       }
       solved.after = solve::reprojection_stats(asset_, result_.framing, input.views, solved.pose);
-      renders = renderer_.render(asset_, solved.pose, result_.framing, result_.cameras, options_.render);
-      r.silhouette_iou = silhouette_iou(renders, masks_);
-      r.image_distance = image_distance(renders, blurred_targets_, masks_);
-      r.max_joint_change_percent = max_joint_change_percent(asset_, start, solved.pose, diagonal_);
+      chain.renders = renderer_.render(asset_, solved.pose, result_.framing, result_.cameras, options_.render);
+      r.silhouette_iou = silhouette_iou(chain.renders, masks_);
+      r.image_distance = image_distance(chain.renders, blurred_targets_, masks_);
+      r.max_joint_change_percent = max_joint_change_percent(asset_, chain.pose, solved.pose, diagonal_);
       r.reprojection_px = solved.after.mean_px;
       r.seconds = timer.seconds();
       spdlog::info("articulate: refinement round {}{}: {} correspondences ({} solved over), silhouette overlap "
                    "{:.4f}, largest joint move {:.2f} %, reprojection {:.2f} px",
-                   round, chain.empty() ? "" : " from " + chain, r.correspondences,
-                   input.views.empty() ? 0 : solved.after.count, r.silhouette_iou, r.max_joint_change_percent,
-                   r.reprojection_px);
+                   round, from, r.correspondences, input.views.empty() ? 0 : solved.after.count, r.silhouette_iou,
+                   r.max_joint_change_percent, r.reprojection_px);
       found.views = solved_over;
-      start = solved.pose;
-      const bool converged = r.max_joint_change_percent < o.min_joint_change_percent;
-      if (converged && r.note.empty())
+      chain.pose = solved.pose;
+      chain.last_correspondences = r.correspondences;
+      chain.ended = r.max_joint_change_percent < o.min_joint_change_percent;
+      if (chain.ended && r.note.empty())
         r.note =
             fmt::format("converged: no joint moved more than {:.3g} % of the diagonal", o.min_joint_change_percent);
       candidates_.push_back({std::move(solved), std::move(found), result_.rounds.size()});
       result_.rounds.push_back(std::move(r));
-      if (converged) return;
     }
   }
 
@@ -313,8 +325,7 @@ class Refinement {
   const std::vector<cv::Mat> blurred_targets_;  // image_distance's side of the targets, blurred once
   const float diagonal_;
   std::vector<Candidate> candidates_;
-  std::vector<keypoints::ViewCorrespondences> evidence_;        // every round of every chain
-  std::vector<keypoints::ViewCorrespondences> chain_evidence_;  // the current chain's rounds
+  std::vector<keypoints::ViewCorrespondences> evidence_;  // every round of every chain
 };
 
 }  // namespace
@@ -354,44 +365,40 @@ void refine_by_synthesis(render::Renderer& renderer, const asset::Asset& asset,
   Refinement refinement(renderer, asset, targets, options, models, cancel, result);
   std::vector<render::ViewImages> renders = refinement.add_first();
 
-  // Progress: the main chain takes the first 70 % where an alternative start may follow it.
+  // Progress: the main chain takes the first 70 % where alternative starts may follow it.
   const bool alternatives = o.max_rounds > 0 && o.rolled_starts;
   double share_from = 0, share = alternatives ? 0.7 : 1.0;
   const auto round_progress = [&](int round, const std::string& message) {
     progress(share_from + share * static_cast<double>(round - 1) / std::max(1, o.max_rounds), message);
   };
-  refinement.run_chain(result.solve.pose, std::move(renders), o.max_rounds, o.loss_scales_px, "", round_progress);
+  Refinement::Chain main{"", result.solve.pose, std::move(renders)};
+  refinement.run_rounds(main, o.max_rounds, o.loss_scales_px, round_progress);
 
   if (alternatives) {
-    // Screened by the silhouette alone: chains run from the rolled starts whose render overlaps the
-    // targets better than every round so far, or from all of them where every round overlaps
-    // poorly (a side view cannot tell a roll to the left from one to the right).
+    // Screened by the silhouette: chains start from the rolled starts whose render overlaps the
+    // targets better than every round so far, or from both where every round overlaps poorly (a
+    // side view cannot tell a roll to the left from one to the right). Each runs one round; only
+    // the one whose round found the most matches goes on (the right side finds several times the
+    // matches of the wrong one: a fallen body's visible side is where its texture is).
     const double best = refinement.best_iou();
-    struct Scored {
-      AlternativeStart start;
-      std::vector<render::ViewImages> renders;
-      double iou;
-    };
-    std::vector<Scored> picks;
+    std::vector<Refinement::Chain> chains;
     for (AlternativeStart& start : rolled_starts(asset)) {
       cancel.throw_if_cancelled("articulate");
       auto start_renders = renderer.render(asset, start.pose, result.framing, result.cameras, options.render);
       const double iou = silhouette_iou(start_renders, refinement.masks());
-      spdlog::debug("articulate: alternative start {}: silhouette overlap {:.4f} (best so far {:.4f})", start.name,
-                    iou, best);
-      if (iou > best + o.start_margin || best < o.poor_overlap)
-        picks.push_back({std::move(start), std::move(start_renders), iou});
+      if (iou > best + o.start_margin || best < o.poor_overlap) {
+        spdlog::info("articulate: refining from {} too: silhouette overlap {:.4f}, the best round's {:.4f}",
+                     start.name, iou, best);
+        chains.push_back({std::move(start.name), std::move(start.pose), std::move(start_renders)});
+      }
     }
-    std::sort(picks.begin(), picks.end(), [](const Scored& a, const Scored& b) { return a.iou > b.iou; });
-    for (size_t k = 0; k < picks.size(); ++k) {
-      Scored& pick = picks[k];
-      spdlog::info("articulate: refining from {} too: silhouette overlap {:.4f}, the best round's {:.4f}",
-                   pick.start.name, pick.iou, best);
-      share = 0.3 / static_cast<double>(picks.size());
-      share_from = 0.7 + share * static_cast<double>(k);
-      refinement.run_chain(pick.start.pose, std::move(pick.renders), o.max_rounds, options.loss_scales_px,
-                           pick.start.name, round_progress);
-    }
+    share_from = 0.7, share = 0.3;
+    for (auto& chain : chains) refinement.run_rounds(chain, 1, options.loss_scales_px, round_progress);
+    const auto most = std::max_element(chains.begin(), chains.end(), [](const auto& a, const auto& b) {
+      return a.last_correspondences < b.last_correspondences;
+    });
+    if (most != chains.end() && most->last_correspondences > 0)
+      refinement.run_rounds(*most, o.max_rounds, o.loss_scales_px, round_progress);
   }
   refinement.choose(progress);
 }

@@ -45,10 +45,11 @@ struct RefineOptions {
   keypoints::SilhouetteOptions silhouette_pairs;
   // After the main chain of rounds, a second chain may start from the rest pose rolled ±90° onto
   // its side (job.h, rolled_starts): a body that fell over shows surface that no render of an
-  // upright pose shows, so no round from upright finds its matches. The chain runs from the
-  // start whose render overlaps the target silhouettes best, where that overlap is more than
-  // `start_margin` above every round's so far, or every round's is below `poor_overlap`; its
-  // rounds then compete in the choice with the others.
+  // upright pose shows, so no round from upright finds its matches. A start is tried where its
+  // render overlaps the target silhouettes by more than `start_margin` above every round so far,
+  // or every round's overlap is below `poor_overlap`; each tried start runs one round, and the one
+  // whose round found the most matches runs on to the round budget. Their rounds compete in the
+  // choice with the others.
   bool rolled_starts = true;
   double start_margin = 0.0;
   double poor_overlap = 0.75;
