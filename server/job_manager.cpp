@@ -382,20 +382,24 @@ void JobManager::worker(bool heavy) {
       running_.insert(job);
       update_gauges_locked();
     }
-    try {
-      run(job);
-    } catch (const std::exception& e) {
-      // run() ends every job itself; anything escaping it must not take the process down.
-      spdlog::error("job={} worker: unexpected error: {}", job->id(), e.what());
-    }
-    {
-      std::lock_guard lock(mu_);
-      running_.erase(job);
-      forget_locked(job);
-      update_gauges_locked();
-    }
-    idle_.notify_all();
+    run_and_release(job);
   }
+}
+
+void JobManager::run_and_release(const std::shared_ptr<Job>& job) {
+  try {
+    run(job);
+  } catch (const std::exception& e) {
+    // run() ends every job itself; anything escaping it must not take the process down.
+    spdlog::error("job={} worker: unexpected error: {}", job->id(), e.what());
+  }
+  {
+    std::lock_guard lock(mu_);
+    running_.erase(job);
+    forget_locked(job);
+    update_gauges_locked();
+  }
+  idle_.notify_all();
 }
 
 void JobManager::run(const std::shared_ptr<Job>& job) {

@@ -162,6 +162,8 @@ class JobManager {
   void listen_loop();  // notices: queue wake-ups, events of followed jobs, cancels
   void lease_loop();   // renews this replica's leases, recovers expired ones, queue gauges
   void run(const std::shared_ptr<Job>& job);
+  // run(), then the job leaves the running set and the job table, and drain() is told.
+  void run_and_release(const std::shared_ptr<Job>& job);
   void enqueue_locked(const std::shared_ptr<Job>& job);
   // Appends one event to the job's log: numbered, stored, then visible to watchers.
   // `durable_payload` false: the store gets the event without its images (they are in the result).

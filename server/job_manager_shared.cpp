@@ -132,18 +132,7 @@ void JobManager::shared_worker(bool heavy) {
     }
     std::shared_ptr<Job> job = adopt(std::move(*claimed), heavy);
     spdlog::info("job={} claimed from the shared queue", job->id());
-    try {
-      run(job);
-    } catch (const std::exception& e) {
-      spdlog::error("job={} worker: unexpected error: {}", job->id(), e.what());
-    }
-    {
-      std::lock_guard lock(mu_);
-      running_.erase(job);
-      forget_locked(job);
-      update_gauges_locked();
-    }
-    idle_.notify_all();
+    run_and_release(job);
   }
 }
 
