@@ -161,8 +161,9 @@ struct Case {
   std::string group;  // what --only selects: linear, attention, conv, vae
   std::string name;   // where the UNet or VAE runs the shape
   std::string shape;
-  double gflop;
+  double gflop;  // nominal: every multiply-add of the textbook formula, as the reports count them
   std::function<Prepared(const dnnl::engine&, dnnl::stream&)> prepare;
+  std::string note = {};  // printed after the implementation
 };
 
 Tag plain_tag(size_t rank) {
@@ -254,7 +255,13 @@ Case conv_case(const std::string& group, const std::string& name, int64_t batch,
   std::ostringstream shape;
   shape << batch << "x" << channels << "x" << size << "^2 3x3 -> " << channels << (nhwc ? " nhwc" : " any");
   const double gflop = 2.0 * static_cast<double>(batch * channels * channels * 9 * size * size) / 1e9;
-  return {group, name, shape.str(), gflop, [=](const dnnl::engine& engine, dnnl::stream& stream) {
+  // The nominal count includes the taps that fall on the zero padding, which oneDNN's brgconv
+  // skips, so on small images its nominal rate can pass the ceiling; the share of real taps says by
+  // how much: per axis (3·size − 2) of 3·size taps touch the image.
+  const double real_taps = std::pow((3.0 * static_cast<double>(size) - 2) / (3.0 * static_cast<double>(size)), 2);
+  char note[64];
+  std::snprintf(note, sizeof note, "(%.1f %% of the taps inside the image)", 100 * real_taps);
+  Case c{group, name, shape.str(), gflop, [=](const dnnl::engine& engine, dnnl::stream& stream) {
             const Tag activations = nhwc ? Tag::nhwc : Tag::any;
             const memory::desc src({batch, channels, size, size}, Type::bf16, activations),
                 weights({channels, channels, 3, 3}, Type::bf16, Tag::any),
@@ -269,6 +276,8 @@ Case conv_case(const std::string& group, const std::string& name, int64_t batch,
                              {DNNL_ARG_DST, memory(pd.dst_desc(), engine)}},
                             pd.impl_info_str()};
           }};
+  c.note = note;
+  return c;
 }
 
 // The shapes that carry the UNet's and the VAE decoder's work (sd-v2.1-base-4view at 32² latents,
@@ -450,8 +459,9 @@ void run(const Options& o) {
         const double gflops = c.gflop / t.best_seconds;
         char share[16] = "n/a";
         if (ceiling) std::snprintf(share, sizeof share, "%.1f", 100.0 * gflops / *ceiling);
-        std::printf("%-2d %-10s %-28s %-34s %10.3f %9.1f %8s  cpu %.2f  %s\n", threads, c.group.c_str(),
-                    c.name.c_str(), c.shape.c_str(), 1e3 * t.best_seconds, gflops, share, t.cpu_share, p.impl.c_str());
+        std::printf("%-2d %-10s %-28s %-34s %10.3f %9.1f %8s  cpu %.2f  %s %s\n", threads, c.group.c_str(),
+                    c.name.c_str(), c.shape.c_str(), 1e3 * t.best_seconds, gflops, share, t.cpu_share, p.impl.c_str(),
+                    c.note.c_str());
       } catch (const dnnl::error& e) {
         std::printf("%-2d %-10s %-28s %-34s  oneDNN cannot run this here: %s\n", threads, c.group.c_str(),
                     c.name.c_str(), c.shape.c_str(), e.what());
