@@ -1,12 +1,12 @@
 // This CPU's bf16 limit, measured: the ceiling of a register-resident `vdpbf16ps` loop (and an f32
 // FMA loop beside it), then oneDNN's own bf16 matmul and convolution at the shapes the MVDream UNet
-// (batch 32 = 8 views × 2 guidance branches × 2 in the articulation, 8 frames per attention group)
-// and the VAE decoder run. Every oneDNN line says which fraction of the ceiling the library's best
-// kernel reaches on that shape, so a whole-model rate can be read against what is reachable.
+// (batch 32 with 8 frames per attention group, as `bench_diffusion --case unet --batch 32` runs
+// it) and the VAE decoder run. Every oneDNN line says which fraction of the ceiling the library's
+// best kernel reaches on that shape, so a whole-model rate can be read against what is reachable.
 //   bench_bf16_peak [--threads 1,2] [--repeat 5] [--sample-seconds 0.2]
 //                   [--only peak,linear,attention,conv,vae]
 // One line per case: threads, case, shape, best time of --repeat samples, GFLOP/s, % of the
-// vdpbf16ps ceiling at the same thread count, and the oneDNN implementation that ran.
+// vdpbf16ps ceiling at the same thread count, CPU share, and the oneDNN implementation that ran.
 // Threads are OpenMP threads: Debian's oneDNN 2.6 is built on the OpenMP runtime (libgomp), so
 // omp_set_num_threads before a primitive is created sets the threads it is built for and runs on.
 // No libtorch: only oneDNN, so the figures are the library's, with no framework in between.
