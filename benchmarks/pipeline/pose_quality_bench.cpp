@@ -15,7 +15,8 @@
 //                      [--views 8] [--size 256] [--rounds N] [--limit N] [--out DIR]
 //                      [--stride K] [--single 0|1]
 //   variations of the refined job: [--translation 0|1] [--free-joints all|all_but_root|...]
-//                      [--rolled-starts 0|1] [--poor-overlap IOU] [--accumulate 0|1] [--choice silhouette|evidence|image] [--silhouette 0|1]
+//                      [--rolled-starts 0|1] [--poor-overlap IOU] [--attachments-on-rest 0|1]
+//                      [--accumulate 0|1] [--choice silhouette|evidence|image] [--silhouette 0|1]
 //                      [--silhouette-confidence C]
 //                      [--margin IOU] [--loss-scales 8,3]
 //
@@ -78,6 +79,7 @@ struct Outcome {
   double nearest_mpjpe = 0, nearest_vertex = 0;  // against the nearest representable pose
   double raw_mpjpe = 0, raw_vertex = 0;          // against the raw clip frame
   double wall_s = 0;
+  double stretch = 0;  // pipeline::max_edge_stretch_percent of the solved pose
   int rounds = 0, chosen_round = 0;
   std::string chosen_start;  // the kept round's alternative start, "" = the main chain
   size_t correspondences = 0;
@@ -106,6 +108,7 @@ Outcome run_job(render::Renderer& renderer, const asset::Asset& asset, const std
     o.nearest_vertex = e.nearest.vertex_percent;
     o.raw_mpjpe = e.raw.mpjpe_percent;
     o.raw_vertex = e.raw.vertex_percent;
+    o.stretch = pipeline::max_edge_stretch_percent(asset, result.pose);
     o.rounds = static_cast<int>(result.rounds.size());
     o.chosen_round = result.chosen_round;
     if (result.chosen_round >= 0) o.chosen_start = result.rounds.at(static_cast<size_t>(result.chosen_round)).start;
@@ -131,11 +134,13 @@ double percentile(std::vector<double> v, double p) {
 // "Worse than rest" counts every frame whose error exceeds the rest pose's, and, in brackets,
 // those by more than 0.1 % of the diagonal.
 std::string table(const std::vector<Frame>& frames, bool large_only, bool nearest) {
-  std::string out = "| tail | frames | ≤ 1 % | ≤ 2 % | median | p90 | worse than rest (by > 0.1 %) | failed | wall median / max s |\n"
-                    "|---|---|---|---|---|---|---|---|---|\n";
+  std::string out =
+      "| tail | frames | ≤ 1 % | ≤ 2 % | median | p90 | worse than rest (by > 0.1 %) | torn (an edge > 10 %) | failed "
+      "| wall median / max s |\n"
+      "|---|---|---|---|---|---|---|---|---|---|\n";
   for (int which = 0; which < 2; ++which) {
     std::vector<double> errors, walls;
-    int le1 = 0, le2 = 0, worse = 0, clearly_worse = 0, failed = 0, n = 0;
+    int le1 = 0, le2 = 0, worse = 0, clearly_worse = 0, torn = 0, failed = 0, n = 0;
     for (const auto& f : frames) {
       const double rest = nearest ? f.nearest_rest : f.rest;
       if (large_only && rest <= 3.0) continue;
@@ -153,12 +158,13 @@ std::string table(const std::vector<Frame>& frames, bool large_only, bool neares
       le2 += error <= 2.0;
       worse += error > rest;
       clearly_worse += error > rest + 0.1;
+      torn += o.stretch > 10.0;
     }
     if (n == 0) continue;
     const auto pct = [&](int k) { return n ? fmt::format("{} ({:.0f} %)", k, 100.0 * k / n) : std::string("0"); };
-    out += fmt::format("| {} | {} | {} | {} | {:.2f} % | {:.2f} % | {} ({}) | {} | {:.2f} / {:.2f} |\n",
+    out += fmt::format("| {} | {} | {} | {} | {:.2f} % | {:.2f} % | {} ({}) | {} | {} | {:.2f} / {:.2f} |\n",
                        which == 0 ? "single pass" : "refined", n, pct(le1), pct(le2), percentile(errors, 0.5),
-                       percentile(errors, 0.9), worse, clearly_worse, failed, percentile(walls, 0.5),
+                       percentile(errors, 0.9), worse, clearly_worse, torn, failed, percentile(walls, 0.5),
                        walls.empty() ? 0.0 : *std::max_element(walls.begin(), walls.end()));
   }
   return out;
@@ -205,6 +211,8 @@ int main(int argc, char** argv) {
     if (!free_joints.empty()) refined.solve.free_joints = split(free_joints);
     const std::string rolled = arg(argc, argv, "--rolled-starts", "");
     if (!rolled.empty()) refined.refine.rolled_starts = rolled == "1";
+    const std::string attachments_on_rest = arg(argc, argv, "--attachments-on-rest", "");
+    if (!attachments_on_rest.empty()) refined.solve.attachments_on_rest = attachments_on_rest == "1";
     const std::string poor_overlap = arg(argc, argv, "--poor-overlap", "");
     if (!poor_overlap.empty()) refined.refine.poor_overlap = std::stod(poor_overlap);
     const std::string accumulate = arg(argc, argv, "--accumulate", "");
@@ -310,7 +318,7 @@ int main(int argc, char** argv) {
           return nlohmann::json{{"failed", o.failed}, {"error", o.error}, {"mpjpe_percent", o.mpjpe},
                                 {"vertex_percent", o.vertex}, {"nearest_mpjpe_percent", o.nearest_mpjpe},
                                 {"nearest_vertex_percent", o.nearest_vertex}, {"raw_mpjpe_percent", o.raw_mpjpe},
-                                {"raw_vertex_percent", o.raw_vertex}, {"wall_s", o.wall_s}, {"rounds", o.rounds},
+                                {"raw_vertex_percent", o.raw_vertex}, {"stretch_percent", o.stretch}, {"wall_s", o.wall_s}, {"rounds", o.rounds},
                                 {"chosen_round", o.chosen_round}, {"chosen_start", o.chosen_start},
                                 {"correspondences", o.correspondences}};
         };

@@ -1,5 +1,6 @@
 #include "pipeline/evaluation.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "asset/animation.h"
@@ -34,6 +35,20 @@ PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const
   e.vertex_percent = 100.0 * mean_distance(asset::posed_vertices(asset, solved),
                                            asset::posed_vertices(asset, truth)) / diagonal;
   return e;
+}
+
+double max_edge_stretch_percent(const asset::Asset& asset, const asset::Pose& pose) {
+  const auto rest = asset::posed_vertices(asset, asset::rest_pose(asset.tree));
+  const auto posed = asset::posed_vertices(asset, pose);
+  const float diagonal = asset::bounds(rest).diagonal();
+  const auto& indices = asset.mesh.indices;
+  double worst = 0;
+  for (size_t t = 0; t + 2 < indices.size(); t += 3)
+    for (int e = 0; e < 3; ++e) {
+      const uint32_t a = indices[t + e], b = indices[t + (e + 1) % 3];
+      worst = std::max(worst, double((posed[a] - posed[b]).norm() - (rest[a] - rest[b]).norm()));
+    }
+  return diagonal > 0 ? 100.0 * worst / diagonal : 0.0;
 }
 
 ClipReferences clip_references(const asset::Asset& asset, const asset::Pose& frame) {

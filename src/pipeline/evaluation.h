@@ -19,6 +19,11 @@ struct PoseError {
 };
 PoseError pose_error(const asset::Asset& asset, const asset::Pose& solved, const asset::Pose& truth);
 
+// The largest growth of any triangle edge under `pose` over its rest length, in % of the rest
+// bounding-box diagonal: how badly the pose tears the mesh (a hoof left on its IK controller while
+// its leg moves away stretches the triangles between them across the gap).
+double max_edge_stretch_percent(const asset::Asset& asset, const asset::Pose& pose);
+
 // A pose (and the rest pose, for scale) against a clip frame three ways. The solve's model is a
 // rotation per joint plus the root translations, and clips may also move bones by translation,
 // which no solve of images can express:

@@ -300,7 +300,7 @@ SolveResult solve_pose(const SolveInput& in, const SolveOptions& o, const Cancel
   }
   std::vector<AttachmentCost*> attachments;  // owned by the problem
   if (o.solve_translation && o.attachment_prior_weight > 0 && rig.roots().size() > 1) {
-    for (const SolveRig::RootAttachment& a : rig.root_attachments(o.attachment_max_distance / in.framing.scale)) {
+    for (const SolveRig::RootAttachment& a : rig.root_attachments(o.attachment_max_distance / in.framing.scale, o.attachments_on_rest)) {
       attachments.push_back(new AttachmentCost(a, &frames, in.framing.scale, std::sqrt(o.attachment_prior_weight), true));
       std::vector<double*> blocks;
       for (int c : attachments.back()->quaternion_blocks()) blocks.push_back(quats[c].data());

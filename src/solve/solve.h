@@ -76,6 +76,13 @@ struct SolveOptions {
   // 1e4 (0.03 of the cube costs 9 px²): 3e3 and 1e5 measured worse (benchmarks/solve/REPORT.md).
   double attachment_prior_weight = 1e4;
   double attachment_max_distance = 0.3;
+  // Attachments chosen and anchored on the rest pose instead of the start pose. A refinement
+  // round starts from the previous round's pose; where that pose already left a hoof away from
+  // its IK controller, the start-pose attachment keeps that gap or, beyond the distance, drops
+  // the attachment, and the mesh between them tears. On the rest pose, half as many benchmark
+  // frames tear but the joints land slightly worse (benchmarks/pipeline/REPORT.md, session 11),
+  // so it is off until a rigid-follow model of the IK roots replaces both.
+  bool attachments_on_rest = false;
   // Noise-adaptive priors (MAP with the pixel noise estimated from the data): the priors above
   // are tuned for `nominal_noise_px` (σ per image coordinate). After a first solve, σ is estimated
   // robustly from the median residual, every prior weight is scaled by (σ̂/nominal)², clamped to

@@ -152,7 +152,7 @@ PointModel SolveRig::joint_point(int joint, const Eigen::Vector3d& world, const 
   return model({{joint, bind / bind.w()}});
 }
 
-std::vector<SolveRig::RootAttachment> SolveRig::root_attachments(double max_distance) const {
+std::vector<SolveRig::RootAttachment> SolveRig::root_attachments(double max_distance, bool on_rest) const {
   if (roots_.size() < 2) return {};
   const auto& joints = asset_.skeleton.joints;
   const auto& mesh = asset_.mesh;
@@ -165,7 +165,7 @@ std::vector<SolveRig::RootAttachment> SolveRig::root_attachments(double max_dist
   // The main body is the root that carries the most skinned joints; it is attached to nothing,
   // and only its joints are limbs (two IK roots side by side must not hold each other).
   const int main_root = static_cast<int>(std::max_element(skinned_joints.begin(), skinned_joints.end()) - skinned_joints.begin());
-  const asset::Matrices globals = asset::global_transforms(asset_.tree, base_);
+  const asset::Matrices globals = asset::global_transforms(asset_.tree, on_rest ? asset::rest_pose(asset_.tree) : base_);
   auto position = [&](int joint) { return Eigen::Vector3d(globals[joints[joint].node].topRightCorner<3, 1>().cast<double>()); };
   std::vector<RootAttachment> out;
   for (size_t r = 0; r < roots_.size(); ++r) {

@@ -69,14 +69,15 @@ class SolveRig {
 
   // Where a secondary skeleton root (an IK controller: quaternius' hooves hang off their own
   // roots) meets the limb it ends: the nearest skin-weighted joint of the main root's tree, within
-  // `max_distance` (world units) of the root in the base pose. An IK solver keeps the limb's end
-  // on its target, so in every pose the root stays where the limb carries it.
+  // `max_distance` (world units) of the root in the base pose (`on_rest`: the rest pose). An IK
+  // solver keeps the limb's end on its target, so in every pose the root stays where the limb
+  // carries it.
   struct RootAttachment {
     int root = -1;        // index into roots()
     int limb_joint = -1;  // skin joint
-    PointModel on_limb, on_root;  // both at the root's base position
+    PointModel on_limb, on_root;  // both at the root's position in the pose chosen on
   };
-  std::vector<RootAttachment> root_attachments(double max_distance) const;
+  std::vector<RootAttachment> root_attachments(double max_distance, bool on_rest = false) const;
 
   // Skin joints without a parent joint. One for most rigs (its translation is the global
   // translation); rigs with IK controllers have more (quaternius' feet hang off IK roots).

@@ -192,6 +192,23 @@ TEST_F(PipelineTest, AFallenBodyIsRecoveredFromARolledStart) {
       << "the rolled start is what recovers it";
 }
 
+// The benchmark's tear measure: 0 at rest and under a rigid motion, small for a clip frame (the
+// sample's skinning stretches little), large where one joint is pulled away from its parent.
+TEST_F(PipelineTest, EdgeStretchMeasuresTearing) {
+  const asset::Pose rest = asset::rest_pose(asset_->tree);
+  EXPECT_NEAR(max_edge_stretch_percent(*asset_, rest), 0.0, 1e-4);
+  Eigen::Isometry3f motion = Eigen::Isometry3f::Identity();
+  motion.translate(Eigen::Vector3f(0.3f, 0.1f, -0.2f)).rotate(Eigen::AngleAxisf(1.0f, Eigen::Vector3f::UnitY()));
+  EXPECT_LT(max_edge_stretch_percent(*asset_, asset::moved_rigidly(*asset_, rest, motion)), 1e-3);
+  const double walk = max_edge_stretch_percent(*asset_, clip_pose(*asset_, "walk", 0.25f));
+  EXPECT_LT(walk, 2.0);
+  asset::Pose torn = rest;
+  const auto& joint = asset_->skeleton.joints.back();
+  const float diagonal = asset::bounds(asset::posed_vertices(*asset_, rest)).diagonal();
+  torn.local[static_cast<size_t>(joint.node)].translation += Eigen::Vector3f(diagonal, 0, 0);
+  EXPECT_GT(max_edge_stretch_percent(*asset_, torn), 10.0) << "joint " << joint.name << " pulled a diagonal away";
+}
+
 TEST_F(PipelineTest, NoRefinementRoundsIsTheSinglePassTail) {
   ArticulateOptions options;
   options.keypoints.method = keypoints::Method::kClassical;

@@ -207,26 +207,27 @@ TEST_F(ServerTest, CancelJobStopsWithinOneStepAndFreesTheSlot) {
   grpc::ClientContext context;
   auto reader = stub->RunDiagnostic(&context, long_job);
   pb::JobEvent event;
-  int last_step_before_cancel = 0;
   while (reader->Read(&event))
-    if (event.has_progress() && (last_step_before_cancel = event.progress().step()) == 3) break;
+    if (event.has_progress() && event.progress().step() == 3) break;
+  // The server's newest event when it took the cancel: measured from there, not from what this
+  // client had read (a loaded machine may deliver the stream a few steps late).
+  pb::Job at_cancel;
   {
     grpc::ClientContext cancel_context;
     pb::CancelJobRequest cancel;
     cancel.set_job_id("long");
-    pb::Job job;
-    ASSERT_TRUE(stub->CancelJob(&cancel_context, cancel, &job).ok());
+    ASSERT_TRUE(stub->CancelJob(&cancel_context, cancel, &at_cancel).ok());
   }
-  int last_step = last_step_before_cancel;
+  int steps_after_cancel = 0;
   pb::JobState final_state = pb::JOB_STATE_UNSPECIFIED;
   while (reader->Read(&event)) {
-    if (event.has_progress()) last_step = event.progress().step();
+    if (event.has_progress() && event.sequence() > at_cancel.last_sequence()) ++steps_after_cancel;
     if (event.has_state()) final_state = event.state().state();
   }
   const grpc::Status status = reader->Finish();
   EXPECT_EQ(status.error_code(), grpc::StatusCode::CANCELLED);
   EXPECT_EQ(final_state, pb::JOB_STATE_CANCELLED);
-  EXPECT_LE(last_step, last_step_before_cancel + 1);  // at most the step in flight completed
+  EXPECT_LE(steps_after_cancel, 1);  // at most the step in flight completed
 
   pb::DiagnosticRequest next = diagnostic(2, 1);
   next.set_heavy(true);
