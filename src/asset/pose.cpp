@@ -108,6 +108,15 @@ Pose moved_rigidly(const Asset& asset, const Pose& pose, const Eigen::Isometry3f
   return out;
 }
 
+Pose turned_on_floor(const Asset& asset, const Pose& pose, const Eigen::Quaternionf& turn) {
+  const Bounds rest = bounds(posed_vertices(asset, rest_pose(asset.tree)));
+  Eigen::Isometry3f motion = Eigen::Isometry3f::Identity();
+  motion.translate(rest.center()).rotate(turn).translate(-rest.center());
+  const float lowest = bounds(posed_vertices(asset, moved_rigidly(asset, pose, motion))).min.y();
+  motion.pretranslate(Eigen::Vector3f(0, rest.min.y() - lowest, 0));
+  return moved_rigidly(asset, pose, motion);
+}
+
 Bounds bounds(const std::vector<Eigen::Vector3f>& points) {
   Bounds b;
   for (const auto& p : points) b.extend(p);

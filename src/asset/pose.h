@@ -37,6 +37,10 @@ std::vector<Eigen::Vector3f> joint_positions(const Asset& asset, const Pose& pos
 // follow, and rigs with several roots (IK controllers) move as one body. Scales are kept.
 Pose moved_rigidly(const Asset& asset, const Pose& pose, const Eigen::Isometry3f& motion);
 
+// `pose` turned by `turn` about the centre of the rest pose's bounding box, then raised or
+// lowered so that its lowest vertex stands on the rest pose's floor (glTF is y-up).
+Pose turned_on_floor(const Asset& asset, const Pose& pose, const Eigen::Quaternionf& turn);
+
 Bounds bounds(const std::vector<Eigen::Vector3f>& points);
 
 }  // namespace a3d::asset

@@ -332,22 +332,14 @@ class Refinement {
 
 std::vector<AlternativeStart> rolled_starts(const asset::Asset& asset) {
   const asset::Pose rest = asset::rest_pose(asset.tree);
-  const asset::Bounds bounds = asset::bounds(asset::posed_vertices(asset, rest));
-  const Eigen::Vector3f size = bounds.size();
+  const Eigen::Vector3f size = asset::bounds(asset::posed_vertices(asset, rest)).size();
   // glTF is y-up: the body's long axis is the longer horizontal extent.
   const Eigen::Vector3f axis = size.x() >= size.z() ? Eigen::Vector3f::UnitX() : Eigen::Vector3f::UnitZ();
   std::vector<AlternativeStart> starts;
   for (const float degrees : {90.0f, -90.0f}) {
-    const Eigen::Vector3f centre = bounds.center();
-    Eigen::Isometry3f motion = Eigen::Isometry3f::Identity();
-    motion.translate(centre).rotate(Eigen::AngleAxisf(degrees * static_cast<float>(M_PI) / 180.0f, axis))
-        .translate(-centre);
-    asset::Pose rolled = asset::moved_rigidly(asset, rest, motion);
-    // On the floor, as the rest pose stands on it.
-    const float lowest = asset::bounds(asset::posed_vertices(asset, rolled)).min.y();
-    motion.pretranslate(Eigen::Vector3f(0, bounds.min.y() - lowest, 0));
+    const Eigen::Quaternionf roll(Eigen::AngleAxisf(degrees * static_cast<float>(M_PI) / 180.0f, axis));
     starts.push_back({fmt::format("the rest pose rolled {:+.0f}° about {}", degrees, axis.x() > 0 ? "x" : "z"),
-                      asset::moved_rigidly(asset, rest, motion)});
+                      asset::turned_on_floor(asset, rest, roll)});
   }
   return starts;
 }

@@ -146,6 +146,11 @@ TEST_P(SharedAsset, MovedRigidlyMovesEveryVertexByTheMotion) {
   for (const auto& j : a.skeleton.joints) roots += j.parent < 0;
   EXPECT_GE(changed, 1u);
   EXPECT_LE(changed, roots);
+
+  // Turned onto its side, it still stands on the rest pose's floor.
+  const Pose turned = turned_on_floor(a, pose, Eigen::Quaternionf(Eigen::AngleAxisf(1.5f, Eigen::Vector3f::UnitX())));
+  const Bounds rest_bounds = bounds(posed_vertices(a, rest_pose(a.tree)));
+  EXPECT_NEAR(bounds(posed_vertices(a, turned)).min.y(), rest_bounds.min.y(), 1e-4 * diag);
 }
 
 INSTANTIATE_TEST_SUITE_P(Assets, SharedAsset, ::testing::ValuesIn(kAssets), [](const auto& info) {

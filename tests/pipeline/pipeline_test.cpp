@@ -148,14 +148,9 @@ TEST_F(PipelineTest, RecoversABodyTurnedOntoItsSide) {
   const asset::Bounds rest_bounds = asset::bounds(asset::posed_vertices(*asset_, asset::rest_pose(asset_->tree)));
   const Eigen::Vector3f size = rest_bounds.size();
   const Eigen::Vector3f long_axis = size.x() >= size.z() ? Eigen::Vector3f::UnitX() : Eigen::Vector3f::UnitZ();
-  Eigen::Isometry3f motion = Eigen::Isometry3f::Identity();
-  motion.translate(rest_bounds.center())
-      .rotate(Eigen::AngleAxisf(0.35f, Eigen::Vector3f::UnitY()) * Eigen::AngleAxisf(1.4f, long_axis))
-      .translate(-rest_bounds.center());
-  asset::Pose truth = asset::moved_rigidly(*asset_, walk, motion);
-  const float lowest = asset::bounds(asset::posed_vertices(*asset_, truth)).min.y();
-  motion.pretranslate(Eigen::Vector3f(0, rest_bounds.min.y() - lowest, 0));
-  truth = asset::moved_rigidly(*asset_, walk, motion);
+  const asset::Pose truth = asset::turned_on_floor(
+      *asset_, walk,
+      Eigen::Quaternionf(Eigen::AngleAxisf(0.35f, Eigen::Vector3f::UnitY()) * Eigen::AngleAxisf(1.4f, long_axis)));
 
   const auto targets = render_pose_targets(*renderer_, *asset_, truth, options);
   const PoseError rest_error = pose_error(*asset_, asset::rest_pose(asset_->tree), truth);
